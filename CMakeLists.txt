@@ -1,0 +1,50 @@
+cmake_minimum_required(VERSION 3.25)
+project(PeriGrain VERSION 0.1.0 LANGUAGES CXX C)
+
+option(PERIGRAIN_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(PERIGRAIN_BUILD_BENCH "Build the Google Benchmark micro-benchmarks" ON)
+option(PERIGRAIN_NATIVE "Tune for the build machine (-march=native)" ON)
+option(PERIGRAIN_SANITIZE "Build with AddressSanitizer + UBSan" OFF)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+find_package(OpenMP REQUIRED COMPONENTS CXX)
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(tomlplusplus REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(fmt REQUIRED)
+find_package(nlohmann_json REQUIRED)
+set(HDF5_PREFER_PARALLEL FALSE)
+find_package(HDF5 REQUIRED COMPONENTS C)
+
+# Arithmetic is defined by the source: no fast-math, no FMA contraction behind our
+# back (every fused multiply-add is written with std::fma), so every layout, thread
+# count and compiler flag set computes the same bits. -fno-math-errno lets gcc
+# vectorise std::sqrt without changing its (correctly rounded) result.
+add_library(perigrain_flags INTERFACE)
+target_compile_options(perigrain_flags INTERFACE
+  -ffp-contract=off -fno-math-errno -Wall -Wextra -Wno-unknown-pragmas
+  $<$<BOOL:${PERIGRAIN_NATIVE}>:-march=native -mprefer-vector-width=256>)
+target_include_directories(perigrain_flags INTERFACE ${PROJECT_SOURCE_DIR})
+if(PERIGRAIN_SANITIZE)
+  target_compile_options(perigrain_flags INTERFACE -fsanitize=address,undefined -fno-omit-frame-pointer)
+  target_link_options(perigrain_flags INTERFACE -fsanitize=address,undefined)
+endif()
+
+add_subdirectory(kernel)
+add_subdirectory(layouts)
+add_subdirectory(harness)
+
+if(PERIGRAIN_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(PERIGRAIN_BUILD_BENCH)
+  add_subdirectory(bench)
+endif()

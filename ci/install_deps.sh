@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# The one place PeriGrain's dependencies are installed (Debian 12 packages only).
+# Called by .ci/run and by the README's Quick start. Idempotent; needs root (or sudo).
+set -euo pipefail
+
+PACKAGES=(
+  build-essential cmake ninja-build pkg-config git
+  g++ clang libomp-14-dev
+  libopenmpi-dev openmpi-bin
+  libeigen3-dev
+  libhdf5-dev libhdf5-openmpi-dev hdf5-tools
+  libbenchmark-dev googletest libgtest-dev libgmock-dev
+  libtomlplusplus-dev libcli11-dev nlohmann-json3-dev libfmt-dev libspdlog-dev libstb-dev
+  python3 python3-matplotlib python3-numpy
+)
+
+missing=()
+for p in "${PACKAGES[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+
+if [ ${#missing[@]} -eq 0 ]; then
+  echo "install_deps: all ${#PACKAGES[@]} packages present"
+  exit 0
+fi
+
+SUDO=""
+if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
+echo "install_deps: installing ${missing[*]}"
+export DEBIAN_FRONTEND=noninteractive
+$SUDO apt-get update -qq
+$SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" </dev/null
