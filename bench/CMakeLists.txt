@@ -1,1 +1,4 @@
 find_package(benchmark REQUIRED)
+
+add_executable(bench_force_kernel bench_force_kernel.cpp)
+target_link_libraries(bench_force_kernel PRIVATE perigrain_layouts benchmark::benchmark)

@@ -2,7 +2,6 @@
 # (later) MPI. Library + the `perigrain` binary.
 add_library(perigrain_harness STATIC
   image.cpp
-  # --- scene parsing (scene.cpp) ---
   # --- packing & meshing (packing.cpp, meshing.cpp) ---
 )
 target_link_libraries(perigrain_harness PUBLIC perigrain_layouts tomlplusplus::tomlplusplus

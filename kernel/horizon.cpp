@@ -1,5 +1,7 @@
 #include "kernel/horizon.hpp"
 
+#include "kernel/bond_physics.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <map>
@@ -31,7 +33,8 @@ HorizonStencil::HorizonStencil(double horizon_m, double dx) : m_(horizon_m), dx_
   }
   for (const auto& o : offsets_) {
     int sq = o.ox * o.ox + o.oy * o.oy;
-    double len = std::sqrt(static_cast<double>(sq)) * dx;
+    // The same expression the kernel uses for deformed bonds, so s = 0 exactly at rest.
+    const double len = deformedLength(o.ox * dx, o.oy * dx);
     length_.push_back(len);
     inv_length_.push_back(1.0 / len);
     shell_.push_back(shell_of_sq[sq]);

@@ -8,6 +8,17 @@ function(perigrain_test name)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 endfunction()
 
+# Kernel and layout tests link only what they test (no I/O libraries).
+function(perigrain_kernel_test name)
+  add_executable(${name} ${ARGN})
+  target_link_libraries(${name} PRIVATE perigrain_layouts GTest::gtest_main)
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+endfunction()
+
 # --- kernel & layouts ---
-# --- scene (test_scene.cpp) ---
+perigrain_kernel_test(test_horizon test_horizon.cpp)
+perigrain_kernel_test(test_bond_physics test_bond_physics.cpp)
+perigrain_kernel_test(test_closed_form test_closed_form.cpp)
+perigrain_kernel_test(test_lattice_sum test_lattice_sum.cpp)
+perigrain_kernel_test(test_equivalence test_equivalence.cpp)
 # --- packing (test_packing.cpp) ---

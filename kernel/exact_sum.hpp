@@ -1,0 +1,80 @@
+// Exact (order-independent) summation of doubles, for every global quantity
+// (energies, reaction forces) that must be identical whatever the layout, the
+// thread count or the rank count. A fixed-point superaccumulator covering the
+// whole double range: 67 signed digits of base 2^32 held in int64, so each
+// digit absorbs 2^31 additions before a carry pass. Adding a value is exact;
+// merging two accumulators (threads, MPI ranks: sum the digit arrays) is exact;
+// value() rounds the exact sum the same way every time.
+#pragma once
+#include <array>
+#include <cmath>
+#include <cstdint>
+
+namespace perigrain {
+
+class ExactSum {
+ public:
+  static constexpr int kDigits = 67;
+  static constexpr int kBias = 1080;  // bit position of 2^0
+
+  void add(double x) {
+    if (x == 0.0) return;
+    int e = 0;
+    const double mant = std::frexp(x, &e);  // x = mant·2^e, 0.5 <= |mant| < 1
+    const auto m = static_cast<std::int64_t>(std::ldexp(mant, 53));  // exact 53-bit integer
+    const int p = e - 53 + kBias;  // x = m·2^(p - kBias)
+    const int d = p >> 5, sh = p & 31;
+    __int128 v = static_cast<__int128>(m) << sh;
+    for (int c = 0; c < 3; ++c) {
+      const auto lo = static_cast<std::int64_t>(static_cast<std::uint32_t>(v));
+      digits_[d + c] += (c < 2) ? lo : static_cast<std::int64_t>(v);
+      v = (v - lo) >> 32;
+    }
+    if (++pending_ >= (1 << 30)) normalize();
+  }
+
+  void merge(const ExactSum& o) {
+    for (int i = 0; i < kDigits; ++i) digits_[i] += o.digits_[i];
+    pending_ += o.pending_;
+    normalize();
+  }
+
+  // Carry pass: digits 0..n-2 in [0, 2^32), the top one signed. The normalised
+  // representation of a value is unique, so value() depends only on the sum.
+  void normalize() {
+    for (int i = 0; i + 1 < kDigits; ++i) {
+      const std::int64_t c = digits_[i] >> 32;  // floor division
+      digits_[i] -= c * (std::int64_t{1} << 32);
+      digits_[i + 1] += c;
+    }
+    pending_ = 0;
+  }
+
+  double value() const {
+    ExactSum t = *this;
+    t.normalize();
+    bool negative = t.digits_[kDigits - 1] < 0;
+    if (negative) t.negate();
+    int h = kDigits - 1;
+    while (h >= 0 && t.digits_[h] == 0) --h;
+    if (h < 0) return 0.0;
+    // The top three digits hold >= 65 significant bits: sum them smallest first.
+    double r = 0.0;
+    for (int i = std::max(0, h - 2); i <= h; ++i)
+      r += std::ldexp(static_cast<double>(t.digits_[i]), 32 * i - kBias);
+    return negative ? -r : r;
+  }
+
+  const std::array<std::int64_t, kDigits>& digits() const { return digits_; }
+  std::array<std::int64_t, kDigits>& digits() { return digits_; }
+
+ private:
+  void negate() {
+    for (auto& d : digits_) d = -d;
+    normalize();
+  }
+  std::array<std::int64_t, kDigits> digits_{};
+  std::int64_t pending_ = 0;
+};
+
+}  // namespace perigrain
