@@ -265,3 +265,35 @@ ExactSum elasticEnergy(const L& layout, const BondPhysics& physics, NodeFields& 
 }
 
 }  // namespace perigrain
+
+namespace perigrain {
+
+// Largest s/s0 over the intact bonds touching the owned nodes: how far the most
+// loaded bond is from breaking (used to jump over the linear elastic ramp).
+class StretchRatioVisitor {
+ public:
+  explicit StretchRatioVisitor(const KernelView& v) : v_(v) {}
+  void bond(std::size_t i, std::size_t j, int k, std::size_t slot) {
+    if (!v_.state->intact(slot)) return;
+    const double yx = v_.xi_x[k] + (v_.ux[j] - v_.ux[i]);
+    const double yy = v_.xi_y[k] + (v_.uy[j] - v_.uy[i]);
+    const double s = bondStretch(deformedLength(yx, yy), v_.len[k], v_.inv_len[k]);
+    const int cls = static_cast<int>(BondPhysics::classify(v_.phase[i], v_.grain[i], v_.phase[j], v_.grain[j]));
+    max_ = std::max(max_, s / v_.s0_of_class[cls]);
+  }
+  double max() const { return max_; }
+
+ private:
+  const KernelView& v_;
+  double max_ = -std::numeric_limits<double>::infinity();
+};
+
+template <BondLayout L>
+double maxStretchRatio(const L& layout, const BondPhysics& physics, NodeFields& nodes, const BondState& state) {
+  const KernelView view(nodes, physics, layout.horizon(), layout.subdomain(), state);
+  StretchRatioVisitor visitor(view);
+  layout.traverse(NodeBox::owned(layout.subdomain()), visitor);
+  return visitor.max();
+}
+
+}  // namespace perigrain

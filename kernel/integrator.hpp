@@ -7,8 +7,10 @@
 //   v(n+1)   = (v(n+1/2) + dt/2·F(n+1)/m) / (1 + gamma·dt/2)
 // The damping of the second half is taken implicitly at n+1 so that the scheme
 // stays second order and unconditionally stable in gamma; gamma = 0 is plain
-// velocity-Verlet (symplectic). Void nodes and constrained (grip) nodes are not
-// integrated: their displacement is prescribed by the caller.
+// velocity-Verlet (symplectic). Void nodes are not integrated; grip nodes have
+// their y displacement prescribed by the caller (frictionless grips: x is free,
+// so the grips do not restrain the lateral (Poisson) contraction of the sample
+// and do not concentrate shear at their edges).
 #pragma once
 #include <omp.h>
 
@@ -58,11 +60,12 @@ inline void verletFirstHalf(NodeFields& n, const BondPhysics& physics, const Sub
   for (int ly = box.ly0; ly < box.ly1; ++ly)
     for (int lx = box.lx0; lx < box.lx1; ++lx) {
       const std::size_t i = sd.index(lx, ly);
-      if (n.constraint[i] != kFree || n.phase[i] == kPhaseVoid) continue;
+      if (n.phase[i] == kPhaseVoid) continue;
       const double im = inv_mass[n.phase[i]];
       n.vx[i] = n.vx[i] + h * (n.fx[i] * im - p.damping * n.vx[i]);
-      n.vy[i] = n.vy[i] + h * (n.fy[i] * im - p.damping * n.vy[i]);
       n.ux[i] = n.ux[i] + p.dt * n.vx[i];
+      if (n.constraint[i] != kFree) continue;
+      n.vy[i] = n.vy[i] + h * (n.fy[i] * im - p.damping * n.vy[i]);
       n.uy[i] = n.uy[i] + p.dt * n.vy[i];
     }
 }
@@ -76,9 +79,10 @@ inline void verletSecondHalf(NodeFields& n, const BondPhysics& physics, const Su
   for (int ly = box.ly0; ly < box.ly1; ++ly)
     for (int lx = box.lx0; lx < box.lx1; ++lx) {
       const std::size_t i = sd.index(lx, ly);
-      if (n.constraint[i] != kFree || n.phase[i] == kPhaseVoid) continue;
+      if (n.phase[i] == kPhaseVoid) continue;
       const double im = inv_mass[n.phase[i]];
       n.vx[i] = (n.vx[i] + h * (n.fx[i] * im)) * inv_denominator;
+      if (n.constraint[i] != kFree) continue;
       n.vy[i] = (n.vy[i] + h * (n.fy[i] * im)) * inv_denominator;
     }
 }

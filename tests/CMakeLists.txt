@@ -15,10 +15,13 @@ function(perigrain_kernel_test name)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 endfunction()
 
+perigrain_test(test_output test_output.cpp)
 # --- kernel & layouts ---
 perigrain_kernel_test(test_horizon test_horizon.cpp)
 perigrain_kernel_test(test_bond_physics test_bond_physics.cpp)
 perigrain_kernel_test(test_closed_form test_closed_form.cpp)
 perigrain_kernel_test(test_lattice_sum test_lattice_sum.cpp)
 perigrain_kernel_test(test_equivalence test_equivalence.cpp)
-# --- packing (test_packing.cpp) ---
+perigrain_test(test_scene test_scene.cpp)
+target_compile_definitions(test_scene PRIVATE PERIGRAIN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+perigrain_test(test_packing test_packing.cpp)

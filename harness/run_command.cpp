@@ -1,0 +1,325 @@
+#include "harness/run_command.hpp"
+
+#include <fmt/format.h>
+#include <omp.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <string>
+#include <variant>
+#include <vector>
+
+#include "harness/output.hpp"
+#include "harness/plot.hpp"
+#include "harness/sample.hpp"
+#include "harness/scene.hpp"
+#include "harness/snapback_solver.hpp"
+#include "kernel/checksum.hpp"
+#include "layouts/csr_layout.hpp"
+#include "layouts/grid_stencil_layout.hpp"
+#include "layouts/horizon_mask_layout.hpp"
+
+namespace perigrain {
+namespace fs = std::filesystem;
+
+namespace {
+
+struct RunOptions {
+  std::string scene_path;
+  std::string layout;
+  std::string out_dir = "out";
+  std::vector<std::string> sets;
+  bool quiet = false;
+  bool check = false;
+};
+
+// The layout is chosen here, at run time, once; everything below is static.
+using AnyLayout = std::variant<GridStencilLayout, HorizonMaskLayout, CsrLayout>;
+
+AnyLayout makeLayout(const std::string& name, const Sample& s) {
+  if (name == "csr") return AnyLayout(std::in_place_type<CsrLayout>, s.sd, s.horizon, s.nodes, s.notch);
+  if (name == "mask") return AnyLayout(std::in_place_type<HorizonMaskLayout>, s.sd, s.horizon);
+  return AnyLayout(std::in_place_type<GridStencilLayout>, s.sd, s.horizon);
+}
+
+// Owned nodes of the (single) subdomain in global row-major order.
+template <class T>
+std::vector<T> globalField(const Subdomain& sd, const std::vector<T>& padded) {
+  std::vector<T> out;
+  out.reserve(sd.ownedCount());
+  for (int ly = 0; ly < sd.ny; ++ly)
+    for (int lx = 0; lx < sd.nx; ++lx) out.push_back(padded[sd.index(lx, ly)]);
+  return out;
+}
+
+std::string g17(double v) { return fmt::format("{:.17g}", v); }
+
+class DriverObserver final : public RunObserver {
+ public:
+  DriverObserver(const fs::path& dir, const Sample& sample, bool quiet)
+      : dir_(dir), sample_(sample), quiet_(quiet), tty_(isatty(2)), last_write_(std::chrono::steady_clock::now()),
+        last_progress_(last_write_) {
+    history_ =
+        "step,time,strain,stress_over_sigma_m,broken_matrix,broken_grain,broken_interface,broken_inter_grain,"
+        "released_energy,snapbacks,event\n";
+    StaticFields f{sample.sd.nx, sample.sd.ny, sample.sd.dx, globalField(sample.sd, sample.nodes.phase),
+                   globalField(sample.sd, sample.nodes.grain)};
+    fields_.emplace(dir.string(), f);
+    static_fields_ = std::move(f);
+  }
+
+  void onHistory(const HistoryRow& r) override {
+    history_ += fmt::format("{},{},{},{},{},{},{},{},{},{},{}\n", r.step, g17(r.time), g17(r.strain), g17(r.stress),
+                            r.broken[0], r.broken[1], r.broken[2], r.broken[3], g17(r.released_energy), r.snapbacks,
+                            r.event);
+    strain_.push_back(r.strain);
+    stress_.push_back(r.stress);
+    if (r.event == "snapback") {
+      snap_strain_.push_back(r.strain);
+      snap_stress_.push_back(r.stress);
+    }
+    const auto now = std::chrono::steady_clock::now();
+    if (now - last_write_ > std::chrono::seconds(10)) {
+      writeHistory();
+      last_write_ = now;
+    }
+  }
+
+  void onSnapshot(std::int64_t step, double time, double strain, const NodeFields& n) override {
+    const auto& sd = sample_.sd;
+    fields_->writeSnapshot(step, time, strain, globalField(sd, n.damage), globalField(sd, n.ux), globalField(sd, n.uy));
+  }
+
+  void onProgress(const ProgressInfo& p) override {
+    if (quiet_) return;
+    const auto now = std::chrono::steady_clock::now();
+    if (!tty_ && now - last_progress_ < std::chrono::seconds(5)) return;
+    last_progress_ = now;
+    const double eta = p.crack_extent > 0.05 ? p.elapsed * (1.0 - p.crack_extent) / p.crack_extent : -1.0;
+    const std::string line =
+        fmt::format("step {:>8}  strain {:.4e}  stress/sigma_m {:+.4f}  broken {:>7}  snap-backs {:>4}  crack {:3.0f}%  "
+                    "elapsed {:6.1f} s  ETA {}",
+                    p.step, p.strain, p.stress, p.broken, p.snapbacks, 100 * p.crack_extent, p.elapsed,
+                    eta < 0 ? std::string("?") : fmt::format("{:.0f} s", eta));
+    if (tty_)
+      std::fprintf(stderr, "\r%s\033[K", line.c_str());
+    else
+      std::fprintf(stderr, "%s\n", line.c_str());
+  }
+
+  void endProgress() {
+    if (!quiet_ && tty_) std::fprintf(stderr, "\n");
+  }
+
+  void writeHistory() { writeFileAtomic((dir_ / "history.csv").string(), history_); }
+
+  void finish(const NodeFields& n, std::int64_t step, double time, double strain, const std::string& title) {
+    onSnapshot(step, time, strain, n);
+    fields_->finish();
+    writeHistory();
+    const auto damage = globalField(sample_.sd, n.damage);
+    renderCrackMap((dir_ / "crack.png").string(), static_fields_, damage, sample_.horizon.size(),
+                   sample_.notch.length, sample_.notch.y, title);
+    std::vector<Series> series{{strain_, stress_, Rgb{30, 90, 180}, "stress / sigma_m", false}};
+    if (!snap_strain_.empty()) series.push_back({snap_strain_, snap_stress_, Rgb{200, 40, 40}, "snap-back", true});
+    renderLinePlot((dir_ / "stress_strain.png").string(), series, title, "applied strain", "stress / sigma_m");
+  }
+
+ private:
+  fs::path dir_;
+  const Sample& sample_;
+  bool quiet_, tty_;
+  std::string history_;
+  std::optional<FieldsWriter> fields_;
+  StaticFields static_fields_;
+  std::vector<double> strain_, stress_, snap_strain_, snap_stress_;
+  std::chrono::steady_clock::time_point last_write_, last_progress_;
+};
+
+std::size_t countBonds(const AnyLayout& any, const Sample& s, const BondState& state) {
+  return std::visit(
+      [&](const auto& layout) {
+        std::size_t n = 0;
+        const int nf = s.horizon.forwardCount();
+        for (int ly = 0; ly < s.sd.ny; ++ly)
+          for (int lx = 0; lx < s.sd.nx; ++lx)
+            for (int f = 0; f < nf; ++f) {
+              const std::size_t slot = layout.slotOf(s.sd.index(lx, ly), f);
+              n += slot != kNoSlot && state.intact(slot);
+            }
+        return n;
+      },
+      any);
+}
+
+void printConstants(const Scene& scene, const Sample& s, const DerivedConstants& dc, const BondPhysics& physics,
+                    std::size_t bonds, double bytes, double dt_crit) {
+  fmt::print("scene            {}\n", scene.source);
+  fmt::print("grid             {} x {} nodes, dx = {:.6g}, horizon m = {} (h = {:.6g}), {} neighbours\n", s.sd.nx,
+             s.sd.ny, s.sd.dx, scene.sample.horizon, dc.horizon, s.horizon.size());
+  fmt::print("nodes            {}\nbonds            {}\n", s.sd.ownedCount(), bonds);
+  fmt::print("grains           {} (packing {}, phi0 = {:.4f}); target phi = {}, meshed phi = {:.4f}\n", s.grain_count,
+             s.packing_source, s.packing_phi0, scene.sample.grains.phi, s.meshed_phi);
+  fmt::print("notch            {:.4g} long at y = {:.4g}; grips: {} rows top and bottom\n", s.notch.length, s.notch.y,
+             s.grip_rows);
+  for (int c = 0; c < kBondClassCount; ++c) {
+    const auto& k = physics.constants(static_cast<BondClass>(c));
+    fmt::print("class {:<11} E = {:.6g}  G = {:.6g}  c = {:.6g}  k = {:.6g}  s0 = {:.6g}\n",
+               bondClassName(static_cast<BondClass>(c)), k.E, k.G, k.c, k.k, k.s0);
+  }
+  fmt::print("matrix lattice   C1111 = {:.6g}  C1122 = {:.6g}  E_axial = {:.6g} (continuum E = {:.6g})\n",
+             dc.matrix_lattice.c1111, dc.matrix_lattice.c1122, dc.matrix_lattice.youngAxial(), scene.materials.matrix.E);
+  fmt::print("sigma_m          {:.6g} (strain {:.6g})\nkappa            {:.6g}\n", dc.sigma_m, dc.strain_m, dc.kappa);
+  fmt::print("dt_crit          {:.6g}; dt = {:.6g} (dt_factor {})\n", dt_crit, scene.solver.dt_factor * dt_crit,
+             scene.solver.dt_factor);
+  fmt::print("damping          gamma = {:.6g} (zeta = {} of omega_1 = {:.6g})\n", dc.gamma, scene.solver.damping,
+             dc.lowest_omega);
+  fmt::print("memory           {:.1f} MiB ({:.1f} bytes per node)\n", bytes * s.sd.ownedCount() / (1 << 20), bytes);
+}
+
+int runScene(const RunOptions& o) {
+  const auto wall_start = std::chrono::steady_clock::now();
+  Scene scene = o.scene_path.empty() ? defaultScene(o.sets) : loadScene(o.scene_path, o.sets);
+  if (!o.layout.empty()) scene.solver.layout = o.layout;
+  if (scene.solver.method != "snapback")
+    throw SceneError(scene.source, 0, 0, "solver.method",
+                     fmt::format("solver.method = \"{}\" is not available in this version; allowed: \"snapback\"",
+                                 scene.solver.method));
+  Sample sample = buildSample(scene);
+  const DerivedConstants dc = deriveConstants(scene, sample);
+  const BondPhysics physics(sample.materials, dc.dx, dc.horizon);
+  AnyLayout any = makeLayout(scene.solver.layout, sample);
+  BondState state = std::visit([&](const auto& l) { return makeInitialBondState(l, sample.nodes, sample.notch); }, any);
+  const std::size_t bonds = countBonds(any, sample, state);
+  const double field_bytes = 6 * 8 + 1 + 4 + 2 + 1;
+  const double bytes = field_bytes * sample.sd.paddedSize() / sample.sd.ownedCount() +
+                       std::visit([](const auto& l) { return l.bytesPerNode(); }, any);
+  const double dt_crit =
+      std::visit([&](const auto& l) { return criticalTimeStep(l, physics, sample.nodes, state); }, any);
+  try {
+    checkTimeStep(scene.solver.dt_factor * dt_crit, dt_crit, scene.solver.force_dt);
+  } catch (const std::invalid_argument& e) {
+    throw SceneError(scene.source, 0, 0, "solver.dt_factor", e.what());
+  }
+  if (o.check) {
+    printConstants(scene, sample, dc, physics, bonds, bytes, dt_crit);
+    return kExitOk;
+  }
+  if (!o.quiet) {
+    fmt::print(stderr, "perigrain run: {} x {} nodes, {} bonds, {} grains (phi = {:.3f}), layout {}, {} threads -> {}\n",
+               sample.sd.nx, sample.sd.ny, bonds, sample.grain_count, sample.meshed_phi, scene.solver.layout,
+               omp_get_max_threads(), o.out_dir);
+  }
+  const fs::path dir(o.out_dir);
+  fs::create_directories(dir);
+  writeFileAtomic((dir / "scene.resolved.toml").string(), resolvedSceneToml(scene));
+
+  DriverObserver obs(dir, sample, o.quiet);
+  RunOutcome out;
+  int code = kExitOk;
+  std::string error;
+  std::visit(
+      [&](const auto& layout) {
+        SnapBackSolver solver(layout, physics, scene, sample, dc, sample.nodes, state, obs);
+        try {
+          out = solver.run();
+        } catch (const InstabilityError& e) {
+          error = e.what();
+          code = kExitUnstable;
+        }
+      },
+      any);
+  obs.endProgress();
+  const std::uint64_t checksum =
+      std::visit([&](const auto& l) { return stateChecksum(l, sample.nodes, state); }, any);
+  // d (Eq. 8) from the node field: N_g = sum of n(x) over grain nodes, N_tot over all.
+  std::int64_t n_grain = 0, n_total = 0;
+  for (int ly = 0; ly < sample.sd.ny; ++ly)
+    for (int lx = 0; lx < sample.sd.nx; ++lx) {
+      const std::size_t i = sample.sd.index(lx, ly);
+      n_total += sample.nodes.damage[i];
+      if (sample.nodes.phase[i] == kPhaseGrain) n_grain += sample.nodes.damage[i];
+    }
+  const double d = n_total > 0 ? static_cast<double>(n_grain) / n_total : 0.0;
+  const std::string title = fmt::format("phi = {}, psi = {}, d = {:.3f}", scene.sample.grains.phi,
+                                        scene.materials.psi ? fmt::format("{}", *scene.materials.psi) : "-", d);
+  obs.finish(sample.nodes, out.steps, out.time, out.strain, title);
+
+  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
+  nlohmann::ordered_json j;
+  j["version"] = "perigrain 0.1";
+  j["full_failure"] = out.full_failure;
+  j["stop_reason"] = code == kExitUnstable ? error : out.stop_reason;
+  j["nodes"] = sample.sd.ownedCount();
+  j["bonds"] = bonds;
+  j["grains"] = sample.grain_count;
+  j["phi_target"] = scene.sample.grains.phi;
+  j["phi_meshed"] = sample.meshed_phi;
+  j["psi"] = scene.materials.psi ? nlohmann::json(*scene.materials.psi) : nlohmann::json(nullptr);
+  nlohmann::ordered_json broken;
+  for (int c = 0; c < kBondClassCount; ++c)
+    broken[std::string(bondClassName(static_cast<BondClass>(c)))] = out.broken.ofClass(static_cast<BondClass>(c));
+  j["broken_bonds"] = broken;
+  j["broken_bonds_total"] = out.broken.total();
+  j["damage_grain_N_g"] = n_grain;
+  j["damage_total_N_tot"] = n_total;
+  j["grain_damage_d"] = d;
+  j["peak_stress"] = out.peak_stress;
+  j["strain_at_peak"] = out.strain_at_peak;
+  j["final_stress"] = out.final_stress;
+  j["sigma_m"] = dc.sigma_m;
+  j["released_energy"] = out.released_energy;
+  j["kappa"] = dc.kappa;
+  j["snapbacks"] = out.snapbacks;
+  j["steps"] = out.steps;
+  j["kernel_passes"] = out.kernel_passes;
+  j["time"] = out.time;
+  j["dt"] = out.dt;
+  j["dt_crit"] = out.dt_crit;
+  j["wall_seconds"] = wall;
+  j["layout"] = scene.solver.layout;
+  j["ranks"] = 1;
+  j["threads"] = omp_get_max_threads();
+  j["state_checksum"] = fmt::format("{:016x}", checksum);
+  writeFileAtomic((dir / "summary.json").string(), j.dump(2) + "\n");
+  if (code == kExitUnstable) {
+    fmt::print(stderr, "perigrain run: {}\n", error);
+    return code;
+  }
+  if (!o.quiet)
+    fmt::print(stderr, "perigrain run: {} after {} steps, {} snap-backs, peak stress/sigma_m = {:.4f}, d = {:.4f}, "
+                       "{:.1f} s; outputs in {}\n",
+               out.full_failure ? "full failure" : out.stop_reason, out.steps, out.snapbacks, out.peak_stress, d, wall,
+               dir.string());
+  return out.full_failure ? kExitOk : kExitNotFinished;
+}
+
+}  // namespace
+
+void addRunCommand(CLI::App& app) {
+  auto o = std::make_shared<RunOptions>();
+  CLI::App* run = app.add_subcommand("run", "Pull a notched composite sample to full failure (snap-back control)");
+  run->add_option("scene", o->scene_path, "Scene file (TOML); without one the embedded default scene runs");
+  run->add_option("--layout", o->layout, "Bond layout: csr, stencil or mask (default: the scene's solver.layout)")
+      ->check(CLI::IsMember({"csr", "stencil", "mask"}));
+  run->add_option("--out", o->out_dir, "Output directory")->capture_default_str();
+  run->add_option("--set", o->sets, "Override a scene key: section.key=value (repeatable)");
+  run->add_flag("--quiet", o->quiet, "No progress on stderr");
+  run->add_flag("--check", o->check, "Validate the scene, print sizes and derived constants, run nothing");
+  run->callback([o] {
+    int code;
+    try {
+      code = runScene(*o);
+    } catch (const SceneError& e) {
+      fmt::print(stderr, "perigrain run: error: {}\n", e.what());
+      code = kExitBadInput;
+    }
+    if (code != 0) throw CLI::RuntimeError(code);
+  });
+}
+
+}  // namespace perigrain

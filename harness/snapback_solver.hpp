@@ -1,0 +1,369 @@
+// Quasi-static tensile failure by damped explicit dynamics with the paper's
+// snap-back control (Sec. 3):
+//  - the grips (top and bottom `grip_rows` rows) move apart at a constant
+//    strain rate: u_y = ±strain·H/2; they are frictionless (u_x free);
+//  - the energy of the bonds broken since the last relaxation is cumulated
+//    (1/2·k·s0^2·|xi| per bond, from exact integer counts);
+//  - when it reaches kappa (energy to propagate a crack over kappa_fraction of
+//    the width: kappa = kappa_fraction·W·Gm), the applied strain is relaxed:
+//    RULE: it is reduced by relax_fraction (strain <- (1 - relax_fraction)·strain)
+//    and held until the sample is back in equilibrium (kinetic energy below
+//    equilibrium_tolerance × elastic energy at two checks in a row, no bond
+//    broken in between). Cutting the strain takes the driving force off the
+//    crack tip, so the crack arrests after each kappa of growth instead of
+//    running away dynamically: that is what makes the sequence quasi-static.
+//    If more than kappa is released while relaxing, the strain is cut again.
+//    Loading then resumes from the relaxed strain;
+//  - full failure: the grips are no longer connected through intact bonds
+//    (union-find), confirmed by a reaction stress below 1% of the peak once the
+//    pieces have come to rest.
+// Before the first break the response is linear, so with loading.elastic_jump
+// the ramp is skipped: the equilibrium at a small probe strain is scaled until
+// the most loaded bond reaches 95% of its critical stretch.
+#pragma once
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdint>
+#include <functional>
+#include <limits>
+#include <numbers>
+#include <stdexcept>
+#include <string>
+
+#include "harness/connectivity.hpp"
+#include "harness/sample.hpp"
+#include "harness/scene.hpp"
+#include "kernel/exact_sum.hpp"
+#include "kernel/force_kernel.hpp"
+#include "kernel/time_step.hpp"
+
+namespace perigrain {
+
+struct HistoryRow {
+  std::int64_t step = 0;
+  double time = 0, strain = 0, stress = 0;  // stress / sigma_m
+  std::array<std::int64_t, kBondClassCount> broken{};
+  double released_energy = 0;
+  int snapbacks = 0;
+  std::string event;  // "", "snapback", "equilibrium", "elastic_jump", "disconnected", "final"
+};
+
+struct ProgressInfo {
+  std::int64_t step = 0;
+  double strain = 0, stress = 0, crack_extent = 0;  // crack extent: rightmost damaged x / width
+  std::int64_t broken = 0;
+  int snapbacks = 0;
+  double elapsed = 0;
+};
+
+class RunObserver {
+ public:
+  virtual ~RunObserver() = default;
+  virtual void onHistory(const HistoryRow&) {}
+  virtual void onSnapshot(std::int64_t /*step*/, double /*time*/, double /*strain*/, const NodeFields&) {}
+  virtual void onProgress(const ProgressInfo&) {}
+};
+
+// A run that went numerically unstable (exit code 3 in the driver).
+struct InstabilityError : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+struct RunOutcome {
+  bool full_failure = false;
+  std::string stop_reason;
+  std::int64_t steps = 0, kernel_passes = 0;
+  double time = 0, strain = 0;
+  double peak_stress = 0, strain_at_peak = 0, final_stress = 0;  // normalised by sigma_m
+  int snapbacks = 0;
+  BreakCounts broken;
+  double released_energy = 0;
+  double dt = 0, dt_crit = 0;
+};
+
+template <BondLayout L>
+class SnapBackSolver {
+ public:
+  SnapBackSolver(const L& layout, const BondPhysics& physics, const Scene& scene, const Sample& sample,
+                 const DerivedConstants& dc, NodeFields& nodes, BondState& state, RunObserver& observer)
+      : layout_(layout), physics_(physics), scene_(scene), sample_(sample), dc_(dc), nodes_(nodes), state_(state),
+        obs_(observer), sd_(layout.subdomain()) {
+    out_.dt_crit = criticalTimeStep(layout_, physics_, nodes_, state_);
+    out_.dt = scene.solver.dt_factor * out_.dt_crit;
+    checkTimeStep(out_.dt, out_.dt_crit, scene.solver.force_dt);
+    params_ = {out_.dt, dc.gamma};
+    const double total_snapbacks_guess = 1.5 / scene.solver.kappa_fraction;
+    snapshot_every_ = scene.output.snapshots > 0
+                          ? std::max(1, static_cast<int>(std::lround(total_snapbacks_guess / scene.output.snapshots)))
+                          : 0;
+  }
+
+  RunOutcome run() {
+    start_ = std::chrono::steady_clock::now();
+    strain_ = 0.0;
+    if (scene_.loading.elastic_jump) elasticJump();
+    passForces();
+    record("start");
+    enum class Mode { Loading, Relaxing, Final } mode = Mode::Loading;
+    std::int64_t last_connect_check_break = -1;
+    const int check = 20;
+    while (true) {
+      if (out_.steps >= scene_.solver.max_steps) {
+        out_.stop_reason = "solver.max_steps reached before full failure";
+        break;
+      }
+      if (strain_ > scene_.loading.max_strain) {
+        out_.stop_reason = "loading.max_strain reached before full failure";
+        break;
+      }
+      if (mode == Mode::Loading) strain_ += scene_.loading.strain_rate * out_.dt;
+      else if (strain_ > target_strain_) strain_ = std::max(target_strain_, strain_ - cut_step_);
+      stepOnce();
+      // At most one cut per check interval: the sample needs a few steps to feel it.
+      if (energy_since_relax_ >= dc_.kappa && mode != Mode::Final && out_.steps - last_cut_step_ >= 20) {
+        last_cut_step_ = out_.steps;
+        // The grips move back smoothly, over a quarter period of the lowest mode:
+        // a jump would send a displacement shock into the rows next to the grips.
+        target_strain_ = strain_ * (1.0 - scene_.solver.relax_fraction);
+        cut_step_ = (strain_ - target_strain_) / std::max(1.0, 0.5 * std::numbers::pi / dc_.lowest_omega / out_.dt);
+        energy_since_relax_ = 0.0;
+        ++out_.snapbacks;
+        mode = Mode::Relaxing;
+        equilibrium_hits_ = 0;
+        record("snapback");
+        if (snapshot_every_ > 0 && out_.snapbacks % snapshot_every_ == 0)
+          obs_.onSnapshot(out_.steps, out_.time, strain_, nodes_);
+      }
+      if (out_.steps % check == 0) {
+        checkStability();
+        if (mode == Mode::Final) {
+          // Disconnected: done once the grips carry (next to) nothing at two checks in a row.
+          final_hits_ = std::abs(stress_) <= 0.01 * out_.peak_stress ? final_hits_ + 1 : 0;
+          if (final_hits_ >= 2) {
+            out_.full_failure = true;
+            out_.stop_reason = "full failure: grips disconnected and the stress fell below 1% of the peak";
+            record("final");
+            break;
+          }
+        } else if (mode == Mode::Relaxing && atEquilibrium()) {
+          record("equilibrium");
+          adaptDamping();
+          mode = Mode::Loading;
+        }
+        // Load-carrying capacity lost: a residual ligament (a hinge) can keep the
+        // grips connected while the sample carries nothing. Below 1% of the peak
+        // stress, at more than twice the strain at the peak, and at rest: failed.
+        if (mode != Mode::Final && out_.peak_stress > 0 && std::abs(stress_) <= 0.01 * out_.peak_stress &&
+            strain_ > 2.0 * out_.strain_at_peak && atEquilibrium()) {
+          out_.full_failure = true;
+          out_.stop_reason = "full failure: the stress fell below 1% of the peak (a residual ligament remains)";
+          record("final");
+          break;
+        }
+        // Connectivity after new breaks (every 10 checks during loading, at each
+        // equilibrium while relaxing).
+        if (mode != Mode::Final && total_breaks_ != last_connect_check_break &&
+            (out_.steps % (10 * check) == 0 || mode == Mode::Loading)) {
+          last_connect_check_break = total_breaks_;
+          if (!gripsConnected(layout_, nodes_, state_)) {
+            record("disconnected");
+            mode = Mode::Final;
+            equilibrium_hits_ = 0;
+          }
+        }
+      }
+      if (out_.steps % scene_.output.history_every == 0) record("");
+      if (out_.steps % 200 == 0) progress();
+    }
+    out_.strain = strain_;
+    out_.final_stress = stress_;
+    out_.released_energy = out_.broken.releasedEnergy(physics_, layout_.horizon());
+    progress();
+    return out_;
+  }
+
+  double stress() const { return stress_; }
+
+ private:
+  void imposeGrips(double strain) {
+    const double half = 0.5 * strain * sample_.height;
+    for (int ly = 0; ly < sd_.ny; ++ly) {
+      if (ly >= sample_.grip_rows && ly < sd_.ny - sample_.grip_rows) continue;
+      for (int lx = 0; lx < sd_.nx; ++lx) {
+        const std::size_t i = sd_.index(lx, ly);
+        if (nodes_.constraint[i] == kFree) continue;
+        nodes_.uy[i] = nodes_.constraint[i] == kGripTop ? half : -half;
+        nodes_.vy[i] = 0.0;
+      }
+    }
+  }
+
+  // Mean of the forces the sample exerts on the two grips, over sigma_m:
+  // sigma = (F_bottom - F_top) / (2 W), summed exactly.
+  double reactionStress() const {
+    ExactSum f;
+    for (int ly = 0; ly < sd_.ny; ++ly) {
+      if (ly >= sample_.grip_rows && ly < sd_.ny - sample_.grip_rows) continue;
+      for (int lx = 0; lx < sd_.nx; ++lx) {
+        const std::size_t i = sd_.index(lx, ly);
+        if (nodes_.constraint[i] == kGripBottom) f.add(nodes_.fy[i]);
+        if (nodes_.constraint[i] == kGripTop) f.add(-nodes_.fy[i]);
+      }
+    }
+    return f.value() / (2.0 * sample_.width) / dc_.sigma_m;
+  }
+
+  void account(const BreakCounts& c) {
+    const std::int64_t n = c.total();
+    if (n == 0) return;
+    out_.broken += c;
+    total_breaks_ += n;
+    energy_since_relax_ += c.releasedEnergy(physics_, layout_.horizon());
+    last_break_step_ = out_.steps;
+  }
+
+  void passForces() {
+    imposeGrips(strain_);
+    account(computeForcesAndDamage(layout_, physics_, nodes_, state_, NodeBox::owned(sd_)));
+    ++out_.kernel_passes;
+    stress_ = reactionStress();
+  }
+
+  void stepOnce() {
+    imposeGrips(strain_);
+    const BreakCounts c = advanceOneStep(layout_, physics_, nodes_, state_, params_);
+    ++out_.steps;
+    ++out_.kernel_passes;
+    out_.time += out_.dt;
+    account(c);
+    stress_ = reactionStress();
+    if (stress_ > out_.peak_stress) {
+      out_.peak_stress = stress_;
+      out_.strain_at_peak = strain_;
+    }
+  }
+
+  // Secant stiffness of the sample now, relative to the intact one. The damping
+  // rate follows the lowest mode of the damaged sample, omega ~ sqrt(stiffness):
+  // with a rate fixed to the intact sample's mode, a cracked sample's slow mode
+  // would be overdamped and creep to equilibrium (decay rate omega^2/gamma).
+  void adaptDamping() {
+    if (!(strain_ > 0.0) || !(stress_ > 0.0)) return;
+    const double secant = stress_ / strain_;
+    if (secant0_ <= 0.0) secant0_ = secant;
+    const double ratio = std::clamp(secant / secant0_, 0.0025, 1.0);  // gamma >= 5% of the intact value
+    params_.damping = dc_.gamma * std::sqrt(ratio);
+  }
+
+  bool atEquilibrium() {
+    const double ke = kineticEnergy(nodes_, physics_, sd_).value();
+    // Elastic energy in equilibrium = work of the grips, (1/2)·F·displacement:
+    // no extra pass over the bonds needed.
+    const double u = 0.5 * (stress_ * dc_.sigma_m * sample_.width) * (strain_ * sample_.height);
+    const bool quiet = out_.steps - last_break_step_ >= 20;
+    const bool ok = quiet && (ke <= scene_.solver.equilibrium_tolerance * u || u <= 0.0 ||
+                              ke <= 1e-30 * (1.0 + u));
+    equilibrium_hits_ = ok ? equilibrium_hits_ + 1 : 0;
+    return equilibrium_hits_ >= 2;
+  }
+
+  void checkStability() {
+    for (int ly = 0; ly < sd_.ny; ++ly)
+      for (int lx = 0; lx < sd_.nx; ++lx) {
+        const std::size_t i = sd_.index(lx, ly);
+        if (!std::isfinite(nodes_.ux[i]) || !std::isfinite(nodes_.uy[i]) || !std::isfinite(nodes_.vx[i]) ||
+            !std::isfinite(nodes_.vy[i]))
+          throw InstabilityError(
+              "numerical instability at step " + std::to_string(out_.steps) + ": node " +
+              std::to_string(sd_.globalIndex(i)) + " at (" + std::to_string(sd_.positionX(lx)) + ", " +
+              std::to_string(sd_.positionY(ly)) +
+              ") has a non-finite displacement or velocity; likely cause: the time step (solver.dt_factor = " +
+              std::to_string(scene_.solver.dt_factor) + ", dt/dt_crit) or too little damping (solver.damping)");
+      }
+  }
+
+  // Linear elastic ramp skipped exactly: equilibrium at a probe strain, scaled.
+  void elasticJump() {
+    const double probe = 0.01 * dc_.strain_m;
+    strain_ = probe;
+    for (int ly = 0; ly < sd_.ny; ++ly)
+      for (int lx = 0; lx < sd_.nx; ++lx)
+        nodes_.uy[sd_.index(lx, ly)] = probe * (sd_.positionY(ly) - 0.5 * sample_.height);
+    passForces();
+    equilibrium_hits_ = 0;
+    const std::int64_t limit = out_.steps + 200000;
+    while (out_.steps < limit) {
+      stepOnce();
+      if (out_.steps % 20 == 0) {
+        checkStability();
+        if (atEquilibrium()) break;
+      }
+    }
+    adaptDamping();  // sets the reference secant stiffness of the intact sample
+    if (total_breaks_ > 0) return;  // not linear any more: load normally from here
+    const double q = maxStretchRatio(layout_, physics_, nodes_, state_);
+    if (!(q > 0.0)) return;
+    const double factor = 0.95 / q;
+    for (std::size_t i = 0; i < nodes_.size(); ++i) {
+      nodes_.ux[i] *= factor;
+      nodes_.uy[i] *= factor;
+      nodes_.vx[i] = 0.0;
+      nodes_.vy[i] = 0.0;
+    }
+    strain_ *= factor;
+    record("elastic_jump");
+  }
+
+  void record(const char* event) {
+    HistoryRow r;
+    r.step = out_.steps;
+    r.time = out_.time;
+    r.strain = strain_;
+    r.stress = stress_;
+    for (int c = 0; c < kBondClassCount; ++c) r.broken[c] = out_.broken.ofClass(static_cast<BondClass>(c));
+    r.released_energy = out_.broken.releasedEnergy(physics_, layout_.horizon());
+    r.snapbacks = out_.snapbacks;
+    r.event = event;
+    obs_.onHistory(r);
+  }
+
+  void progress() {
+    ProgressInfo p;
+    p.step = out_.steps;
+    p.strain = strain_;
+    p.stress = stress_;
+    p.broken = total_breaks_;
+    p.snapbacks = out_.snapbacks;
+    p.elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+    int max_x = -1;
+    for (int ly = 0; ly < sd_.ny; ++ly)
+      for (int lx = sd_.nx - 1; lx > max_x; --lx)
+        if (nodes_.damage[sd_.index(lx, ly)] > 0) {
+          max_x = lx;
+          break;
+        }
+    p.crack_extent = (max_x + 1.0) / sd_.nx;
+    obs_.onProgress(p);
+  }
+
+  const L& layout_;
+  const BondPhysics& physics_;
+  const Scene& scene_;
+  const Sample& sample_;
+  const DerivedConstants& dc_;
+  NodeFields& nodes_;
+  BondState& state_;
+  RunObserver& obs_;
+  const Subdomain& sd_;
+  VerletParameters params_;
+  RunOutcome out_;
+  double strain_ = 0, stress_ = 0, energy_since_relax_ = 0;
+  std::int64_t total_breaks_ = 0, last_break_step_ = -1000;
+  int equilibrium_hits_ = 0, final_hits_ = 0, snapshot_every_ = 0;
+  double secant0_ = 0, target_strain_ = 0, cut_step_ = 0;
+  std::int64_t last_cut_step_ = -1000;
+  std::chrono::steady_clock::time_point start_;
+};
+
+}  // namespace perigrain
