@@ -269,7 +269,7 @@ void renderLinePlot(const std::string& png_path, const std::vector<Series>& seri
     for (std::size_t i = 0; i < n; ++i) {
       if (!finite(i)) continue;
       const double ax = px(s.x[i]), ay = py(s.y[i]);
-      if (finite(i + 1)) {
+      if (s.line && finite(i + 1)) {
         // 2 px wide: the line itself and a copy one pixel right and down.
         const double bx = px(s.x[i + 1]), by = py(s.y[i + 1]);
         img.drawLine(ax, ay, bx, by, s.color);

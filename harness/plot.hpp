@@ -59,6 +59,7 @@ struct Series {
   Rgb color;
   std::string label;
   bool markers = false;
+  bool line = true;  // false: markers only (e.g. events on top of a curve)
 };
 void renderLinePlot(const std::string& png_path, const std::vector<Series>& series, const std::string& title,
                     const std::string& x_label, const std::string& y_label, int width = 900, int height = 600);

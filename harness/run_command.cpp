@@ -125,7 +125,7 @@ class DriverObserver final : public RunObserver {
     renderCrackMap((dir_ / "crack.png").string(), static_fields_, damage, sample_.horizon.size(),
                    sample_.notch.length, sample_.notch.y, title);
     std::vector<Series> series{{strain_, stress_, Rgb{30, 90, 180}, "stress / sigma_m", false}};
-    if (!snap_strain_.empty()) series.push_back({snap_strain_, snap_stress_, Rgb{200, 40, 40}, "snap-back", true});
+    if (!snap_strain_.empty()) series.push_back({snap_strain_, snap_stress_, Rgb{200, 40, 40}, "snap-back (strain relaxed)", true, false});
     renderLinePlot((dir_ / "stress_strain.png").string(), series, title, "applied strain", "stress / sigma_m");
   }
 

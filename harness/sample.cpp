@@ -69,8 +69,14 @@ Sample buildSample(const Scene& scene) {
       const std::size_t g = static_cast<std::size_t>(iy) * mesh.nx + ix, i = s.sd.index(ix, iy);
       s.nodes.phase[i] = mesh.phase[g];
       s.nodes.grain[i] = mesh.grain[g];
-      if (iy < s.grip_rows) s.nodes.constraint[i] = kGripBottom;
-      if (iy >= mesh.ny - s.grip_rows) s.nodes.constraint[i] = kGripTop;
+      // The grips hold a layer of matrix (the glue the machine's clamps bite
+      // into): grains cut by the grip edge would otherwise fail inside the grip.
+      const bool grip = iy < s.grip_rows || iy >= mesh.ny - s.grip_rows;
+      if (grip) {
+        s.nodes.phase[i] = kPhaseMatrix;
+        s.nodes.grain[i] = -1;
+        s.nodes.constraint[i] = iy < s.grip_rows ? kGripBottom : kGripTop;
+      }
     }
   // The notch line lies between two node rows at mid-height, so that no node
   // sits on it and the cut is symmetric.
@@ -80,7 +86,10 @@ Sample buildSample(const Scene& scene) {
   s.materials.interface = {scene.materials.interface.E, scene.materials.interface.G};
   s.materials.inter_grain = {scene.materials.inter_grain.E, scene.materials.inter_grain.G};
   s.grain_count = static_cast<int>(disks.size());
-  s.meshed_phi = mesh.meshed_phi;
+  std::size_t grain_nodes = 0;
+  for (int iy = 0; iy < mesh.ny; ++iy)
+    for (int ix = 0; ix < mesh.nx; ++ix) grain_nodes += s.nodes.phase[s.sd.index(ix, iy)] == kPhaseGrain;
+  s.meshed_phi = static_cast<double>(grain_nodes) / s.sd.ownedCount();  // grips included (as matrix)
   s.packing_phi0 = packing.phi0;
   s.disks = std::move(disks);
   s.packing_source = source;

@@ -1,7 +1,8 @@
 // Quasi-static tensile failure by damped explicit dynamics with the paper's
 // snap-back control (Sec. 3):
-//  - the grips (top and bottom `grip_rows` rows) move apart at a constant
-//    strain rate: u_y = ±strain·H/2; they are frictionless (u_x free);
+//  - the grips (top and bottom `grip_rows` = ceil(m) rows) move apart at a
+//    constant strain rate, each grip node following u_y = strain·(y - H/2);
+//    they are frictionless (u_x free);
 //  - the energy of the bonds broken since the last relaxation is cumulated
 //    (1/2·k·s0^2·|xi| per bond, from exact integer counts);
 //  - when it reaches kappa (energy to propagate a crack over kappa_fraction of
@@ -186,14 +187,18 @@ class SnapBackSolver {
   double stress() const { return stress_; }
 
  private:
+  // Grip nodes follow the homogeneous field u_y = strain·(y - H/2): a rigid
+  // translation of whole grip layers would over-stretch the bonds that cross the
+  // grip's inner edge (by ~ strain·thickness/dx) and break the material there.
   void imposeGrips(double strain) {
-    const double half = 0.5 * strain * sample_.height;
+    const double yc = 0.5 * sample_.height;
     for (int ly = 0; ly < sd_.ny; ++ly) {
       if (ly >= sample_.grip_rows && ly < sd_.ny - sample_.grip_rows) continue;
+      const double uy = strain * (sd_.positionY(ly) - yc);
       for (int lx = 0; lx < sd_.nx; ++lx) {
         const std::size_t i = sd_.index(lx, ly);
         if (nodes_.constraint[i] == kFree) continue;
-        nodes_.uy[i] = nodes_.constraint[i] == kGripTop ? half : -half;
+        nodes_.uy[i] = uy;
         nodes_.vy[i] = 0.0;
       }
     }
