@@ -15,6 +15,7 @@
 #include "kernel/exact_sum.hpp"
 #include "kernel/grid.hpp"
 #include "kernel/materials.hpp"
+#include "kernel/stencil_sweep.hpp"
 
 namespace perigrain {
 
@@ -70,8 +71,8 @@ struct KernelView {
   const HorizonStencil* horizon;
   const Subdomain* subdomain;
   const BondState* state;
-  std::array<double, 128> xi_x, xi_y, len, inv_len;
-  std::array<int, 128> shell;
+  std::array<double, 256> xi_x, xi_y, len, inv_len;  // 2F <= 256 for every m <= 8
+  std::array<int, 256> shell;
   int forward_begin;  // canonical k >= forward_begin are forward offsets
 
   KernelView(NodeFields& nodes, const BondPhysics& physics, const HorizonStencil& h, const Subdomain& sd,
@@ -148,9 +149,14 @@ inline NodeBox threadBlock(const NodeBox& box, int thread, int threads) {
   return b;
 }
 
-// Forces on (and damage of) the owned nodes of `box`; breaks found are applied
-// to `state` before returning. Returns the bonds newly broken that this
-// subdomain owns.
+// Forces on (and damage of) the owned nodes of `box` (any sub-box of the owned
+// nodes); breaks found are applied to `state` before returning. Returns the
+// bonds newly broken that this subdomain owns.
+//
+// Layouts with the offset-major sweep capability (GridStencilLayout) take the
+// bond-once sweep of kernel/stencil_sweep.hpp; every other layout the generic
+// visitor. Both compute the same bits (tests/test_stencil_fast.cpp,
+// tests/test_equivalence.cpp).
 template <BondLayout L>
 BreakCounts computeForcesAndDamage(const L& layout, const BondPhysics& physics, NodeFields& nodes, BondState& state,
                                    NodeBox box) {
@@ -159,19 +165,32 @@ BreakCounts computeForcesAndDamage(const L& layout, const BondPhysics& physics, 
   const int threads = omp_get_max_threads();
   std::vector<BreakCounts> counts(threads);
   std::vector<std::vector<std::size_t>> broken(threads);
+  constexpr bool kSweep = OffsetMajorSweepLayout<L>;
+  const bool sweep = kSweep && StencilSweepPlan::fits(layout.horizon(), sd);
 #pragma omp parallel num_threads(threads)
   {
     const int t = omp_get_thread_num();
     const NodeBox b = threadBlock(box, t, omp_get_num_threads());
-    for (int ly = b.ly0; ly < b.ly1; ++ly) {
-      const std::size_t row = sd.index(b.lx0, ly);
-      std::fill_n(nodes.fx.data() + row, b.lx1 - b.lx0, 0.0);
-      std::fill_n(nodes.fy.data() + row, b.lx1 - b.lx0, 0.0);
+    bool done = false;
+    if constexpr (kSweep) {
+      if (sweep) {  // writes every force of b, starting each sum at +0.0
+        static thread_local StencilSweepScratch scratch;
+        const StencilSweepPlan plan(layout);
+        stencilSweepForces(view, plan, b, scratch, broken[t], counts[t]);
+        done = true;
+      }
     }
-    ForceAndDamageVisitor visitor(view);
-    if (!b.empty()) layout.traverse(b, visitor);
-    counts[t] = visitor.counts();
-    broken[t] = visitor.brokenSlots();
+    if (!done) {
+      for (int ly = b.ly0; ly < b.ly1; ++ly) {
+        const std::size_t row = sd.index(b.lx0, ly);
+        std::fill_n(nodes.fx.data() + row, b.lx1 - b.lx0, 0.0);
+        std::fill_n(nodes.fy.data() + row, b.lx1 - b.lx0, 0.0);
+      }
+      ForceAndDamageVisitor visitor(view);
+      if (!b.empty()) layout.traverse(b, visitor);
+      counts[t] = visitor.counts();
+      broken[t] = visitor.brokenSlots();
+    }
   }
   BreakCounts total;
   for (int t = 0; t < threads; ++t) {

@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "kernel/bond_layout.hpp"
+#include "kernel/stencil_sweep.hpp"
 
 namespace perigrain {
 
@@ -28,6 +29,10 @@ class GridStencilLayout {
   const HorizonStencil& horizon() const { return h_; }
   std::size_t slotCount() const { return n_ * h_.forwardCount(); }
   std::size_t slotOf(std::size_t owner, int f) const { return f * n_ + owner; }
+  // Offset-major sweep capability (kernel/stencil_sweep.hpp): slotOf(owner, f) ==
+  // forwardSlotBase(f) + owner, contiguous along a row.
+  static constexpr bool kOffsetMajorSweep = true;
+  std::size_t forwardSlotBase(int f) const { return f * n_; }
   double bytesPerNode() const { return h_.forwardCount() / 8.0; }  // state bits only; no per-bond data
 
   // Row by row; inside a row, offset by offset over the row's nodes: each node
@@ -56,5 +61,6 @@ class GridStencilLayout {
 };
 
 static_assert(BondLayout<GridStencilLayout>);
+static_assert(OffsetMajorSweepLayout<GridStencilLayout>);
 
 }  // namespace perigrain
