@@ -215,6 +215,9 @@ int runScene(const RunOptions& o) {
                omp_get_max_threads(), o.out_dir);
   }
   const fs::path dir(o.out_dir);
+  if (fs::exists(dir) && !fs::is_directory(dir))
+    throw SceneError("--out", 0, 0, "--out",
+                     fmt::format("--out {}: exists and is not a directory; allowed: a directory path", o.out_dir));
   fs::create_directories(dir);
   writeFileAtomic((dir / "scene.resolved.toml").string(), resolvedSceneToml(scene));
 
@@ -317,6 +320,12 @@ void addRunCommand(CLI::App& app) {
     } catch (const SceneError& e) {
       fmt::print(stderr, "perigrain run: error: {}\n", e.what());
       code = kExitBadInput;
+    } catch (const std::filesystem::filesystem_error& e) {
+      fmt::print(stderr, "perigrain run: error: cannot use the output directory: {}\n", e.what());
+      code = kExitBadInput;
+    } catch (const std::exception& e) {
+      fmt::print(stderr, "perigrain run: error: {}\n", e.what());
+      code = 1;
     }
     if (code != 0) throw CLI::RuntimeError(code);
   });

@@ -21,7 +21,8 @@ Sample buildSample(const Scene& scene) {
     try {
       packing = readPacking(sc.grains.packing);
     } catch (const PackingError& e) {
-      throw SceneError(scene.source, 0, 0, "sample.grains.packing", e.what());
+      throw SceneError(scene.source, 0, 0, "sample.grains.packing",
+                       std::string("sample.grains.packing: ") + e.what());
     }
     if (packing.box_width < sc.width - 1e-9 || packing.box_height < sc.height - 1e-9)
       throw SceneError(scene.source, 0, 0, "sample.grains.packing",
@@ -50,7 +51,16 @@ Sample buildSample(const Scene& scene) {
                      fmt::format("sample.grains.phi = {} exceeds the packing's solid fraction phi0 = {:.4f}: grains "
                                  "can only be shrunk; allowed 0 < phi <= phi0",
                                  sc.grains.phi, packing.phi0));
-  std::vector<Disk> disks = shrinkToPhi(packing, sc.grains.phi);
+  std::vector<Disk> shrunk = shrinkToPhi(packing, sc.grains.phi);
+  // A packing larger than the sample contributes its central window (away from
+  // its walls, where disks pack looser); keep the disks that reach into it.
+  const double ox = 0.5 * (packing.box_width - sc.width), oy = 0.5 * (packing.box_height - sc.height);
+  std::vector<Disk> disks;
+  for (Disk d : shrunk) {
+    d.x -= ox;
+    d.y -= oy;
+    if (d.x + d.r > 0 && d.x - d.r < sc.width && d.y + d.r > 0 && d.y - d.r < sc.height) disks.push_back(d);
+  }
   const MeshedSample mesh = meshDisks(disks, sc.width, sc.height, sc.nodes_per_diameter);
 
   Sample s{Subdomain::whole(mesh.nx, mesh.ny, horizon.ghostWidth(), dx), horizon, NodeFields{}, Notch{}, {}, 0, 0, 0, 0,

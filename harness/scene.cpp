@@ -124,7 +124,8 @@ accuracy = "default"
 layout = "stencil"
 
 [output]
-# Number of damage snapshots written over the run (0 = none).
+# Intermediate damage snapshots, spaced as the crack crosses the sample; the
+# final state is always written (0 = final state only).
 snapshots = 10
 # Write one line of stress-strain history every this many steps.
 history_every = 50
@@ -769,7 +770,10 @@ std::string resolvedSceneToml(const Scene& s) {
 
   line("# PeriGrain resolved scene: every key with the value this run used, defaults filled in.");
   line(fmt::format("# Source: {}", src.empty() ? "(unnamed)" : src));
-  line("# Parsing this file again gives the same scene. Lengths are in mean grain diameters.");
+  line("# Parsing this file again gives the same scene.");
+  line("# Units: nondimensional. Lengths in mean grain diameters D; moduli in units of the matrix");
+  line("# modulus scale (Em = 1 by default), densities in units of rho (1), time in D / sqrt(E / rho);");
+  line("# fracture energies in E·D. Stresses in the outputs are divided by sigma_m (see README).");
   line("");
   line("[sample]");
   num("width", s.sample.width);

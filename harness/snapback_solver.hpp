@@ -94,10 +94,7 @@ class SnapBackSolver {
     out_.dt = scene.solver.dt_factor * out_.dt_crit;
     checkTimeStep(out_.dt, out_.dt_crit, scene.solver.force_dt);
     params_ = {out_.dt, dc.gamma};
-    const double total_snapbacks_guess = 1.5 / scene.solver.kappa_fraction;
-    snapshot_every_ = scene.output.snapshots > 0
-                          ? std::max(1, static_cast<int>(std::lround(total_snapbacks_guess / scene.output.snapshots)))
-                          : 0;
+
   }
 
   RunOutcome run() {
@@ -133,8 +130,7 @@ class SnapBackSolver {
         mode = Mode::Relaxing;
         equilibrium_hits_ = 0;
         record("snapback");
-        if (snapshot_every_ > 0 && out_.snapbacks % snapshot_every_ == 0)
-          obs_.onSnapshot(out_.steps, out_.time, strain_, nodes_);
+        maybeSnapshot();
       }
       if (out_.steps % check == 0) {
         checkStability();
@@ -154,9 +150,9 @@ class SnapBackSolver {
         }
         // Load-carrying capacity lost: a residual ligament (a hinge) can keep the
         // grips connected while the sample carries nothing. Below 1% of the peak
-        // stress, at more than twice the strain at the peak, and at rest: failed.
+        // stress, beyond the strain of the peak, and at rest: failed.
         if (mode != Mode::Final && out_.peak_stress > 0 && std::abs(stress_) <= 0.01 * out_.peak_stress &&
-            strain_ > 2.0 * out_.strain_at_peak && atEquilibrium()) {
+            strain_ > out_.strain_at_peak && atEquilibrium()) {
           out_.full_failure = true;
           out_.stop_reason = "full failure: the stress fell below 1% of the peak (a residual ligament remains)";
           record("final");
@@ -174,7 +170,10 @@ class SnapBackSolver {
           }
         }
       }
-      if (out_.steps % scene_.output.history_every == 0) record("");
+      if (out_.steps % scene_.output.history_every == 0) {
+        record("");
+        maybeSnapshot();
+      }
       if (out_.steps % 200 == 0) progress();
     }
     out_.strain = strain_;
@@ -297,7 +296,7 @@ class SnapBackSolver {
         nodes_.uy[sd_.index(lx, ly)] = probe * (sd_.positionY(ly) - 0.5 * sample_.height);
     passForces();
     equilibrium_hits_ = 0;
-    const std::int64_t limit = out_.steps + 200000;
+    const std::int64_t limit = std::min<std::int64_t>(out_.steps + 200000, scene_.solver.max_steps);
     while (out_.steps < limit) {
       stepOnce();
       if (out_.steps % 20 == 0) {
@@ -318,6 +317,29 @@ class SnapBackSolver {
     }
     strain_ *= factor;
     record("elastic_jump");
+  }
+
+  // Intermediate snapshots as the crack crosses the sample: one each time the
+  // crack extent (rightmost damaged node / width, monotone) passes the next of
+  // output.snapshots evenly spaced marks; the final state is written by the caller.
+  void maybeSnapshot() {
+    const int n = scene_.output.snapshots;
+    if (snapshots_taken_ >= n) return;
+    if (crackExtent() >= static_cast<double>(snapshots_taken_ + 1) / (n + 1)) {
+      ++snapshots_taken_;
+      obs_.onSnapshot(out_.steps, out_.time, strain_, nodes_);
+    }
+  }
+
+  double crackExtent() const {
+    int max_x = -1;
+    for (int ly = 0; ly < sd_.ny; ++ly)
+      for (int lx = sd_.nx - 1; lx > max_x; --lx)
+        if (nodes_.damage[sd_.index(lx, ly)] > 0) {
+          max_x = lx;
+          break;
+        }
+    return (max_x + 1.0) / sd_.nx;
   }
 
   void record(const char* event) {
@@ -341,14 +363,7 @@ class SnapBackSolver {
     p.broken = total_breaks_;
     p.snapbacks = out_.snapbacks;
     p.elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
-    int max_x = -1;
-    for (int ly = 0; ly < sd_.ny; ++ly)
-      for (int lx = sd_.nx - 1; lx > max_x; --lx)
-        if (nodes_.damage[sd_.index(lx, ly)] > 0) {
-          max_x = lx;
-          break;
-        }
-    p.crack_extent = (max_x + 1.0) / sd_.nx;
+    p.crack_extent = crackExtent();
     obs_.onProgress(p);
   }
 
@@ -365,7 +380,7 @@ class SnapBackSolver {
   RunOutcome out_;
   double strain_ = 0, stress_ = 0, energy_since_relax_ = 0;
   std::int64_t total_breaks_ = 0, last_break_step_ = -1000;
-  int equilibrium_hits_ = 0, final_hits_ = 0, snapshot_every_ = 0;
+  int equilibrium_hits_ = 0, final_hits_ = 0, snapshots_taken_ = 0;
   double secant0_ = 0, target_strain_ = 0, cut_step_ = 0;
   std::int64_t last_cut_step_ = -1000;
   std::chrono::steady_clock::time_point start_;

@@ -90,7 +90,11 @@ struct NodeFields {
 };
 
 // Does the bond from padded node i along canonical offset k exist in the
-// reference configuration? Both ends present and not cut by the notch.
+// reference configuration? Both ends present, not cut by the notch, and not
+// both inside grips: grip nodes have their displacement prescribed, so a bond
+// between two of them carries nothing the solution needs, and breaking it (the
+// grips follow the applied strain, which passes s0 late in a run) would count
+// damage that no material suffered.
 inline bool bondExists(const Subdomain& sd, const HorizonStencil& h, const NodeFields& nodes, const Notch& notch,
                        std::size_t i, int k) {
   const Offset& o = h.offset(k);
@@ -99,6 +103,7 @@ inline bool bondExists(const Subdomain& sd, const HorizonStencil& h, const NodeF
   if (!sd.insideGlobal(lx, ly) || !sd.insideGlobal(jx, jy)) return false;
   const std::size_t j = static_cast<std::size_t>(static_cast<std::ptrdiff_t>(i) + sd.delta(o));
   if (nodes.phase[i] == kPhaseVoid || nodes.phase[j] == kPhaseVoid) return false;
+  if (nodes.constraint[i] != kFree && nodes.constraint[j] != kFree) return false;
   return !notch.cuts(sd.positionX(lx), sd.positionY(ly), sd.positionX(jx), sd.positionY(jy));
 }
 

@@ -1,0 +1,820 @@
+// End-to-end tests of the `perigrain` binary, run as a user would run it
+// (fork/exec, exit code, stderr, files left in the output directory):
+//   Table/DriverBadInput.*, DriverTest.*, DriverCli.*   fast (ms each): bad inputs (exit 2,
+//                      message, no output dir), --check, --help, max_steps, --out edge cases
+//   DriverEndToEnd.*   slow (seconds each): full failure runs of a small sample, their
+//                      outputs, layout/thread equivalence, and the psi physics.
+// Filter the slow ones out with --gtest_filter=-DriverEndToEnd.* (ctest -E DriverEndToEnd).
+#include <fcntl.h>
+#include <gtest/gtest.h>
+#include <hdf5.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cctype>
+#include <chrono>
+#include <cstdint>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <regex>
+#include <set>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "harness/scene.hpp"
+
+extern char** environ;
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+// ------------------------------------------------------------------ processes
+
+struct ProcResult {
+  int exit_code = -1;  // WEXITSTATUS, or -1 if the process did not exit normally
+  int term_signal = 0; // the signal that killed it (a crash), 0 if none
+  bool timed_out = false;
+  std::string out, err;
+  double seconds = 0;
+  std::string describe() const {
+    std::ostringstream s;
+    s << "exit code " << exit_code;
+    if (term_signal) s << ", killed by signal " << term_signal << " (" << strsignal(term_signal) << ")";
+    if (timed_out) s << ", TIMED OUT";
+    s << "\n--- stdout ---\n" << out.substr(0, 4000) << "\n--- stderr ---\n" << err.substr(0, 4000);
+    return s.str();
+  }
+};
+
+std::string readFile(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  std::ostringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+void writeFile(const fs::path& p, const std::string& text) {
+  fs::create_directories(p.parent_path());
+  std::ofstream(p, std::ios::binary) << text;
+}
+
+// Runs PERIGRAIN_BIN with `args` in `cwd`; stdout/stderr go to files under
+// `capture_dir` (outside cwd, so they never count as files the driver left behind).
+// `env` entries replace (or add to) the inherited environment; OMP_NUM_THREADS is 1
+// unless given.
+ProcResult runPerigrain(const std::vector<std::string>& args, const fs::path& cwd, const fs::path& capture_dir,
+                        std::map<std::string, std::string> env = {}, int timeout_s = 300) {
+  static int counter = 0;
+  const int id = counter++;
+  fs::create_directories(capture_dir);
+  const fs::path out_path = capture_dir / ("proc_" + std::to_string(id) + ".stdout");
+  const fs::path err_path = capture_dir / ("proc_" + std::to_string(id) + ".stderr");
+  if (!env.count("OMP_NUM_THREADS")) env["OMP_NUM_THREADS"] = "1";
+
+  std::vector<std::string> env_strings;
+  for (char** e = environ; *e; ++e) {
+    const std::string s(*e);
+    const std::string key = s.substr(0, s.find('='));
+    if (!env.count(key)) env_strings.push_back(s);
+  }
+  for (const auto& [k, v] : env) env_strings.push_back(k + "=" + v);
+  std::vector<char*> envp;
+  for (auto& s : env_strings) envp.push_back(s.data());
+  envp.push_back(nullptr);
+
+  std::vector<std::string> argv_strings{PERIGRAIN_BIN};
+  argv_strings.insert(argv_strings.end(), args.begin(), args.end());
+  std::vector<char*> argv;
+  for (auto& s : argv_strings) argv.push_back(s.data());
+  argv.push_back(nullptr);
+
+  const auto t0 = std::chrono::steady_clock::now();
+  const pid_t pid = fork();
+  if (pid < 0) {
+    ProcResult r;
+    r.err = "fork failed";
+    return r;
+  }
+  if (pid == 0) {
+    // Child: only async-signal-safe calls from here.
+    const int fo = open(out_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    const int fe = open(err_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    const int fi = open("/dev/null", O_RDONLY);
+    if (fo < 0 || fe < 0 || fi < 0 || chdir(cwd.c_str()) != 0) _exit(126);
+    dup2(fi, 0);
+    dup2(fo, 1);
+    dup2(fe, 2);
+    execve(argv[0], argv.data(), envp.data());
+    _exit(127);
+  }
+  ProcResult r;
+  int status = 0;
+  while (true) {
+    const pid_t w = waitpid(pid, &status, WNOHANG);
+    if (w == pid) break;
+    if (std::chrono::steady_clock::now() - t0 > std::chrono::seconds(timeout_s)) {
+      kill(pid, SIGKILL);
+      waitpid(pid, &status, 0);
+      r.timed_out = true;
+      break;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  if (WIFEXITED(status)) r.exit_code = WEXITSTATUS(status);
+  if (WIFSIGNALED(status)) r.term_signal = WTERMSIG(status);
+  r.out = readFile(out_path);
+  r.err = readFile(err_path);
+  return r;
+}
+
+// Every path under `dir`, relative to it.
+std::set<std::string> listTree(const fs::path& dir) {
+  std::set<std::string> out;
+  std::error_code ec;
+  if (!fs::exists(dir, ec)) return out;
+  for (auto it = fs::recursive_directory_iterator(dir, ec); it != fs::recursive_directory_iterator(); ++it)
+    out.insert(fs::relative(it->path(), dir).string());
+  return out;
+}
+
+bool contains(const std::string& hay, const std::string& needle) { return hay.find(needle) != std::string::npos; }
+
+std::string testName() {
+  const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+  std::string name = std::string(info->test_suite_name()) + "_" + info->name();
+  for (char& c : name)
+    if (!std::isalnum(static_cast<unsigned char>(c))) c = '_';
+  return name;
+}
+
+// One fresh directory per test (pid in the name: ctest may run tests in parallel):
+// root/work is the driver's cwd, root/capture holds its stdout/stderr.
+class DriverTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    root_ = fs::temp_directory_path() / ("perigrain_driver_" + testName() + "_" + std::to_string(::getpid()));
+    fs::remove_all(root_);
+    fs::create_directories(work());
+  }
+  void TearDown() override {
+    std::error_code ec;
+    fs::remove_all(root_, ec);
+  }
+  fs::path work() const { return root_ / "work"; }
+  fs::path capture() const { return root_ / "capture"; }
+  ProcResult run(const std::vector<std::string>& args, std::map<std::string, std::string> env = {}) {
+    return runPerigrain(args, work(), capture(), std::move(env));
+  }
+  fs::path root_;
+};
+
+// ------------------------------------------------------------------ bad inputs
+
+struct BadCase {
+  std::string name;
+  std::string scene;  // scene.toml text; empty: no scene file (the default scene runs)
+  std::vector<std::string> args;  // after `run [scene.toml]`, before `--out DIR`
+  std::vector<std::string> expect;  // substrings of stderr: the dotted key, a word of the allowed range
+  std::map<std::string, std::string> files = {};  // extra files written next to scene.toml
+};
+
+void PrintTo(const BadCase& c, std::ostream* os) { *os << c.name; }
+
+// A packing in the format of harness/packing.hpp (readPacking): "# key = value"
+// comments with box_width, box_height, phi0, then "id,x,y,r" and one row per disk.
+std::string packingCsv(const std::vector<std::string>& rows) {
+  std::string s =
+      "# version = perigrain-pack 1\n# box_width = 4\n# box_height = 4\n# phi0 = 0.8\n# N = " +
+      std::to_string(rows.size()) + "\nid,x,y,r\n";
+  for (const auto& r : rows) s += r + "\n";
+  return s;
+}
+
+const std::string kSmallPackingScene =
+    "[sample]\nwidth = 4.0\nheight = 4.0\nnodes_per_diameter = 8\n[sample.grains]\nphi = 0.2\n"
+    "packing = \"grains.csv\"\n";
+
+std::vector<BadCase> badCases() {
+  const std::string S = "[sample]\n";
+  return {
+      {"toml_syntax_error", "[sample\nwidth = 4.0\n", {}, {"TOML syntax error", "scene.toml:1"}},
+      {"unknown_key", S + "width = 4.0\nwidht = 4.0\n", {}, {"sample.widht", "allowed", "sample.width", "scene.toml:3"}},
+      {"unknown_section", "[sampel]\nwidth = 4.0\n", {}, {"sampel", "unknown section", "allowed", "[sample]"}},
+      {"wrong_type", S + "width = \"four\"\n", {}, {"sample.width", "wrong type", "number"}},
+      {"negative_width", S + "width = -4.0\n", {}, {"sample.width", "0 < width"}},
+      {"zero_height", S + "height = 0\n", {}, {"sample.height", "0 < height"}},
+      {"nodes_per_diameter_2", S + "nodes_per_diameter = 2\n", {}, {"sample.nodes_per_diameter", "4 <= nodes_per_diameter"}},
+      {"horizon_0_5", S + "horizon = 0.5\n", {}, {"sample.horizon", "1 <= horizon <= 8"}},
+      {"horizon_9", S + "horizon = 9\n", {}, {"sample.horizon", "1 <= horizon <= 8"}},
+      {"phi_0", "[sample.grains]\nphi = 0\n", {}, {"sample.grains.phi", "0 < phi < 0.9"}},
+      {"phi_0_95", "[sample.grains]\nphi = 0.95\n", {}, {"sample.grains.phi", "0 < phi < 0.9"}},
+      {"psi_0", "[materials]\npsi = 0\n", {}, {"materials.psi", "0 < psi"}},
+      {"psi_minus_2", "[materials]\npsi = -2.0\n", {}, {"materials.psi", "0 < psi"}},
+      {"missing_packing_file", "[sample.grains]\npacking = \"no_such_packing.csv\"\n", {},
+       {"sample.grains.packing", "no_such_packing.csv", "does not exist"}},
+      {"notch_longer_than_width", S + "width = 4.0\nnotch_length = 5.0\n", {},
+       {"sample.notch_length", "notch_length < width"}},
+      {"dt_factor_1_5_without_force_dt", "[solver]\ndt_factor = 1.5\n", {},
+       {"solver.dt_factor", "dt_factor <= 1", "force_dt"}},
+      {"method_event_not_available", "[solver]\nmethod = \"event\"\n", {}, {"solver.method", "snapback"}},
+      {"phi_above_packing_phi0", "[sample.grains]\nphi = 0.85\n", {}, {"sample.grains.phi", "phi0"}},
+      {"grid_too_small_for_grips", S + "height = 1.0\nnodes_per_diameter = 4\n", {}, {"sample.height", "at least"}},
+      {"packing_grain_outside_box", kSmallPackingScene, {},
+       {"grains.csv", "outside", "sample.grains.packing"},
+       {{"grains.csv", packingCsv({"0,1,1,0.5", "1,2,2,0.5", "2,6.5,2,0.5"})}}},
+      {"missing_scene_file", "", {"no_such_scene.toml"}, {"no_such_scene.toml", "does not exist"}},
+      // Command line.
+      {"layout_foo", "", {"--layout", "foo"}, {"--layout", "foo", "csr", "stencil", "mask"}},
+      {"set_without_equals", "", {"--set", "sample.width"}, {"sample.width", "malformed override", "section.key=value"}},
+      {"set_phi_0_95", "", {"--set", "sample.grains.phi=0.95"}, {"--set", "sample.grains.phi", "0 < phi < 0.9"}},
+      {"set_horizon_9", "", {"--set", "sample.horizon=9"}, {"--set", "sample.horizon", "1 <= horizon <= 8"}},
+      {"set_psi_minus_2", "", {"--set", "materials.psi=-2"}, {"--set", "materials.psi", "0 < psi"}},
+      {"set_unknown_key", "", {"--set", "sample.widht=3"}, {"sample.widht", "did you mean 'sample.width'"}},
+      {"set_wrong_type", "", {"--set", "sample.nodes_per_diameter=10.5"},
+       {"sample.nodes_per_diameter", "wrong type", "integer"}},
+      {"set_on_scene_file_negative_width", S + "width = 4.0\n", {"--set", "sample.width=-1"},
+       {"--set", "sample.width", "0 < width"}},
+  };
+}
+
+class DriverBadInput : public DriverTest, public ::testing::WithParamInterface<BadCase> {};
+
+TEST_P(DriverBadInput, ExitsTwoWithMessageAndWritesNothing) {
+  const BadCase& c = GetParam();
+  std::vector<std::string> args{"run"};
+  if (!c.scene.empty()) {
+    writeFile(work() / "scene.toml", c.scene);
+    args.push_back("scene.toml");
+  }
+  for (const auto& [name, text] : c.files) writeFile(work() / name, text);
+  args.insert(args.end(), c.args.begin(), c.args.end());
+  const fs::path out = work() / "out_dir";
+  args.push_back("--out");
+  args.push_back(out.string());
+  const auto before = listTree(work());
+
+  const ProcResult r = run(args);
+
+  EXPECT_EQ(r.exit_code, 2) << r.describe();
+  EXPECT_EQ(r.term_signal, 0) << r.describe();
+  EXPECT_FALSE(fs::exists(out)) << "the output directory was created for rejected input\n" << r.describe();
+  EXPECT_EQ(listTree(work()), before) << "files were left behind in the working directory";
+  EXPECT_FALSE(contains(r.err, "terminate called")) << r.describe();
+  for (std::size_t i = 0; i < c.expect.size(); ++i) {
+    EXPECT_TRUE(contains(r.err, c.expect[i])) << "stderr lacks '" << c.expect[i] << "'\n" << r.describe();
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Table, DriverBadInput, ::testing::ValuesIn(badCases()),
+                         [](const ::testing::TestParamInfo<BadCase>& i) { return i.param.name; });
+
+// The packing case above must fail for the bad row only: the same file without it is accepted.
+TEST_F(DriverTest, ValidSmallPackingIsAccepted) {
+  writeFile(work() / "scene.toml", kSmallPackingScene);
+  writeFile(work() / "grains.csv", packingCsv({"0,1,1,0.5", "1,2,2,0.5"}));
+  const ProcResult r = run({"run", "scene.toml", "--check", "--out", (work() / "out_dir").string()});
+  EXPECT_EQ(r.exit_code, 0) << r.describe();
+  EXPECT_TRUE(contains(r.out, "grains.csv")) << r.describe();
+  EXPECT_FALSE(fs::exists(work() / "out_dir"));
+}
+
+// ------------------------------------------------------------------ --check, --help
+
+std::optional<double> numberAfter(const std::string& text, const std::string& label) {
+  std::smatch m;
+  const std::regex re("(^|\\n)" + label + "\\s+([-+0-9.eE]+)");
+  if (!std::regex_search(text, m, re)) return std::nullopt;
+  return std::stod(m[2].str());
+}
+
+using DriverCli = DriverTest;
+
+TEST_F(DriverCli, CheckDefaultScenePrintsSizesAndWritesNothing) {
+  const fs::path out = work() / "checked";
+  const ProcResult r = run({"run", "--check", "--out", out.string()});
+  ASSERT_EQ(r.exit_code, 0) << r.describe();
+  std::smatch m;
+  ASSERT_TRUE(std::regex_search(r.out, m, std::regex("grid\\s+(\\d+) x (\\d+) nodes"))) << r.out;
+  const double nx = std::stod(m[1].str()), ny = std::stod(m[2].str());
+  EXPECT_EQ(nx, 8 * 16);  // default scene: width 8, 16 nodes per diameter
+  EXPECT_EQ(ny, 8 * 16);
+  const auto nodes = numberAfter(r.out, "nodes"), bonds = numberAfter(r.out, "bonds"),
+             sigma_m = numberAfter(r.out, "sigma_m");
+  ASSERT_TRUE(nodes && bonds && sigma_m) << r.out;
+  EXPECT_EQ(*nodes, nx * ny);
+  // m = 3: 28 neighbours, 14 per node pair direction; fewer at the edges and across the notch.
+  EXPECT_GT(*bonds, 10 * *nodes);
+  EXPECT_LT(*bonds, 14 * *nodes);
+  EXPECT_GT(*sigma_m, 0);
+  EXPECT_FALSE(fs::exists(out));
+  EXPECT_TRUE(listTree(work()).empty()) << "--check wrote files";
+
+  // Without --out: the default output directory "out" is not created either.
+  const ProcResult r2 = run({"run", "--check"});
+  EXPECT_EQ(r2.exit_code, 0) << r2.describe();
+  EXPECT_TRUE(listTree(work()).empty()) << "--check wrote files";
+}
+
+TEST_F(DriverCli, HelpAndMissingSubcommand) {
+  const ProcResult run_help = run({"run", "--help"});
+  EXPECT_EQ(run_help.exit_code, 0) << run_help.describe();
+  EXPECT_TRUE(contains(run_help.out, "--layout") && contains(run_help.out, "--set") &&
+              contains(run_help.out, "--check"))
+      << run_help.describe();
+  const ProcResult pack_help = run({"pack", "--help"});
+  EXPECT_EQ(pack_help.exit_code, 0) << pack_help.describe();
+  EXPECT_TRUE(contains(pack_help.out, "--grains")) << pack_help.describe();
+  const ProcResult none = run({});
+  EXPECT_NE(none.exit_code, 0) << none.describe();
+  EXPECT_EQ(none.term_signal, 0) << none.describe();
+  EXPECT_TRUE(contains(none.err, "subcommand")) << none.describe();
+  EXPECT_TRUE(listTree(work()).empty());
+}
+
+// A run stopped by solver.max_steps: exit 4, full_failure false, all outputs written.
+TEST_F(DriverCli, MaxStepsStopsUnfinishedWithOutputs) {
+  writeFile(work() / "scene.toml",
+            "[sample]\nwidth = 4.0\nheight = 4.0\nnodes_per_diameter = 8\nnotch_length = 0.8\n"
+            "[solver]\nmax_steps = 10\n");
+  const fs::path out = work() / "out_dir";
+  const ProcResult r = run({"run", "scene.toml", "--quiet", "--out", out.string()});
+  ASSERT_EQ(r.exit_code, 4) << r.describe();
+  for (const char* name : {"history.csv", "summary.json", "fields.h5", "fields.xmf", "crack.png",
+                           "stress_strain.png", "scene.resolved.toml"})
+    EXPECT_TRUE(fs::is_regular_file(out / name)) << name << " missing";
+  for (const auto& rel : listTree(out)) {
+    EXPECT_FALSE(rel.ends_with(".tmp")) << rel << " left behind";
+    EXPECT_FALSE(rel.ends_with(".partial")) << rel << " left behind";
+  }
+  std::ifstream in(out / "summary.json");
+  const json s = json::parse(in, nullptr, false);
+  ASSERT_TRUE(s.is_object());
+  EXPECT_FALSE(s.value("full_failure", true));
+  EXPECT_TRUE(contains(s.value("stop_reason", ""), "max_steps")) << s.dump(2);
+  const auto steps = s.at("steps").get<std::int64_t>();
+  EXPECT_GT(steps, 0);
+  // Regression: the elastic jump's relaxation used to ignore max_steps.
+  EXPECT_LE(steps, 10);
+}
+
+// Rejected input must not touch an output directory left by an earlier run.
+TEST_F(DriverCli, BadInputLeavesExistingOutputDirUntouched) {
+  const fs::path out = work() / "previous";
+  writeFile(out / "summary.json", "{\"earlier\": true}\n");
+  const ProcResult r = run({"run", "--set", "sample.horizon=9", "--out", out.string()});
+  EXPECT_EQ(r.exit_code, 2) << r.describe();
+  EXPECT_EQ(listTree(out), std::set<std::string>{"summary.json"});
+  EXPECT_EQ(readFile(out / "summary.json"), "{\"earlier\": true}\n");
+}
+
+// --out naming an existing regular file: a command-line error, not a crash.
+TEST_F(DriverCli, OutIsAnExistingFile) {
+  writeFile(work() / "scene.toml",
+            "[sample]\nwidth = 2.0\nheight = 2.0\nnodes_per_diameter = 8\nnotch_length = 0.5\n"
+            "[solver]\nmax_steps = 100\n");
+  writeFile(work() / "afile", "keep me\n");
+  const ProcResult r = run({"run", "scene.toml", "--quiet", "--out", "afile"});
+  EXPECT_EQ(readFile(work() / "afile"), "keep me\n");
+  // Regression: this used to abort (uncaught filesystem_error).
+  EXPECT_EQ(r.term_signal, 0) << r.describe();
+  EXPECT_EQ(r.exit_code, 2) << r.describe();
+  EXPECT_TRUE(contains(r.err, "afile")) << r.describe();
+}
+
+// ------------------------------------------------------------------ end to end
+
+// The small sample: a few seconds per run with one thread.
+const std::string kSmallScene = R"toml(# test_driver: small end-to-end sample
+[sample]
+width = 4.0
+height = 4.0
+nodes_per_diameter = 10
+notch_length = 0.8
+
+[sample.grains]
+phi = 0.5
+
+[materials]
+psi = 0.25
+
+[output]
+snapshots = 2
+)toml";
+
+const char* const kOutputs[] = {"history.csv",  "summary.json",     "fields.h5",          "fields.xmf",
+                                "crack.png",    "stress_strain.png", "scene.resolved.toml"};
+
+struct RunRecord {
+  ProcResult proc;
+  fs::path dir;
+  json summary;
+};
+
+// The small-sample runs, shared by the tests of one process (each run once).
+class DriverEndToEnd : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    root_ = new fs::path(fs::temp_directory_path() / ("perigrain_driver_e2e_" + std::to_string(::getpid())));
+    fs::remove_all(*root_);
+    fs::create_directories(*root_ / "work");
+    writeFile(*root_ / "work" / "small.toml", kSmallScene);
+    cache_ = new std::map<std::string, RunRecord>;
+  }
+  static void TearDownTestSuite() {
+    std::error_code ec;
+    fs::remove_all(*root_, ec);
+    delete root_;
+    delete cache_;
+    root_ = nullptr;
+    cache_ = nullptr;
+  }
+  static fs::path work() { return *root_ / "work"; }
+
+  // `perigrain run small.toml --quiet --out <name> extra...` with `threads` OpenMP threads.
+  static const RunRecord& smallRun(const std::string& name, const std::vector<std::string>& extra, int threads = 1) {
+    auto it = cache_->find(name);
+    if (it != cache_->end()) return it->second;
+    RunRecord rec;
+    rec.dir = work() / name;
+    std::vector<std::string> args{"run", "small.toml", "--quiet", "--out", rec.dir.string()};
+    args.insert(args.end(), extra.begin(), extra.end());
+    std::map<std::string, std::string> env{{"OMP_NUM_THREADS", std::to_string(threads)}};
+    // Passive waiting: on a loaded machine (2 shared cores) spinning threads make a
+    // 2-thread run 10-20x slower; the wait policy does not change the results.
+    if (threads > 1) env["OMP_WAIT_POLICY"] = "PASSIVE";
+    rec.proc = runPerigrain(args, work(), *root_ / "capture", env);
+    std::ifstream in(rec.dir / "summary.json");
+    if (in) rec.summary = json::parse(in, nullptr, /*allow_exceptions=*/false);
+    return cache_->emplace(name, std::move(rec)).first->second;
+  }
+  static const RunRecord& base() { return smallRun("base", {}); }
+
+  static fs::path* root_;
+  static std::map<std::string, RunRecord>* cache_;
+};
+fs::path* DriverEndToEnd::root_ = nullptr;
+std::map<std::string, RunRecord>* DriverEndToEnd::cache_ = nullptr;
+
+// ---- HDF5
+
+struct H5Fields {
+  int nx = 0, ny = 0;
+  std::vector<std::uint8_t> phase;
+  std::vector<std::uint16_t> damage;  // of the last snapshot
+  std::string last_snapshot;
+  std::int64_t last_step = -1;
+  int snapshots = 0;
+};
+
+herr_t collectName(hid_t, const char* name, const H5L_info_t*, void* data) {
+  static_cast<std::vector<std::string>*>(data)->push_back(name);
+  return 0;
+}
+
+// Reads fields.h5; on failure returns nullopt and sets `error`.
+std::optional<H5Fields> readFields(const fs::path& path, std::string& error) {
+  H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
+  hid_t file = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  if (file < 0) {
+    const hid_t fapl = H5Pcreate(H5P_FILE_ACCESS);
+    H5Pset_file_locking(fapl, false, true);
+    file = H5Fopen(path.c_str(), H5F_ACC_RDONLY, fapl);
+    H5Pclose(fapl);
+  }
+  if (file < 0) {
+    error = "H5Fopen failed";
+    return std::nullopt;
+  }
+  H5Fields f;
+  bool ok = true;
+  auto readIntAttr = [&](hid_t obj, const char* name, auto& value, hid_t type) {
+    const hid_t a = H5Aopen(obj, name, H5P_DEFAULT);
+    if (a < 0 || H5Aread(a, type, &value) < 0) {
+      ok = false;
+      error += std::string("cannot read attribute ") + name + "; ";
+    }
+    if (a >= 0) H5Aclose(a);
+  };
+  auto readDataset = [&](const std::string& name, auto& vec, hid_t type) {
+    const hid_t d = H5Dopen2(file, name.c_str(), H5P_DEFAULT);
+    if (d < 0) {
+      ok = false;
+      error += "cannot open " + name + "; ";
+      return;
+    }
+    const hid_t space = H5Dget_space(d);
+    hsize_t dims[2] = {0, 0};
+    const int rank = H5Sget_simple_extent_dims(space, dims, nullptr);
+    H5Sclose(space);
+    if (rank != 1) {
+      ok = false;
+      error += name + " has rank " + std::to_string(rank) + "; ";
+    } else {
+      vec.resize(dims[0]);
+      if (H5Dread(d, type, H5S_ALL, H5S_ALL, H5P_DEFAULT, vec.data()) < 0) {
+        ok = false;
+        error += "cannot read " + name + "; ";
+      }
+    }
+    H5Dclose(d);
+  };
+  std::int32_t nx = 0, ny = 0;
+  readIntAttr(file, "nx", nx, H5T_NATIVE_INT32);
+  readIntAttr(file, "ny", ny, H5T_NATIVE_INT32);
+  f.nx = nx;
+  f.ny = ny;
+  readDataset("/phase", f.phase, H5T_NATIVE_UINT8);
+  std::vector<std::string> names;
+  H5Literate(file, H5_INDEX_NAME, H5_ITER_INC, nullptr, collectName, &names);
+  std::vector<std::string> snaps;
+  for (const auto& n : names)
+    if (n.rfind("snapshot_", 0) == 0) snaps.push_back(n);
+  std::sort(snaps.begin(), snaps.end());  // NNNN is zero-padded: name order = writing order
+  f.snapshots = static_cast<int>(snaps.size());
+  if (snaps.empty()) {
+    ok = false;
+    error += "no /snapshot_NNNN group; ";
+  } else {
+    f.last_snapshot = "/" + snaps.back();
+    readDataset(f.last_snapshot + "/damage", f.damage, H5T_NATIVE_UINT16);
+    const hid_t g = H5Gopen2(file, f.last_snapshot.c_str(), H5P_DEFAULT);
+    if (g >= 0) {
+      readIntAttr(g, "step", f.last_step, H5T_NATIVE_INT64);
+      H5Gclose(g);
+    }
+  }
+  H5Fclose(file);
+  if (!ok) return std::nullopt;
+  return f;
+}
+
+// ---- history.csv
+
+struct History {
+  std::string header;
+  std::vector<std::vector<std::string>> rows;
+};
+
+History readHistory(const fs::path& p) {
+  History h;
+  std::istringstream in(readFile(p));
+  std::getline(in, h.header);
+  std::string line;
+  while (std::getline(in, line)) {
+    std::vector<std::string> cells;
+    std::size_t pos = 0;
+    while (true) {
+      const auto c = line.find(',', pos);
+      cells.push_back(line.substr(pos, c == std::string::npos ? std::string::npos : c - pos));
+      if (c == std::string::npos) break;
+      pos = c + 1;
+    }
+    h.rows.push_back(std::move(cells));
+  }
+  return h;
+}
+
+// "grips: N rows top and bottom" in the --check output; -1 if absent.
+int gripRows(const std::string& check_out) {
+  std::smatch m;
+  if (!std::regex_search(check_out, m, std::regex("grips: (\\d+) rows"))) return -1;
+  return std::stoi(m[1].str());
+}
+
+// Stdout of --check without its first line ("scene <source>"), i.e. the values.
+std::string checkValues(const std::string& out) {
+  const auto nl = out.find('\n');
+  return nl == std::string::npos ? std::string{} : out.substr(nl + 1);
+}
+
+TEST_F(DriverEndToEnd, SmallSampleFullFailureAndOutputs) {
+  const RunRecord& r = base();
+  ASSERT_EQ(r.proc.exit_code, 0) << r.proc.describe();
+  std::cerr << "[ info ] small sample run: " << r.proc.seconds << " s\n";
+
+  // All outputs, nothing half-written.
+  for (const char* name : kOutputs) {
+    const fs::path p = r.dir / name;
+    EXPECT_TRUE(fs::is_regular_file(p)) << name << " missing";
+    if (fs::is_regular_file(p)) {
+      EXPECT_GT(fs::file_size(p), 0u) << name << " is empty";
+    }
+  }
+  for (const auto& rel : listTree(r.dir)) {
+    EXPECT_FALSE(rel.ends_with(".tmp")) << rel << " left behind";
+    EXPECT_FALSE(rel.ends_with(".partial")) << rel << " left behind";
+  }
+  for (const char* png : {"crack.png", "stress_strain.png"})
+    EXPECT_EQ(readFile(r.dir / png).substr(0, 8), std::string("\x89PNG\r\n\x1a\n", 8)) << png;
+  const std::string xmf = readFile(r.dir / "fields.xmf");
+  EXPECT_TRUE(contains(xmf, "fields.h5")) << xmf;
+  EXPECT_FALSE(contains(xmf, "fields.h5.partial")) << xmf;
+
+  // summary.json.
+  const json& s = r.summary;
+  ASSERT_TRUE(s.is_object()) << "summary.json does not parse:\n" << readFile(r.dir / "summary.json");
+  EXPECT_EQ(s.value("full_failure", false), true) << s.dump(2);
+  EXPECT_EQ(s.value("threads", 0), 1);
+  EXPECT_EQ(s.value("layout", ""), "stencil");
+  const double peak = s.at("peak_stress").get<double>();
+  EXPECT_GT(peak, 0.0);
+
+  // grain_damage_d = N_g / N_tot recomputed from the last snapshot of fields.h5.
+  std::string h5_error;
+  const auto f = readFields(r.dir / "fields.h5", h5_error);
+  ASSERT_TRUE(f) << h5_error;
+  ASSERT_GT(f->nx, 0);
+  ASSERT_GT(f->ny, 0);
+  const std::size_t n = static_cast<std::size_t>(f->nx) * f->ny;
+  EXPECT_EQ(n, s.at("nodes").get<std::size_t>());
+  ASSERT_EQ(f->phase.size(), n);
+  ASSERT_EQ(f->damage.size(), n);
+  EXPECT_EQ(f->last_step, s.at("steps").get<std::int64_t>()) << f->last_snapshot << " is not the final state";
+  EXPECT_GE(f->snapshots, 1);
+  // fields.xmf indexes exactly the snapshots in fields.h5.
+  std::size_t xmf_grids = 0;
+  for (auto pos = xmf.find("<Grid Name=\"snapshot_"); pos != std::string::npos;
+       pos = xmf.find("<Grid Name=\"snapshot_", pos + 1))
+    ++xmf_grids;
+  EXPECT_EQ(xmf_grids, static_cast<std::size_t>(f->snapshots));
+  std::int64_t n_g = 0, n_tot = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    n_tot += f->damage[i];
+    if (f->phase[i] == 1) n_g += f->damage[i];
+  }
+  ASSERT_GT(n_tot, 0);
+  EXPECT_EQ(n_g, s.at("damage_grain_N_g").get<std::int64_t>());
+  EXPECT_EQ(n_tot, s.at("damage_total_N_tot").get<std::int64_t>());
+  EXPECT_DOUBLE_EQ(s.at("grain_damage_d").get<double>(), static_cast<double>(n_g) / static_cast<double>(n_tot));
+  // n(x) counts a broken bond at both of its ends (kernel/force_kernel.hpp).
+  EXPECT_EQ(n_tot, 2 * s.at("broken_bonds_total").get<std::int64_t>());
+
+  // The crack reaches the right edge: damaged nodes in the rightmost column, between
+  // the grips (grip nodes do not count: see GripsStayIntact).
+  const ProcResult check_orig = runPerigrain({"run", "small.toml", "--check"}, work(), *root_ / "capture");
+  ASSERT_EQ(check_orig.exit_code, 0) << check_orig.describe();
+  const int grips = gripRows(check_orig.out);
+  ASSERT_GT(grips, 0) << check_orig.out;
+  ASSERT_LT(2 * grips, f->ny);
+  int damaged_right = 0;
+  for (int iy = grips; iy < f->ny - grips; ++iy)
+    damaged_right += f->damage[static_cast<std::size_t>(iy) * f->nx + f->nx - 1] > 0;
+  EXPECT_GT(damaged_right, 0) << "no damaged free node in the rightmost column: the crack did not cross the sample";
+
+  // history.csv: the last row carries (next to) nothing.
+  const History h = readHistory(r.dir / "history.csv");
+  EXPECT_EQ(h.header,
+            "step,time,strain,stress_over_sigma_m,broken_matrix,broken_grain,broken_interface,broken_inter_grain,"
+            "released_energy,snapbacks,event");
+  ASSERT_GE(h.rows.size(), 3u);
+  const auto& last = h.rows.back();
+  ASSERT_EQ(last.size(), 11u);
+  EXPECT_EQ(last[10], "final");
+  EXPECT_EQ(std::stoll(last[0]), s.at("steps").get<std::int64_t>());
+  EXPECT_LT(std::abs(std::stod(last[3])), 0.01 * peak) << "last history row: stress " << last[3];
+  double history_max = 0;
+  for (const auto& row : h.rows) {
+    ASSERT_EQ(row.size(), 11u);
+    history_max = std::max(history_max, std::stod(row[3]));
+  }
+  EXPECT_GE(peak, history_max);
+  EXPECT_GT(history_max, 0.5 * peak);  // the history samples the peak region too
+
+  // scene.resolved.toml reads back as the same scene: --check accepts it and prints
+  // the same sizes and constants as the original, and the parser gives equal values.
+  const ProcResult check_res =
+      runPerigrain({"run", (r.dir / "scene.resolved.toml").string(), "--check"}, work(), *root_ / "capture");
+  ASSERT_EQ(check_res.exit_code, 0) << check_res.describe();
+  EXPECT_FALSE(checkValues(check_res.out).empty());
+  EXPECT_EQ(checkValues(check_res.out), checkValues(check_orig.out));
+  perigrain::Scene a = perigrain::loadScene((work() / "small.toml").string());
+  const perigrain::Scene b = perigrain::loadScene((r.dir / "scene.resolved.toml").string());
+  EXPECT_EQ(b.sample.width, 4.0);
+  EXPECT_EQ(b.sample.nodes_per_diameter, 10);
+  EXPECT_EQ(b.output.snapshots, 2);
+  a.source = b.source;
+  EXPECT_TRUE(a == b) << "scene.resolved.toml differs from small.toml:\n" << readFile(r.dir / "scene.resolved.toml");
+}
+
+// Bonds between two grip nodes are prescribed (the grips are the machine's clamps):
+// they must not break. A crack running along a grip edge may damage a strip of grip
+// nodes, never most of them.
+TEST_F(DriverEndToEnd, GripsStayIntact) {
+  const ProcResult check = runPerigrain({"run", "small.toml", "--check"}, work(), *root_ / "capture");
+  const int grips = gripRows(check.out);
+  ASSERT_GT(grips, 0) << check.describe();
+  // psi = 4 loads the sample to about twice the matrix failure strain before it fails.
+  std::string bug;
+  for (const auto& [name, rec] : {std::pair<std::string, const RunRecord*>{"psi = 0.25", &base()},
+                                  std::pair<std::string, const RunRecord*>{"psi = 4", &smallRun("psi4", {"--set", "materials.psi=4"})}}) {
+    const RunRecord& r = *rec;
+    ASSERT_EQ(r.proc.exit_code, 0) << name << ": " << r.proc.describe();
+    std::string h5_error;
+    const auto f = readFields(r.dir / "fields.h5", h5_error);
+    ASSERT_TRUE(f) << name << ": " << h5_error;
+    ASSERT_EQ(f->damage.size(), static_cast<std::size_t>(f->nx) * f->ny);
+    int grip_nodes = 0, damaged = 0;
+    std::int64_t grip_damage = 0;
+    for (int iy = 0; iy < f->ny; ++iy) {
+      if (iy >= grips && iy < f->ny - grips) continue;
+      for (int ix = 0; ix < f->nx; ++ix) {
+        const auto n = f->damage[static_cast<std::size_t>(iy) * f->nx + ix];
+        ++grip_nodes;
+        damaged += n > 0;
+        grip_damage += n;
+      }
+    }
+    ASSERT_GT(grip_nodes, 0);
+    if (damaged > grip_nodes / 2) {
+      std::ostringstream m;
+      m << name << ": " << damaged << " of " << grip_nodes << " grip nodes damaged (damage " << grip_damage
+        << " of N_tot = " << r.summary.value("damage_total_N_tot", -1) << ", final strain "
+        << readHistory(r.dir / "history.csv").rows.back().at(2) << "); ";
+      bug += m.str();
+    }
+  }
+  // Regression: bonds between two grip nodes used to exist and all broke once
+  // the applied strain passed s0 (they are now absent from the bond set).
+  EXPECT_TRUE(bug.empty()) << bug;
+}
+
+// output.snapshots = 2: "Number of damage snapshots written over the run".
+TEST_F(DriverEndToEnd, SnapshotCountFollowsScene) {
+  const RunRecord& r = base();
+  ASSERT_EQ(r.proc.exit_code, 0) << r.proc.describe();
+  std::string h5_error;
+  const auto f = readFields(r.dir / "fields.h5", h5_error);
+  ASSERT_TRUE(f) << h5_error;
+  ASSERT_GE(f->snapshots, 1);
+  // Two intermediate snapshots as the crack advances, plus the final state.
+  EXPECT_GE(f->snapshots, 2);
+  EXPECT_LE(f->snapshots, 3);
+}
+
+TEST_F(DriverEndToEnd, LayoutsAndThreadsGiveIdenticalResults) {
+  struct Variant {
+    std::string name;
+    std::vector<std::string> args;
+    int threads;
+    std::string layout;
+  };
+  const std::vector<Variant> variants{{"csr", {"--layout", "csr"}, 1, "csr"},
+                                      {"stencil", {"--layout", "stencil"}, 1, "stencil"},
+                                      {"mask", {"--layout", "mask"}, 1, "mask"},
+                                      {"stencil_2threads", {"--layout", "stencil"}, 2, "stencil"}};
+  std::vector<const RunRecord*> runs;
+  for (const auto& v : variants) {
+    const RunRecord& r = smallRun(v.name, v.args, v.threads);
+    ASSERT_EQ(r.proc.exit_code, 0) << v.name << ": " << r.proc.describe();
+    ASSERT_TRUE(r.summary.is_object()) << v.name;
+    std::cerr << "[ info ] " << v.name << ": " << r.proc.seconds << " s\n";
+    EXPECT_EQ(r.summary.value("layout", ""), v.layout);
+    EXPECT_EQ(r.summary.value("threads", 0), v.threads) << "OMP_NUM_THREADS not honoured";
+    runs.push_back(&r);
+  }
+  const std::string ref_checksum = runs[0]->summary.at("state_checksum").get<std::string>();
+  const std::string ref_history = readFile(runs[0]->dir / "history.csv");
+  ASSERT_GT(ref_history.size(), 100u);
+  EXPECT_EQ(ref_checksum.size(), 16u);
+  for (std::size_t i = 1; i < runs.size(); ++i) {
+    EXPECT_EQ(runs[i]->summary.at("state_checksum").get<std::string>(), ref_checksum)
+        << variants[i].name << " vs csr";
+    EXPECT_TRUE(readFile(runs[i]->dir / "history.csv") == ref_history)
+        << variants[i].name << ": history.csv differs from csr's";
+    EXPECT_EQ(runs[i]->summary.at("broken_bonds"), runs[0]->summary.at("broken_bonds")) << variants[i].name;
+  }
+}
+
+TEST_F(DriverEndToEnd, SoftGrainsBreakHardGrainsDoNot) {
+  const RunRecord& soft = base();  // psi = 0.25
+  const RunRecord& hard = smallRun("psi4", {"--set", "materials.psi=4"});
+  ASSERT_EQ(soft.proc.exit_code, 0) << soft.proc.describe();
+  ASSERT_EQ(hard.proc.exit_code, 0) << hard.proc.describe();
+  std::cerr << "[ info ] psi = 4 run: " << hard.proc.seconds << " s\n";
+  ASSERT_TRUE(soft.summary.is_object() && hard.summary.is_object());
+  EXPECT_EQ(soft.summary.at("psi").get<double>(), 0.25);
+  EXPECT_EQ(hard.summary.at("psi").get<double>(), 4.0);
+  EXPECT_TRUE(hard.summary.value("full_failure", false));
+  auto grainFraction = [](const json& s) {
+    const double total = s.at("broken_bonds_total").get<double>();
+    return total > 0 ? s.at("broken_bonds").at("grain").get<double>() / total : -1.0;
+  };
+  const double soft_fraction = grainFraction(soft.summary), hard_fraction = grainFraction(hard.summary);
+  EXPECT_GT(soft_fraction, 0.10) << soft.summary.dump(2);
+  EXPECT_GE(hard_fraction, 0.0);
+  EXPECT_LT(hard_fraction, 0.02) << hard.summary.dump(2);
+  EXPECT_GT(soft.summary.at("grain_damage_d").get<double>(), hard.summary.at("grain_damage_d").get<double>());
+}
+
+}  // namespace
