@@ -1,4 +1,4 @@
-#!/usr/bin/env python3
+#!/usr/bin/python3
 """Turn Google Benchmark JSON from bench_force_kernel (and optionally bench_machine)
 into the markdown table of docs/performance.md and a plot of ns per directed bond
 against grid size, per layout and thread count, with this machine's floors drawn.
@@ -76,8 +76,8 @@ def main(argv):
                             linestyle="-" if t == 1 else "--", label=f"{layout}, {t} thread(s)")
         if ("sqrtdiv", 1) in mach:
             f = mach[("sqrtdiv", 1)]
-            ax.axhline(f, color="k", lw=0.8, ls=":", label=f"sqrt+div floor, every directed bond ({f:.2f} ns)")
-            ax.axhline(f / 2, color="gray", lw=0.8, ls=":", label=f"sqrt+div floor, each bond once ({f / 2:.2f} ns)")
+            ax.axhline(f, color="k", lw=0.8, ls=":", label=f"sqrt+div floor per core, every directed bond ({f:.2f} ns)")
+            ax.axhline(f / 2, color="gray", lw=0.8, ls=":", label=f"sqrt+div floor per core, each bond once ({f / 2:.2f} ns)")
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("nodes")
