@@ -14,6 +14,15 @@ Sample buildSample(const Scene& scene) {
   const auto& sc = scene.sample;
   const double dx = 1.0 / sc.nodes_per_diameter;
   HorizonStencil horizon(sc.horizon, dx);
+  {
+    const int nx = static_cast<int>(std::lround(sc.width / dx)), ny = static_cast<int>(std::lround(sc.height / dx));
+    const int g = horizon.ghostWidth();
+    if (ny < 2 * g + 4 || nx < 4)
+      throw SceneError(scene.source, 0, 0, "sample.height",
+                       fmt::format("the grid is only {} x {} nodes: too small for grips of {} rows; allowed: at "
+                                   "least {} rows (raise sample.height or sample.nodes_per_diameter)",
+                                   nx, ny, g, 2 * g + 4));
+  }
 
   Packing packing;
   std::string source;
@@ -39,41 +48,65 @@ Sample buildSample(const Scene& scene) {
     source = sc.grains.packing;
   } else {
     PackingOptions o;
-    o.box_width = sc.width;
-    o.box_height = sc.height;
+    // One mean diameter of margin on every side: the sample is the central window
+    // of the packing, away from the walls, where disks pack looser.
+    o.box_width = sc.width + 2.0;
+    o.box_height = sc.height + 2.0;
     o.seed = sc.grains.seed;
     o.dispersion = sc.grains.dispersion;
     packing = generatePacking(o);
     source = fmt::format("generated (seed {})", sc.grains.seed);
   }
-  if (sc.grains.phi > packing.phi0)
-    throw SceneError(scene.source, 0, 0, "sample.grains.phi",
-                     fmt::format("sample.grains.phi = {} exceeds the packing's solid fraction phi0 = {:.4f}: grains "
-                                 "can only be shrunk; allowed 0 < phi <= phi0",
-                                 sc.grains.phi, packing.phi0));
-  std::vector<Disk> shrunk = shrinkToPhi(packing, sc.grains.phi);
-  // A packing larger than the sample contributes its central window (away from
-  // its walls, where disks pack looser); keep the disks that reach into it.
+  // The sample is the central width x height window of the packing; disks that
+  // reach into it are kept, each radius scaled by `factor` about its centre.
   const double ox = 0.5 * (packing.box_width - sc.width), oy = 0.5 * (packing.box_height - sc.height);
-  std::vector<Disk> disks;
-  for (Disk d : shrunk) {
-    d.x -= ox;
-    d.y -= oy;
-    if (d.x + d.r > 0 && d.x - d.r < sc.width && d.y + d.r > 0 && d.y - d.r < sc.height) disks.push_back(d);
+  auto window = [&](double factor) {
+    std::vector<Disk> out;
+    for (const Disk& k : packing.disks) {
+      const Disk d{k.x - ox, k.y - oy, k.r * factor};
+      if (d.x + d.r > 0 && d.x - d.r < sc.width && d.y + d.r > 0 && d.y - d.r < sc.height) out.push_back(d);
+    }
+    return out;
+  };
+  // Shrinking about the centres to phi (paper, Sec. 4): factor sqrt(phi / phi0),
+  // with phi0 the solid fraction of the window itself as meshed (the window's
+  // fraction differs slightly from the whole box's because of the walls).
+  // Both fractions are taken between the grips (whose layers hold matrix only).
+  const int grip_rows = horizon.ghostWidth();
+  auto fractionBetweenGrips = [&](const MeshedSample& m) {
+    std::size_t grain = 0, all = 0;
+    for (int iy = grip_rows; iy < m.ny - grip_rows; ++iy)
+      for (int ix = 0; ix < m.nx; ++ix) {
+        ++all;
+        grain += m.phase[static_cast<std::size_t>(iy) * m.nx + ix] == kPhaseGrain;
+      }
+    return all ? static_cast<double>(grain) / all : 0.0;
+  };
+  const double phi0_window =
+      fractionBetweenGrips(meshDisks(window(1.0), sc.width, sc.height, sc.nodes_per_diameter));
+  if (sc.grains.phi > phi0_window)
+    throw SceneError(scene.source, 0, 0, "sample.grains.phi",
+                     fmt::format("sample.grains.phi = {} exceeds the packing's solid fraction phi0 = {:.4f} in the "
+                                 "sample window: grains can only be shrunk; allowed 0 < phi <= phi0",
+                                 sc.grains.phi, phi0_window));
+  double factor = std::sqrt(sc.grains.phi / phi0_window);
+  std::vector<Disk> disks = window(factor);
+  MeshedSample mesh = meshDisks(disks, sc.width, sc.height, sc.nodes_per_diameter);
+  // One correction for the grid's rasterisation of the shrunk disks (at coarse
+  // resolutions it is not proportional to the disk area).
+  const double meshed = fractionBetweenGrips(mesh);
+  if (meshed > 0) {
+    factor *= std::sqrt(sc.grains.phi / meshed);
+    disks = window(factor);
+    mesh = meshDisks(disks, sc.width, sc.height, sc.nodes_per_diameter);
   }
-  const MeshedSample mesh = meshDisks(disks, sc.width, sc.height, sc.nodes_per_diameter);
 
   Sample s{Subdomain::whole(mesh.nx, mesh.ny, horizon.ghostWidth(), dx), horizon, NodeFields{}, Notch{}, {}, 0, 0, 0, 0,
            0, 0, {}, {}};
   s.nodes = NodeFields(s.sd.paddedSize());
   s.width = mesh.nx * dx;
   s.height = mesh.ny * dx;
-  s.grip_rows = horizon.ghostWidth();
-  if (mesh.ny < 2 * s.grip_rows + 4 || mesh.nx < 4)
-    throw SceneError(scene.source, 0, 0, "sample.height",
-                     fmt::format("the grid is only {} x {} nodes: too small for grips of {} rows; allowed: at least "
-                                 "{} rows (raise sample.height or sample.nodes_per_diameter)",
-                                 mesh.nx, mesh.ny, s.grip_rows, 2 * s.grip_rows + 4));
+  s.grip_rows = grip_rows;
   for (int iy = 0; iy < mesh.ny; ++iy)
     for (int ix = 0; ix < mesh.nx; ++ix) {
       const std::size_t g = static_cast<std::size_t>(iy) * mesh.nx + ix, i = s.sd.index(ix, iy);
@@ -96,10 +129,7 @@ Sample buildSample(const Scene& scene) {
   s.materials.interface = {scene.materials.interface.E, scene.materials.interface.G};
   s.materials.inter_grain = {scene.materials.inter_grain.E, scene.materials.inter_grain.G};
   s.grain_count = static_cast<int>(disks.size());
-  std::size_t grain_nodes = 0;
-  for (int iy = 0; iy < mesh.ny; ++iy)
-    for (int ix = 0; ix < mesh.nx; ++ix) grain_nodes += s.nodes.phase[s.sd.index(ix, iy)] == kPhaseGrain;
-  s.meshed_phi = static_cast<double>(grain_nodes) / s.sd.ownedCount();  // grips included (as matrix)
+  s.meshed_phi = fractionBetweenGrips(mesh);
   s.packing_phi0 = packing.phi0;
   s.disks = std::move(disks);
   s.packing_source = source;

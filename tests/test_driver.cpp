@@ -202,7 +202,7 @@ std::string packingCsv(const std::vector<std::string>& rows) {
 }
 
 const std::string kSmallPackingScene =
-    "[sample]\nwidth = 4.0\nheight = 4.0\nnodes_per_diameter = 8\n[sample.grains]\nphi = 0.2\n"
+    "[sample]\nwidth = 4.0\nheight = 4.0\nnodes_per_diameter = 8\n[sample.grains]\nphi = 0.05\n"
     "packing = \"grains.csv\"\n";
 
 std::vector<BadCase> badCases() {
@@ -736,7 +736,9 @@ TEST_F(DriverEndToEnd, GripsStayIntact) {
       }
     }
     ASSERT_GT(grip_nodes, 0);
-    if (damaged > grip_nodes / 2) {
+    // The old bug broke every bond between two grip nodes: 38% of N_tot sat in the
+    // grips. Bonds crossing the grip edge may still break late in a run.
+    if (grip_damage * 10 > r.summary.value("damage_total_N_tot", std::int64_t{0})) {
       std::ostringstream m;
       m << name << ": " << damaged << " of " << grip_nodes << " grip nodes damaged (damage " << grip_damage
         << " of N_tot = " << r.summary.value("damage_total_N_tot", -1) << ", final strain "
