@@ -75,6 +75,20 @@ struct KernelView {
   std::array<int, 256> shell;
   int forward_begin;  // canonical k >= forward_begin are forward offsets
 
+  // The deformed bond i -> j along offset k, written once for every visitor of
+  // the generic path: y = xi + (u_j - u_i), r = |y|, s (Eq. 2).
+  struct Bond {
+    double yx, yy, r, s;
+    int cls;
+  };
+  Bond bondOf(std::size_t i, std::size_t j, int k) const {
+    const double yx = xi_x[k] + (ux[j] - ux[i]);
+    const double yy = xi_y[k] + (uy[j] - uy[i]);
+    const double r = deformedLength(yx, yy);
+    return {yx, yy, r, bondStretch(r, len[k], inv_len[k]),
+            static_cast<int>(BondPhysics::classify(phase[i], grain[i], phase[j], grain[j]))};
+  }
+
   KernelView(NodeFields& nodes, const BondPhysics& physics, const HorizonStencil& h, const Subdomain& sd,
              const BondState& st)
       : ux(nodes.ux.data()), uy(nodes.uy.data()), fx(nodes.fx.data()), fy(nodes.fy.data()),
@@ -103,18 +117,14 @@ class ForceAndDamageVisitor {
 
   void bond(std::size_t i, std::size_t j, int k, std::size_t slot) {
     if (!v_.state->intact(slot)) return;
-    const double yx = v_.xi_x[k] + (v_.ux[j] - v_.ux[i]);
-    const double yy = v_.xi_y[k] + (v_.uy[j] - v_.uy[i]);
-    const double r = deformedLength(yx, yy);
-    const double s = bondStretch(r, v_.len[k], v_.inv_len[k]);
-    const int cls = static_cast<int>(BondPhysics::classify(v_.phase[i], v_.grain[i], v_.phase[j], v_.grain[j]));
-    if (bondBreaks(s, v_.s0_of_class[cls])) [[unlikely]] {
-      onBreak(i, j, k, slot, cls);
+    const KernelView::Bond b = v_.bondOf(i, j, k);
+    if (bondBreaks(b.s, v_.s0_of_class[b.cls])) [[unlikely]] {
+      onBreak(i, j, k, slot, b.cls);
       return;
     }
-    const double fm = bondForceOverLength(v_.k_of_class[cls], s, r);
-    v_.fx[i] = std::fma(fm, yx, v_.fx[i]);
-    v_.fy[i] = std::fma(fm, yy, v_.fy[i]);
+    const double fm = bondForceOverLength(v_.k_of_class[b.cls], b.s, b.r);
+    v_.fx[i] = std::fma(fm, b.yx, v_.fx[i]);
+    v_.fy[i] = std::fma(fm, b.yy, v_.fy[i]);
   }
 
   const std::vector<std::size_t>& brokenSlots() const { return broken_; }
@@ -261,11 +271,8 @@ class ElasticEnergyVisitor {
   explicit ElasticEnergyVisitor(const KernelView& v) : v_(v) {}
   void bond(std::size_t i, std::size_t j, int k, std::size_t slot) {
     if (!v_.state->intact(slot)) return;
-    const double yx = v_.xi_x[k] + (v_.ux[j] - v_.ux[i]);
-    const double yy = v_.xi_y[k] + (v_.uy[j] - v_.uy[i]);
-    const double s = bondStretch(deformedLength(yx, yy), v_.len[k], v_.inv_len[k]);
-    const int cls = static_cast<int>(BondPhysics::classify(v_.phase[i], v_.grain[i], v_.phase[j], v_.grain[j]));
-    sum_.add(0.5 * bondEnergy(v_.k_of_class[cls], s, v_.len[k]));
+    const KernelView::Bond b = v_.bondOf(i, j, k);
+    sum_.add(0.5 * bondEnergy(v_.k_of_class[b.cls], b.s, v_.len[k]));
   }
   const ExactSum& sum() const { return sum_; }
 
@@ -294,11 +301,8 @@ class StretchRatioVisitor {
   explicit StretchRatioVisitor(const KernelView& v) : v_(v) {}
   void bond(std::size_t i, std::size_t j, int k, std::size_t slot) {
     if (!v_.state->intact(slot)) return;
-    const double yx = v_.xi_x[k] + (v_.ux[j] - v_.ux[i]);
-    const double yy = v_.xi_y[k] + (v_.uy[j] - v_.uy[i]);
-    const double s = bondStretch(deformedLength(yx, yy), v_.len[k], v_.inv_len[k]);
-    const int cls = static_cast<int>(BondPhysics::classify(v_.phase[i], v_.grain[i], v_.phase[j], v_.grain[j]));
-    max_ = std::max(max_, s / v_.s0_of_class[cls]);
+    const KernelView::Bond b = v_.bondOf(i, j, k);
+    max_ = std::max(max_, b.s / v_.s0_of_class[b.cls]);
   }
   double max() const { return max_; }
 
