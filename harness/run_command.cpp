@@ -5,6 +5,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <nlohmann/json.hpp>
@@ -58,10 +59,50 @@ std::vector<T> globalField(const Subdomain& sd, const std::vector<T>& padded) {
 
 std::string g17(double v) { return fmt::format("{:.17g}", v); }
 
+// The solver works in nondimensional units: lengths in mean grain diameters D,
+// moduli in units of Em, densities in units of rho_m, time in D·sqrt(rho_m/Em).
+// An SI scene is converted once, here, and the outputs that carry units (time,
+// energy per unit thickness, stress) are converted back when written.
+struct UnitScales {
+  double time = 1.0, energy = 1.0, stress = 1.0;
+  std::string name = "nondimensional";
+};
+
+UnitScales unitScales(const Scene& s) {
+  UnitScales u;
+  if (s.units.system != "SI") return u;
+  const double D = s.units.mean_diameter, E0 = s.materials.matrix.E, rho0 = s.materials.matrix.density;
+  u.time = D * std::sqrt(rho0 / E0);
+  u.energy = E0 * D * D;  // J per metre of thickness
+  u.stress = E0;
+  u.name = "SI";
+  return u;
+}
+
+Scene toSolverUnits(Scene s) {
+  if (s.units.system != "SI") return s;
+  const double D = s.units.mean_diameter, E0 = s.materials.matrix.E, rho0 = s.materials.matrix.density;
+  auto phase = [&](PhaseSpec& p) {
+    p.E /= E0;
+    p.G /= E0 * D;
+    p.density /= rho0;
+  };
+  auto pair = [&](PairSpec& p) {
+    if (p.E) *p.E /= E0;
+    if (p.G) *p.G /= E0 * D;
+  };
+  phase(s.materials.matrix);
+  phase(s.materials.grain);
+  pair(s.materials.interface);
+  pair(s.materials.inter_grain);
+  s.loading.strain_rate *= D * std::sqrt(rho0 / E0);
+  return s;
+}
+
 class DriverObserver final : public RunObserver {
  public:
-  DriverObserver(const fs::path& dir, const Sample& sample, bool quiet)
-      : dir_(dir), sample_(sample), quiet_(quiet), tty_(isatty(2)), last_write_(std::chrono::steady_clock::now()),
+  DriverObserver(const fs::path& dir, const Sample& sample, bool quiet, const UnitScales& units)
+      : dir_(dir), sample_(sample), quiet_(quiet), units_(units), tty_(isatty(2)), last_write_(std::chrono::steady_clock::now()),
         last_progress_(last_write_) {
     history_ =
         "step,time,strain,stress_over_sigma_m,broken_matrix,broken_grain,broken_interface,broken_inter_grain,"
@@ -73,8 +114,9 @@ class DriverObserver final : public RunObserver {
   }
 
   void onHistory(const HistoryRow& r) override {
-    history_ += fmt::format("{},{},{},{},{},{},{},{},{},{},{}\n", r.step, g17(r.time), g17(r.strain), g17(r.stress),
-                            r.broken[0], r.broken[1], r.broken[2], r.broken[3], g17(r.released_energy), r.snapbacks,
+    history_ += fmt::format("{},{},{},{},{},{},{},{},{},{},{}\n", r.step, g17(r.time * units_.time), g17(r.strain),
+                            g17(r.stress), r.broken[0], r.broken[1], r.broken[2], r.broken[3],
+                            g17(r.released_energy * units_.energy), r.snapbacks,
                             r.event);
     strain_.push_back(r.strain);
     stress_.push_back(r.stress);
@@ -132,7 +174,9 @@ class DriverObserver final : public RunObserver {
  private:
   fs::path dir_;
   const Sample& sample_;
-  bool quiet_, tty_;
+  bool quiet_;
+  UnitScales units_;
+  bool tty_;
   std::string history_;
   std::optional<FieldsWriter> fields_;
   StaticFields static_fields_;
@@ -183,8 +227,10 @@ void printConstants(const Scene& scene, const Sample& s, const DerivedConstants&
 
 int runScene(const RunOptions& o) {
   const auto wall_start = std::chrono::steady_clock::now();
-  Scene scene = o.scene_path.empty() ? defaultScene(o.sets) : loadScene(o.scene_path, o.sets);
-  if (!o.layout.empty()) scene.solver.layout = o.layout;
+  Scene user_scene = o.scene_path.empty() ? defaultScene(o.sets) : loadScene(o.scene_path, o.sets);
+  if (!o.layout.empty()) user_scene.solver.layout = o.layout;
+  const UnitScales units = unitScales(user_scene);
+  Scene scene = toSolverUnits(user_scene);
   if (scene.solver.method != "snapback")
     throw SceneError(scene.source, 0, 0, "solver.method",
                      fmt::format("solver.method = \"{}\" is not available in this version; allowed: \"snapback\"",
@@ -219,9 +265,9 @@ int runScene(const RunOptions& o) {
     throw SceneError("--out", 0, 0, "--out",
                      fmt::format("--out {}: exists and is not a directory; allowed: a directory path", o.out_dir));
   fs::create_directories(dir);
-  writeFileAtomic((dir / "scene.resolved.toml").string(), resolvedSceneToml(scene));
+  writeFileAtomic((dir / "scene.resolved.toml").string(), resolvedSceneToml(user_scene));
 
-  DriverObserver obs(dir, sample, o.quiet);
+  DriverObserver obs(dir, sample, o.quiet, units);
   RunOutcome out;
   int code = kExitOk;
   std::string error;
@@ -274,15 +320,16 @@ int runScene(const RunOptions& o) {
   j["peak_stress"] = out.peak_stress;
   j["strain_at_peak"] = out.strain_at_peak;
   j["final_stress"] = out.final_stress;
-  j["sigma_m"] = dc.sigma_m;
-  j["released_energy"] = out.released_energy;
-  j["kappa"] = dc.kappa;
+  j["units"] = units.name;
+  j["sigma_m"] = dc.sigma_m * units.stress;
+  j["released_energy"] = out.released_energy * units.energy;
+  j["kappa"] = dc.kappa * units.energy;
   j["snapbacks"] = out.snapbacks;
   j["steps"] = out.steps;
   j["kernel_passes"] = out.kernel_passes;
-  j["time"] = out.time;
-  j["dt"] = out.dt;
-  j["dt_crit"] = out.dt_crit;
+  j["time"] = out.time * units.time;
+  j["dt"] = out.dt * units.time;
+  j["dt_crit"] = out.dt_crit * units.time;
   j["wall_seconds"] = wall;
   j["layout"] = scene.solver.layout;
   j["ranks"] = 1;

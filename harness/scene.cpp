@@ -144,7 +144,7 @@ struct KeyInfo {
 constexpr std::string_view kSections[] = {
     "sample",          "sample.grains",       "materials", "materials.matrix",
     "materials.grain", "materials.interface", "materials.inter_grain", "loading",
-    "solver",          "output"};
+    "solver",          "output",              "units"};
 
 constexpr KeyInfo kKeys[] = {
     {"sample.width", Kind::Number},
@@ -182,6 +182,8 @@ constexpr KeyInfo kKeys[] = {
     {"solver.layout", Kind::String},
     {"output.snapshots", Kind::Integer},
     {"output.history_every", Kind::Integer},
+    {"units.system", Kind::String},
+    {"units.mean_diameter", Kind::Number},
 };
 
 constexpr std::string_view kPsiKey = "materials.psi";
@@ -733,6 +735,11 @@ Scene parseScene(std::string_view toml_text, const std::string& source_name,
   v.accuracy = r.choice("solver.accuracy", v.accuracy, {"fast", "default", "fine"});
   v.layout = r.choice("solver.layout", v.layout, {"csr", "stencil", "mask"});
 
+  auto& u = s.units;
+  u.system = r.choice("units.system", u.system, {"nondimensional", "SI"});
+  u.mean_diameter = r.number("units.mean_diameter", u.mean_diameter, "mean_diameter > 0 (finite, metres)",
+                             positiveFinite);
+
   auto& o = s.output;
   o.snapshots = static_cast<int>(r.integer("output.snapshots", o.snapshots, "0 <= snapshots <= 10000",
                                            [](std::int64_t x) { return x >= 0 && x <= 10000; }));
@@ -847,6 +854,10 @@ std::string resolvedSceneToml(const Scene& s) {
   line(fmt::format("max_steps = {}", s.solver.max_steps));
   line(fmt::format("accuracy = {}", tomlString(s.solver.accuracy)));
   line(fmt::format("layout = {}", tomlString(s.solver.layout)));
+  line("");
+  line("[units]");
+  line(fmt::format("system = {}", tomlString(s.units.system)));
+  num("mean_diameter", s.units.mean_diameter, s.units.system == "SI" ? "metres" : "unused (nondimensional)");
   line("");
   line("[output]");
   line(fmt::format("snapshots = {}", s.output.snapshots));

@@ -94,6 +94,15 @@ struct Scene {
     std::string layout = "stencil";    // "csr" | "stencil" | "mask"
     bool operator==(const Solver&) const = default;
   } solver;
+  // "nondimensional" (default): lengths in mean grain diameters D, E, G, density
+  // relative (Em = 1 typical). "SI": E in Pa, G in J/m^2, density in kg/m^3,
+  // strain_rate in 1/s, and units.mean_diameter (m) gives D; sample lengths stay
+  // in mean diameters. The solver always works nondimensionally (toSolverUnits).
+  struct Units {
+    std::string system = "nondimensional";
+    double mean_diameter = 1.0;
+    bool operator==(const Units&) const = default;
+  } units;
   struct Output {
     int snapshots = 10;
     int history_every = 50;

@@ -820,3 +820,28 @@ TEST_F(DriverEndToEnd, SoftGrainsBreakHardGrainsDoNot) {
 }
 
 }  // namespace
+
+// An SI scene is the nondimensional one in other units: with scales that are
+// powers of two (D = 2^-10 m, Em = 2^30 Pa, rho = 2^10 kg/m^3, so the time unit
+// is 2^-20 s) the conversion is exact and the physics must be bit-identical.
+TEST_F(DriverEndToEnd, SiUnitsGiveTheSamePhysicsAsNondimensional) {
+  const RunRecord& nd = base();
+  const RunRecord& si = smallRun(
+      "si", {"--set", "units.system=SI", "--set", "units.mean_diameter=0.0009765625", "--set",
+             "materials.matrix.E=1073741824", "--set", "materials.grain.E=1073741824", "--set",
+             "materials.matrix.G=1.048576", "--set", "materials.matrix.density=1024", "--set",
+             "materials.grain.density=1024", "--set", "loading.strain_rate=20.97152"});
+  ASSERT_EQ(nd.proc.exit_code, 0) << nd.proc.describe();
+  ASSERT_EQ(si.proc.exit_code, 0) << si.proc.describe();
+  EXPECT_EQ(si.summary.value("units", ""), "SI");
+  EXPECT_EQ(nd.summary.value("units", ""), "nondimensional");
+  EXPECT_EQ(si.summary.value("state_checksum", "si"), nd.summary.value("state_checksum", "nd"));
+  EXPECT_EQ(si.summary.value("steps", -1), nd.summary.value("steps", -2));
+  EXPECT_EQ(si.summary.value("time", -1.0), nd.summary.value("time", -2.0) * 0x1p-20);      // seconds
+  EXPECT_EQ(si.summary.value("sigma_m", -1.0), nd.summary.value("sigma_m", -2.0) * 0x1p30);  // pascals
+  EXPECT_EQ(si.summary.value("peak_stress", -1.0), nd.summary.value("peak_stress", -2.0));   // normalised
+  std::ifstream resolved(si.dir / "scene.resolved.toml");
+  std::stringstream text;
+  text << resolved.rdbuf();
+  EXPECT_NE(text.str().find("system = \"SI\""), std::string::npos) << text.str();
+}
