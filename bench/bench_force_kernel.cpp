@@ -1,15 +1,35 @@
-// Force-and-damage pass per layout: a square grid of n x n nodes, m = 3, one
-// material under a homogeneous stretch below s0 (every bond evaluated, none
-// breaking), 1 and 2 OpenMP threads.
-//   ns_per_bond     wall nanoseconds per directed bond (28 per interior node)
+// Kernel benchmarks, templated over the layouts (GridStencilLayout,
+// HorizonMaskLayout, CsrLayout), the precision (exact, the default, or the
+// opt-in fast mode of kernel/fast_bond_physics.hpp) and the sample:
+//   Homogeneous  one material under a homogeneous stretch below s0: every bond
+//                evaluated, none breaking
+//   Grains       grains of 50 nodes per mean diameter at phi ~ 0.5 in a matrix
+//                (four bond classes: matrix, grain, interface, inter-grain),
+//                stretched below the smallest s0
+//   Tensile      one material, 0.1% tensile pre-strain along x (the LAMMPS
+//                side-by-side deck, tools/lammps/run_side_by_side.sh)
+// Benchmarks:
+//   BM_ForceAndDamage  one force-and-damage pass (computeForcesAndDamage)
+//   BM_TimeStep        one explicit step: Verlet drift, the pass, kick (what
+//                      advanceOneStep does, with the precision chosen here)
+//   BM_HaloPack        pack the four send halos of ux, uy into buffers and unpack
+//                      them into the opposite ghosts (kernel/halo_pack.hpp)
+// Counters:
+//   ns_per_bond      wall nanoseconds per directed bond (28 per interior node at m = 3)
 //   bonds_per_second directed bonds per wall second
-//   bytes_per_node  all node fields + the layout's own storage, per owned node
+//   bytes_per_node   all node fields + the layout's own storage, per owned node
 #include <benchmark/benchmark.h>
 #include <omp.h>
 
+#include <cmath>
 #include <memory>
+#include <random>
+#include <type_traits>
+#include <vector>
 
 #include "kernel/force_kernel.hpp"
+#include "kernel/halo_pack.hpp"
+#include "kernel/integrator.hpp"
 #include "layouts/csr_layout.hpp"
 #include "layouts/grid_stencil_layout.hpp"
 #include "layouts/horizon_mask_layout.hpp"
@@ -17,6 +37,25 @@
 namespace perigrain {
 namespace {
 
+struct ExactMode {
+  static constexpr KernelPrecision kPrecision = KernelPrecision::Exact;
+};
+struct FastMode {
+  static constexpr KernelPrecision kPrecision = KernelPrecision::Fast;
+};
+struct Homogeneous {};
+struct Grains {};
+struct Tensile {};
+
+MaterialModel grainMaterials() {
+  MaterialModel m;
+  m.matrix = {1.0, 1.0, 1.0};
+  const double psi = 0.25, eg = 2.0;
+  m.grain = {eg, psi * psi * 1.0 / eg, 1.0};  // K_g = psi·K_m with K = sqrt(E·G) (tests/sample_builder.hpp)
+  return m;
+}
+
+template <class Kind>
 struct BenchSample {
   Subdomain sd;
   HorizonStencil h;
@@ -25,14 +64,51 @@ struct BenchSample {
   BondPhysics physics;
   BenchSample(int n, double m)
       : sd(Subdomain::whole(n, n, static_cast<int>(std::ceil(m)), 1.0 / n)), h(m, 1.0 / n), nodes(sd.paddedSize()),
-        physics(MaterialModel{}, 1.0 / n, m / n) {
-    const double s0 = physics.constants(BondClass::Matrix).s0;
+        physics(std::is_same_v<Kind, Grains> ? grainMaterials() : MaterialModel{}, 1.0 / n, m / n) {
+    for (int ly = 0; ly < n; ++ly)
+      for (int lx = 0; lx < n; ++lx) nodes.phase[sd.index(lx, ly)] = kPhaseMatrix;
+    if constexpr (std::is_same_v<Kind, Grains>) {
+      // Disks of 50 nodes mean diameter (+-15%) at random, non-overlapping where
+      // possible, until ~half the area is grain.
+      std::mt19937_64 rng(12345);
+      std::uniform_real_distribution<double> u(0.0, 1.0);
+      double area = 0.0;
+      int id = 0;
+      for (int tries = 0; tries < 200000 && area < 0.5 * n * n; ++tries) {
+        const double r = 25.0 * (0.85 + 0.3 * u(rng)), cx = u(rng) * n, cy = u(rng) * n;
+        bool free = true;
+        for (int y = std::max(0, int(cy - r)); y < std::min(n, int(cy + r) + 1) && free; ++y)
+          for (int x = std::max(0, int(cx - r)); x < std::min(n, int(cx + r) + 1); ++x)
+            if ((x - cx) * (x - cx) + (y - cy) * (y - cy) < r * r && nodes.phase[sd.index(x, y)] != kPhaseMatrix) {
+              free = false;
+              break;
+            }
+        if (!free) continue;
+        for (int y = std::max(0, int(cy - r)); y < std::min(n, int(cy + r) + 1); ++y)
+          for (int x = std::max(0, int(cx - r)); x < std::min(n, int(cx + r) + 1); ++x)
+            if ((x - cx) * (x - cx) + (y - cy) * (y - cy) < r * r) {
+              nodes.phase[sd.index(x, y)] = kPhaseGrain;
+              nodes.grain[sd.index(x, y)] = id;
+              area += 1.0;
+            }
+        ++id;
+      }
+    }
+    double sx, sy;
+    if constexpr (std::is_same_v<Kind, Tensile>) {
+      sx = 1e-3;
+      sy = 0.0;
+    } else {
+      double s0 = physics.constants(BondClass::Matrix).s0;
+      for (int c = 0; c < kBondClassCount; ++c) s0 = std::min(s0, physics.constants(static_cast<BondClass>(c)).s0);
+      sx = 0.3 * s0;
+      sy = 0.5 * s0;
+    }
     for (int ly = 0; ly < n; ++ly)
       for (int lx = 0; lx < n; ++lx) {
         const std::size_t i = sd.index(lx, ly);
-        nodes.phase[i] = kPhaseMatrix;
-        nodes.ux[i] = 0.3 * s0 * sd.positionX(lx);
-        nodes.uy[i] = 0.5 * s0 * sd.positionY(ly);
+        nodes.ux[i] = sx * sd.positionX(lx);
+        nodes.uy[i] = sy * sd.positionY(ly);
       }
   }
 };
@@ -43,18 +119,31 @@ struct CountVisitor {
   void bond(std::size_t, std::size_t, int, std::size_t slot) { n += state->intact(slot); }
 };
 
-template <class L>
-std::unique_ptr<L> makeLayout(const BenchSample& s) {
+template <class L, class S>
+std::unique_ptr<L> makeLayout(const S& s) {
   if constexpr (std::is_same_v<L, CsrLayout>)
     return std::make_unique<L>(s.sd, s.h, s.nodes, s.notch);
   else
     return std::make_unique<L>(s.sd, s.h);
 }
 
-template <class L>
+constexpr double kFieldBytes = 6 * sizeof(double) + sizeof(std::uint8_t) + sizeof(std::int32_t) +
+                               sizeof(std::uint16_t) + sizeof(std::uint8_t);
+
+template <class S, class L>
+void setCounters(benchmark::State& bs, const S& s, const L& layout, double bonds, int threads) {
+  bs.counters["ns_per_bond"] = benchmark::Counter(bonds * 1e-9, benchmark::Counter::kIsIterationInvariantRate |
+                                                                    benchmark::Counter::kInvert);
+  bs.counters["bonds_per_second"] = benchmark::Counter(bonds, benchmark::Counter::kIsIterationInvariantRate);
+  bs.counters["bytes_per_node"] =
+      kFieldBytes * static_cast<double>(s.sd.paddedSize()) / s.sd.ownedCount() + layout.bytesPerNode();
+  bs.counters["threads"] = threads;
+}
+
+template <class L, class Mode, class Kind>
 void BM_ForceAndDamage(benchmark::State& bs) {
   const int n = static_cast<int>(bs.range(0)), threads = static_cast<int>(bs.range(1));
-  BenchSample s(n, 3.0);
+  BenchSample<Kind> s(n, 3.0);
   auto layout = makeLayout<L>(s);
   BondState state = makeInitialBondState(*layout, s.nodes, s.notch);
   CountVisitor count{&state};
@@ -62,30 +151,104 @@ void BM_ForceAndDamage(benchmark::State& bs) {
   omp_set_num_threads(threads);
   std::int64_t broken = 0;
   for (auto _ : bs) {
-    broken += computeForcesAndDamage(*layout, s.physics, s.nodes, state, NodeBox::owned(s.sd)).total();
+    broken += computeForcesAndDamage<Mode::kPrecision>(*layout, s.physics, s.nodes, state, NodeBox::owned(s.sd)).total();
     benchmark::DoNotOptimize(s.nodes.fx.data());
     benchmark::ClobberMemory();
   }
   if (broken != 0) bs.SkipWithError("bonds broke during the benchmark");
-  const double bonds = static_cast<double>(count.n);
-  const double field_bytes = 6 * sizeof(double) + sizeof(std::uint8_t) + sizeof(std::int32_t) +
-                             sizeof(std::uint16_t) + sizeof(std::uint8_t);
-  bs.counters["ns_per_bond"] = benchmark::Counter(bonds * 1e-9, benchmark::Counter::kIsIterationInvariantRate |
-                                                                    benchmark::Counter::kInvert);
-  bs.counters["bonds_per_second"] = benchmark::Counter(bonds, benchmark::Counter::kIsIterationInvariantRate);
-  bs.counters["bytes_per_node"] =
-      field_bytes * static_cast<double>(s.sd.paddedSize()) / s.sd.ownedCount() + layout->bytesPerNode();
-  bs.counters["threads"] = threads;
+  setCounters(bs, s, *layout, static_cast<double>(count.n), threads);
   omp_set_num_threads(1);
 }
 
-void gridSizes(benchmark::internal::Benchmark* b) {
-  b->ArgsProduct({{200, 700}, {1, 2}})->ArgNames({"n", "threads"})->UseRealTime()->Unit(benchmark::kMillisecond);
+template <class L, class Mode, class Kind>
+void BM_TimeStep(benchmark::State& bs) {
+  const int n = static_cast<int>(bs.range(0)), threads = static_cast<int>(bs.range(1));
+  BenchSample<Kind> s(n, 3.0);
+  auto layout = makeLayout<L>(s);
+  BondState state = makeInitialBondState(*layout, s.nodes, s.notch);
+  CountVisitor count{&state};
+  layout->traverse(NodeBox::owned(s.sd), count);
+  omp_set_num_threads(threads);
+  const VerletParameters p{0.5 * criticalTimeStep(*layout, s.physics, s.nodes, state), 0.0};
+  const NodeBox owned = NodeBox::owned(s.sd);
+  computeForcesAndDamage<Mode::kPrecision>(*layout, s.physics, s.nodes, state, owned);
+  std::int64_t broken = 0;
+  for (auto _ : bs) {
+    verletFirstHalf(s.nodes, s.physics, s.sd, owned, p);
+    broken += computeForcesAndDamage<Mode::kPrecision>(*layout, s.physics, s.nodes, state, owned).total();
+    verletSecondHalf(s.nodes, s.physics, s.sd, owned, p);
+    benchmark::ClobberMemory();
+  }
+  bs.counters["broken"] = static_cast<double>(broken);
+  setCounters(bs, s, *layout, static_cast<double>(count.n), threads);
+  omp_set_num_threads(1);
 }
 
-BENCHMARK_TEMPLATE(BM_ForceAndDamage, GridStencilLayout)->Apply(gridSizes);
-BENCHMARK_TEMPLATE(BM_ForceAndDamage, HorizonMaskLayout)->Apply(gridSizes);
-BENCHMARK_TEMPLATE(BM_ForceAndDamage, CsrLayout)->Apply(gridSizes);
+// Self-exchange: every send halo is unpacked into the opposite receive halo (a
+// periodic subdomain), in the two phases of kernel/halo_pack.hpp.
+template <class L>
+void BM_HaloPack(benchmark::State& bs) {
+  const int n = static_cast<int>(bs.range(0));
+  BenchSample<Homogeneous> s(n, 3.0);
+  auto layout = makeLayout<L>(s);
+  std::vector<std::vector<double>> buf(4);
+  std::size_t doubles = 0;
+  for (int side = 0; side < 4; ++side) {
+    buf[side].resize(haloDoubles(haloSendBox(s.sd, static_cast<HaloSide>(side))));
+    doubles += buf[side].size();
+  }
+  const HaloSide opposite[4] = {HaloSide::Right, HaloSide::Left, HaloSide::Top, HaloSide::Bottom};
+  for (auto _ : bs) {
+    for (int phase = 0; phase < 2; ++phase) {
+      for (int side = 2 * phase; side < 2 * phase + 2; ++side)
+        packHalo(*layout, s.nodes, haloSendBox(s.sd, static_cast<HaloSide>(side)), buf[side].data());
+      for (int side = 2 * phase; side < 2 * phase + 2; ++side)
+        unpackHalo(*layout, s.nodes, haloRecvBox(s.sd, opposite[side]), buf[side].data());
+    }
+    benchmark::ClobberMemory();
+  }
+  // Each double is read and written twice (pack, unpack).
+  bs.SetBytesProcessed(static_cast<std::int64_t>(bs.iterations()) * static_cast<std::int64_t>(doubles) * 32);
+  bs.counters["ghost_nodes"] = static_cast<double>(doubles / 2);
+  bs.counters["ns_per_ghost_node"] = benchmark::Counter(static_cast<double>(doubles / 2) * 1e-9,
+                                                        benchmark::Counter::kIsIterationInvariantRate |
+                                                            benchmark::Counter::kInvert);
+}
+
+void gridSizes(benchmark::internal::Benchmark* b) {
+  b->ArgsProduct({{200, 500, 700}, {1, 2}})->ArgNames({"n", "threads"})->UseRealTime()->Unit(benchmark::kMillisecond);
+}
+void bigGrid(benchmark::internal::Benchmark* b) {
+  b->ArgsProduct({{700}, {1, 2}})->ArgNames({"n", "threads"})->UseRealTime()->Unit(benchmark::kMillisecond);
+}
+void lammpsGrid(benchmark::internal::Benchmark* b) {
+  b->ArgsProduct({{500}, {1, 2}})->ArgNames({"n", "threads"})->UseRealTime()->Unit(benchmark::kMillisecond);
+}
+
+// The pass over grid sizes, every layout, both precisions.
+BENCHMARK_TEMPLATE(BM_ForceAndDamage, GridStencilLayout, ExactMode, Homogeneous)->Apply(gridSizes);
+BENCHMARK_TEMPLATE(BM_ForceAndDamage, HorizonMaskLayout, ExactMode, Homogeneous)->Apply(gridSizes);
+BENCHMARK_TEMPLATE(BM_ForceAndDamage, CsrLayout, ExactMode, Homogeneous)->Apply(gridSizes);
+BENCHMARK_TEMPLATE(BM_ForceAndDamage, GridStencilLayout, FastMode, Homogeneous)->Apply(gridSizes);
+BENCHMARK_TEMPLATE(BM_ForceAndDamage, HorizonMaskLayout, FastMode, Homogeneous)->Apply(gridSizes);
+BENCHMARK_TEMPLATE(BM_ForceAndDamage, CsrLayout, FastMode, Homogeneous)->Apply(gridSizes);
+// Heterogeneous sample: grains, four bond classes.
+BENCHMARK_TEMPLATE(BM_ForceAndDamage, GridStencilLayout, ExactMode, Grains)->Apply(bigGrid);
+BENCHMARK_TEMPLATE(BM_ForceAndDamage, HorizonMaskLayout, ExactMode, Grains)->Apply(bigGrid);
+BENCHMARK_TEMPLATE(BM_ForceAndDamage, CsrLayout, ExactMode, Grains)->Apply(bigGrid);
+BENCHMARK_TEMPLATE(BM_ForceAndDamage, GridStencilLayout, FastMode, Grains)->Apply(bigGrid);
+// A full time step.
+BENCHMARK_TEMPLATE(BM_TimeStep, GridStencilLayout, ExactMode, Homogeneous)->Apply(bigGrid);
+BENCHMARK_TEMPLATE(BM_TimeStep, HorizonMaskLayout, ExactMode, Homogeneous)->Apply(bigGrid);
+BENCHMARK_TEMPLATE(BM_TimeStep, CsrLayout, ExactMode, Homogeneous)->Apply(bigGrid);
+BENCHMARK_TEMPLATE(BM_TimeStep, GridStencilLayout, FastMode, Homogeneous)->Apply(bigGrid);
+// The LAMMPS deck (tools/lammps/run_side_by_side.sh): 500 x 500, 0.1% tension.
+BENCHMARK_TEMPLATE(BM_TimeStep, GridStencilLayout, ExactMode, Tensile)->Apply(lammpsGrid);
+BENCHMARK_TEMPLATE(BM_TimeStep, GridStencilLayout, FastMode, Tensile)->Apply(lammpsGrid);
+// Halo pack/unpack (one thread: each rank packs its own halo).
+BENCHMARK_TEMPLATE(BM_HaloPack, GridStencilLayout)->Arg(200)->Arg(700)->ArgName("n")->Unit(benchmark::kMicrosecond);
+BENCHMARK_TEMPLATE(BM_HaloPack, HorizonMaskLayout)->Arg(700)->ArgName("n")->Unit(benchmark::kMicrosecond);
+BENCHMARK_TEMPLATE(BM_HaloPack, CsrLayout)->Arg(700)->ArgName("n")->Unit(benchmark::kMicrosecond);
 
 }  // namespace
 }  // namespace perigrain

@@ -163,33 +163,37 @@ inline NodeBox threadBlock(const NodeBox& box, int thread, int threads) {
 // nodes); breaks found are applied to `state` before returning. Returns the
 // bonds newly broken that this subdomain owns.
 //
-// Layouts with the offset-major sweep capability (GridStencilLayout) take the
-// bond-once sweep of kernel/stencil_sweep.hpp; every other layout the generic
-// visitor. Both compute the same bits (tests/test_stencil_fast.cpp,
+// Every layout evaluates each bond once: GridStencilLayout and HorizonMaskLayout
+// by the offset-major sweep of kernel/stencil_sweep.hpp, CsrLayout by its
+// node-major sweep; a layout without either capability takes the generic
+// visitor. All compute the visitor's bits (tests/test_stencil_fast.cpp,
 // tests/test_equivalence.cpp).
-template <BondLayout L>
-BreakCounts computeForcesAndDamage(const L& layout, const BondPhysics& physics, NodeFields& nodes, BondState& state,
-                                   NodeBox box) {
+//
+// computeForcesAndDamageDeferred is the same pass with the breaks NOT applied: their
+// slots are appended to `broken_out` for the caller to apply once every box of the
+// step has been computed. That is what lets one step be cut into boxes (MPI: interior
+// bonds while the halo is in flight, then the boundary strips): a box computed later
+// must still see the bonds the earlier box found breaking as intact, or the node
+// across the box edge would miss its n(x) count.
+//
+// Precision P (kernel/fast_bond_physics.hpp): Exact (default) or the opt-in Fast
+// mode, computeForcesAndDamage<KernelPrecision::Fast>(...); every layout's
+// evaluate-once pass (kernel/stencil_sweep.hpp, CsrLayout::sweepForces) takes it.
+template <KernelPrecision P = KernelPrecision::Exact, BondLayout L>
+BreakCounts computeForcesAndDamageDeferred(const L& layout, const BondPhysics& physics, NodeFields& nodes,
+                                           const BondState& state, NodeBox box, std::vector<std::size_t>& broken_out) {
   const Subdomain& sd = layout.subdomain();
   const KernelView view(nodes, physics, layout.horizon(), sd, state);
   const int threads = omp_get_max_threads();
   std::vector<BreakCounts> counts(threads);
   std::vector<std::vector<std::size_t>> broken(threads);
-  constexpr bool kSweep = OffsetMajorSweepLayout<L>;
-  const bool sweep = kSweep && StencilSweepPlan::fits(layout.horizon(), sd);
 #pragma omp parallel num_threads(threads)
   {
     const int t = omp_get_thread_num();
     const NodeBox b = threadBlock(box, t, omp_get_num_threads());
-    bool done = false;
-    if constexpr (kSweep) {
-      if (sweep) {  // writes every force of b, starting each sum at +0.0
-        static thread_local StencilSweepScratch scratch;
-        const StencilSweepPlan plan(layout);
-        stencilSweepForces(view, plan, b, scratch, broken[t], counts[t]);
-        done = true;
-      }
-    }
+    // Evaluate-once pass of the layout (writes every force of b, starting each
+    // sum at +0.0), or the generic visitor.
+    const bool done = layoutSweepForces<P>(layout, view, b, broken[t], counts[t]);
     if (!done) {
       for (int ly = b.ly0; ly < b.ly1; ++ly) {
         const std::size_t row = sd.index(b.lx0, ly);
@@ -205,8 +209,17 @@ BreakCounts computeForcesAndDamage(const L& layout, const BondPhysics& physics, 
   BreakCounts total;
   for (int t = 0; t < threads; ++t) {
     total += counts[t];
-    for (std::size_t slot : broken[t]) state.breakBond(slot);
+    broken_out.insert(broken_out.end(), broken[t].begin(), broken[t].end());
   }
+  return total;
+}
+
+template <KernelPrecision P = KernelPrecision::Exact, BondLayout L>
+BreakCounts computeForcesAndDamage(const L& layout, const BondPhysics& physics, NodeFields& nodes, BondState& state,
+                                   NodeBox box) {
+  std::vector<std::size_t> broken;
+  const BreakCounts total = computeForcesAndDamageDeferred<P>(layout, physics, nodes, state, box, broken);
+  for (std::size_t slot : broken) state.breakBond(slot);
   return total;
 }
 

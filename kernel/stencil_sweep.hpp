@@ -1,4 +1,5 @@
-// The force-and-damage pass for offset-major layouts (GridStencilLayout): each
+// The force-and-damage pass for offset-major layouts (GridStencilLayout,
+// HorizonMaskLayout: only where a bond's state bit lives differs): each
 // bond is evaluated ONCE, at its owner (backward end) j along forward offset f;
 // its partner p = j + xi_f reuses the bond's fm and its y, negated. Bitwise
 // identical to ForceAndDamageVisitor (reference-notes, "What a throw-away
@@ -33,6 +34,12 @@
 // segments whose bonds share one class (one classify call on the inputs all of
 // them have) and are all intact, or not: each takes a lean loop variant.
 //
+// Fast mode (P = KernelPrecision::Fast, kernel/fast_bond_physics.hpp): the
+// same loops with fastBond (float sqrt and divide + two Newton steps in
+// double) in place of sqrt and divide; the scalar paths (edges, break
+// re-detection) use the same function, so fast mode is as deterministic as
+// exact mode (tests/test_fast_mode.cpp).
+//
 // Damage bookkeeping is ForceAndDamageVisitor::onBreak, moved from the two
 // directed visits to the one evaluation: an intact bond with s >= s0 of its
 // class contributes nothing and increments damage[] of each end that lies in
@@ -52,6 +59,7 @@
 #include "kernel/bond_layout.hpp"
 #include "kernel/bond_physics.hpp"
 #include "kernel/bond_state.hpp"
+#include "kernel/fast_bond_physics.hpp"
 #include "kernel/grid.hpp"
 #include "kernel/horizon.hpp"
 #include "kernel/materials.hpp"
@@ -59,12 +67,14 @@
 namespace perigrain {
 
 // Capability of a layout: bond (owner, f) lives at slot forwardSlotBase(f) +
-// owner, i.e. the slots of one forward offset are contiguous in the padded node
-// index, so a sweep along a row reads a contiguous run of state bits.
+// owner·sweepOwnerStride(). GridStencilLayout: stride 1 (the slots of one
+// forward offset are contiguous along a row); HorizonMaskLayout: base f,
+// stride W (one W-bit mask per owner).
 template <class L>
 concept OffsetMajorSweepLayout = BondLayout<L> && requires(const L& layout, int f) {
   requires L::kOffsetMajorSweep;
   { layout.forwardSlotBase(f) } -> std::convertible_to<std::size_t>;
+  { layout.sweepOwnerStride() } -> std::convertible_to<std::size_t>;
 };
 
 // The offsets of the horizon as the sweep needs them, built once per pass.
@@ -76,6 +86,7 @@ struct StencilSweepPlan {
   std::array<int, kMaxForward> ox{}, oy{}, shell{};
   std::array<std::ptrdiff_t, kMaxForward> delta{};
   std::array<std::size_t, kMaxForward> slot_base{};
+  std::size_t owner_stride = 1;  // slot of (owner, f) = slot_base[f] + owner·owner_stride
   std::array<double, kMaxForward> xi_x{}, xi_y{}, len{}, inv_len{};
   // Per canonical k: what node i accumulates. Backward k reads the fm of forward
   // index F-1-k at the partner (row dy = oy_k <= 0, column dx = ox_k); forward k
@@ -90,6 +101,7 @@ struct StencilSweepPlan {
     const Subdomain& sd = layout.subdomain();
     F = h.forwardCount();
     reach = h.ghostWidth();
+    owner_stride = layout.sweepOwnerStride();
     for (int f = 0; f < F; ++f) {
       const int k = h.canonicalOfForward(f);
       ox[f] = h.offset(k).ox;
@@ -154,7 +166,7 @@ inline std::uint64_t stateBits(const std::uint64_t* words, std::size_t p, int n)
   return x;
 }
 
-template <class View, class Counts>
+template <class View, class Counts, KernelPrecision P = KernelPrecision::Exact>
 class StencilSweep {
  public:
   static constexpr int kBlock = 64;  // owners per 64-bit window of state bits
@@ -230,6 +242,29 @@ class StencilSweep {
     }
     list[0] = count;
   }
+  std::size_t slotOf(int f, std::size_t owner) const { return plan_.slot_base[f] + owner * plan_.owner_stride; }
+  // The state bits of the bonds (owner j0 + t, f), t < n <= 64, in bits 0..n-1.
+  std::uint64_t rowBits(const std::uint64_t* words, int f, std::size_t j0, int n) const {
+    if (plan_.owner_stride == 1) return stateBits(words, plan_.slot_base[f] + j0, n);
+    return maskBits(words, f, j0, n);
+  }
+  // Mask layout: bit f of W-bit masks (W a power of two <= 64) of consecutive
+  // owners, a word (64/W owners) at a time.
+  std::uint64_t maskBits(const std::uint64_t* words, int f, std::size_t j0, int n) const {
+    const std::size_t W = plan_.owner_stride;
+    const std::size_t per = 64 / W;
+    std::uint64_t x = 0;
+    int t = 0;
+    while (t < n) {
+      const std::size_t j = j0 + t;
+      const std::size_t s = plan_.slot_base[f] + j * W;
+      std::uint64_t word = words[s >> 6] >> (s & 63);  // bit f of owner j in bit 0
+      const int take = std::min<int>(n - t, static_cast<int>(per - (j % per)));
+      for (int o = 0; o < take; ++o) x |= ((word >> (o * W)) & 1u) << (t + o);
+      t += take;
+    }
+    return x;
+  }
   bool inBox(int lx, int ly) const { return lx >= box_.lx0 && lx < box_.lx1 && ly >= box_.ly0 && ly < box_.ly1; }
 
   // One bond j -> j + xi_f: the visitor's arithmetic, in order.
@@ -242,17 +277,24 @@ class StencilSweep {
     const std::size_t q = static_cast<std::size_t>(static_cast<std::ptrdiff_t>(j) + p.delta[f]);
     const double yx = p.xi_x[f] + (v.ux[q] - v.ux[j]);
     const double yy = p.xi_y[f] + (v.uy[q] - v.uy[j]);
-    const double r = deformedLength(yx, yy);
-    const double s = bondStretch(r, p.len[f], p.inv_len[f]);
     const int cls = static_cast<int>(BondPhysics::classify(v.phase[j], v.grain[j], v.phase[q], v.grain[q]));
+    double s, fm;
+    if constexpr (P == KernelPrecision::Fast) {
+      const FastBond b = fastBond(yx, yy, p.len[f], p.inv_len[f], v.k_of_class[cls]);
+      s = b.s;
+      fm = b.fm;
+    } else {
+      const double r = deformedLength(yx, yy);
+      s = bondStretch(r, p.len[f], p.inv_len[f]);
+      fm = bondForceOverLength(v.k_of_class[cls], s, r);
+    }
     const bool breaks = intact && bondBreaks(s, v.s0_of_class[cls]);
-    const double fm = bondForceOverLength(v.k_of_class[cls], s, r);
     return {intact && !breaks ? fm : 0.0, yx, yy, breaks, cls};
   }
 
   void onBreak(int f, int jx, int jy, int cls) {
     const std::size_t j = sd_.index(jx, jy);
-    const std::size_t slot = plan_.slot_base[f] + j;
+    const std::size_t slot = slotOf(f, j);
     const int px = jx + plan_.ox[f], py = jy + plan_.oy[f];
     if (inBox(jx, jy)) {  // the owner's (forward) visit
       ++v_.damage[j];
@@ -277,7 +319,7 @@ class StencilSweep {
       double* out = ringRow(ly, f);
       for (int c = a; c < b; ++c) {
         const std::size_t j = sd_.index(c, ly);
-        const std::size_t slot = plan_.slot_base[f] + j;
+        const std::size_t slot = slotOf(f, j);
         const Eval e = evaluate(v_, plan_, f, j, (words[slot >> 6] >> (slot & 63)) & 1u);
         if (e.breaks) [[unlikely]]
           onBreak(f, c, ly, e.cls);
@@ -374,7 +416,7 @@ class StencilSweep {
           // Rare: find the breaking bonds again with the same scalar arithmetic.
           const std::uint64_t* words = v_.state->words();
           for (int t = w; t < w + m; ++t) {
-            const std::size_t j = jrow + t, slot = plan_.slot_base[f] + j;
+            const std::size_t j = jrow + t, slot = slotOf(f, j);
             const Eval e = evaluate(v_, plan_, f, j, (words[slot >> 6] >> (slot & 63)) & 1u);
             if (e.breaks) onBreak(f, c0 + t, ly, e.cls);
           }
@@ -436,7 +478,7 @@ class StencilSweep {
     int run_cls = -1;  // class of the run that holds the current column (-1: not known)
     for (int w = 0; w < n; w += kBlock) {
       const int m = std::min(kBlock, n - w);
-      const std::uint64_t bits = stateBits(words, plan_.slot_base[f] + jrow + w, m);
+      const std::uint64_t bits = rowBits(words, f, jrow + w, m);
       bool expanded = false;
       auto allIntact = [&](int a, int b) {  // bonds of owners [a, b) of this block
         const std::uint64_t want = (b - a == 64 ? ~std::uint64_t{0} : (std::uint64_t{1} << (b - a)) - 1) << a;
@@ -492,6 +534,7 @@ class StencilSweep {
     }
   }
 
+
   template <bool kCompute, bool kAccumulate, bool kUniform, bool kAllIntact, bool kNegA, bool kNegB, bool kFirst>
   std::uint64_t loop(const Step& st, int m) {
     static_assert(kBondClassCount == 4, "the class -> (k, s0) selects below list every class");
@@ -519,15 +562,22 @@ class StencilSweep {
       if constexpr (kCompute) {
         const double yx = st.xx + (ux[t + d] - ux[t]);
         const double yy = st.xy + (uy[t + d] - uy[t]);
-        const double r = deformedLength(yx, yy);
-        const double s = bondStretch(r, st.l0, st.il0);
         double kc = st.kc, s0c = st.s0c;
         if constexpr (!kUniform) {  // k_of_class[c], s0_of_class[c], as selects
           const std::int32_t c = cls[t];
           kc = c == 0 ? k0 : c == 1 ? k1 : c == 2 ? k2 : k3;
           s0c = c == 0 ? q0 : c == 1 ? q1 : c == 2 ? q2 : q3;
         }
-        const double fm = bondForceOverLength(kc, s, r);
+        double s, fm;
+        if constexpr (P == KernelPrecision::Fast) {
+          const FastBond b = fastBond(yx, yy, st.l0, st.il0, kc);
+          s = b.s;
+          fm = b.fm;
+        } else {
+          const double r = deformedLength(yx, yy);
+          s = bondStretch(r, st.l0, st.il0);
+          fm = bondForceOverLength(kc, s, r);
+        }
         // Bitwise, not short-circuit: the (possibly trapping) compare then runs
         // unconditionally and gcc if-converts the loop.
         const std::uint64_t in = kAllIntact ? 1 : intact[t];
@@ -579,7 +629,7 @@ class StencilSweep {
 // per directed bond), so the strips are wide.
 inline constexpr int kStencilStripWidth = 4096;
 
-template <class View, class Counts>
+template <KernelPrecision P = KernelPrecision::Exact, class View, class Counts>
 void stencilSweepForces(const View& v, const StencilSweepPlan& plan, NodeBox box, StencilSweepScratch& scratch,
                         std::vector<std::size_t>& broken, Counts& counts) {
   if (box.empty()) return;
@@ -589,7 +639,35 @@ void stencilSweepForces(const View& v, const StencilSweepPlan& plan, NodeBox box
     NodeBox b = box;
     b.lx0 = box.lx0 + static_cast<int>(static_cast<long>(width) * s / strips);
     b.lx1 = box.lx0 + static_cast<int>(static_cast<long>(width) * (s + 1) / strips);
-    detail::StencilSweep<View, Counts>(v, plan, b, scratch, broken, counts).run();
+    detail::StencilSweep<View, Counts, P>(v, plan, b, scratch, broken, counts).run();
+  }
+}
+
+}  // namespace perigrain
+
+namespace perigrain {
+
+// Capability of a node-major layout (CsrLayout) that evaluates each bond once
+// itself: layout.sweepForces<P>(view, box, broken, counts) with the contract of
+// stencilSweepForces (returns false if it cannot take this subdomain).
+template <class L>
+concept NodeMajorSweepLayout = BondLayout<L> && requires { requires L::kNodeMajorSweep; };
+
+// The evaluate-once pass a layout takes over one thread's box, in precision P:
+// the offset-major sweep above, the layout's own node-major sweep, or none
+// (false: the caller runs the generic visitor, which is exact).
+template <KernelPrecision P, class L, class View, class Counts>
+bool layoutSweepForces(const L& layout, const View& v, NodeBox b, std::vector<std::size_t>& broken, Counts& counts) {
+  if constexpr (OffsetMajorSweepLayout<L>) {
+    if (!StencilSweepPlan::fits(layout.horizon(), layout.subdomain())) return false;
+    static thread_local StencilSweepScratch scratch;
+    const StencilSweepPlan plan(layout);
+    stencilSweepForces<P>(v, plan, b, scratch, broken, counts);
+    return true;
+  } else if constexpr (NodeMajorSweepLayout<L>) {
+    return layout.template sweepForces<P>(v, b, broken, counts);
+  } else {
+    return false;
   }
 }
 

@@ -33,6 +33,7 @@ class GridStencilLayout {
   // forwardSlotBase(f) + owner, contiguous along a row.
   static constexpr bool kOffsetMajorSweep = true;
   std::size_t forwardSlotBase(int f) const { return f * n_; }
+  std::size_t sweepOwnerStride() const { return 1; }
   double bytesPerNode() const { return h_.forwardCount() / 8.0; }  // state bits only; no per-bond data
 
   // Row by row; inside a row, offset by offset over the row's nodes: each node

@@ -4,13 +4,18 @@
 // and its partner's mask for the backward ones, so each bond's bit is stored
 // once and both ends always agree on it. The mask IS the BondState: slot =
 // owner·W + f with W = forward offsets rounded up to a power of two bits.
+// The force pass takes the offset-major evaluate-once sweep of
+// kernel/stencil_sweep.hpp (it reads bit f of consecutive owners' masks);
+// traverse() is the generic path the tests compare it with.
 #pragma once
+#include <algorithm>
 #include <bit>
 #include <cstddef>
 #include <string_view>
 #include <vector>
 
 #include "kernel/bond_layout.hpp"
+#include "kernel/stencil_sweep.hpp"
 
 namespace perigrain {
 
@@ -29,6 +34,12 @@ class HorizonMaskLayout {
   std::size_t slotOf(std::size_t owner, int f) const { return owner * width_ + f; }
   double bytesPerNode() const { return width_ / 8.0; }
   int maskBits() const { return static_cast<int>(width_); }
+  // Offset-major sweep capability (kernel/stencil_sweep.hpp): slotOf(owner, f) ==
+  // forwardSlotBase(f) + owner·sweepOwnerStride(). The sweep reads bit f of
+  // consecutive owners' masks and evaluates each bond once, like the stencil.
+  static constexpr bool kOffsetMajorSweep = true;
+  std::size_t forwardSlotBase(int f) const { return static_cast<std::size_t>(f); }
+  std::size_t sweepOwnerStride() const { return width_; }
 
   template <class Visitor>
   void traverse(NodeBox box, Visitor& v) const {
@@ -53,5 +64,6 @@ class HorizonMaskLayout {
 };
 
 static_assert(BondLayout<HorizonMaskLayout>);
+static_assert(OffsetMajorSweepLayout<HorizonMaskLayout>);
 
 }  // namespace perigrain

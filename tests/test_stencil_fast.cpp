@@ -1,9 +1,11 @@
-// The bond-once sweep that computeForcesAndDamage runs for GridStencilLayout
-// (kernel/stencil_sweep.hpp) against the generic ForceAndDamageVisitor driven
-// through the same layout's traverse(): bit for bit in fx, fy, n(x), the bond
-// state after the pass and the break counts, on random heterogeneous samples
-// where bonds of every class break during the pass, for arbitrary sub-boxes,
-// m = 3, 2.5, 4, with and without real (halo) ghost nodes, and 1, 2, 3 threads.
+// The evaluate-once passes that computeForcesAndDamage runs for every layout —
+// the offset-major sweep of kernel/stencil_sweep.hpp (GridStencilLayout,
+// HorizonMaskLayout) and CsrLayout::sweepForces — against the generic
+// ForceAndDamageVisitor driven through the same layout's traverse(): bit for
+// bit in fx, fy, n(x), the bond state after the pass and the break counts, on
+// random heterogeneous samples where bonds of every class break during the
+// pass, for arbitrary sub-boxes, m = 3, 2.5, 4, with and without real (halo)
+// ghost nodes, and 1, 2, 3 threads.
 #include <gtest/gtest.h>
 #include <omp.h>
 
@@ -12,6 +14,7 @@
 #include <limits>
 #include <random>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 #include "kernel/force_kernel.hpp"
@@ -23,9 +26,9 @@
 namespace perigrain {
 namespace {
 
-static_assert(OffsetMajorSweepLayout<GridStencilLayout>, "the stencil layout takes the sweep");
-static_assert(!OffsetMajorSweepLayout<HorizonMaskLayout> && !OffsetMajorSweepLayout<CsrLayout>,
-              "the other layouts keep the generic visitor");
+static_assert(OffsetMajorSweepLayout<GridStencilLayout>, "the stencil layout takes the offset-major sweep");
+static_assert(OffsetMajorSweepLayout<HorizonMaskLayout>, "the mask layout takes the offset-major sweep");
+static_assert(NodeMajorSweepLayout<CsrLayout> && !OffsetMajorSweepLayout<CsrLayout>, "CSR takes its node-major sweep");
 
 struct Sample {
   Subdomain sd;
@@ -93,8 +96,18 @@ void perturb(Sample& s, std::uint64_t seed) {
     }
 }
 
+// Layouts built from a sample (CSR needs the nodes and the notch).
+template <class L>
+L makeLayout(const Sample& s) {
+  if constexpr (std::is_same_v<L, CsrLayout>)
+    return L(s.sd, s.h, s.nodes, s.notch);
+  else
+    return L(s.sd, s.h);
+}
+
 // Bonds that exist, with a few per cent broken before the pass.
-BondState initialState(const GridStencilLayout& layout, const Sample& s, std::uint64_t seed) {
+template <class Layout>
+BondState initialState(const Layout& layout, const Sample& s, std::uint64_t seed) {
   BondState state = makeInitialBondState(layout, s.nodes, s.notch);
   std::mt19937_64 rng(seed);
   for (std::size_t slot = 0; slot < state.slotCount(); ++slot)
@@ -105,8 +118,9 @@ BondState initialState(const GridStencilLayout& layout, const Sample& s, std::ui
 // The generic path: the visitor through layout.traverse, one thread, breaks
 // applied after the pass, exactly as computeForcesAndDamage does for every
 // other layout.
-BreakCounts genericPass(const GridStencilLayout& layout, const BondPhysics& physics, NodeFields& nodes,
-                        BondState& state, NodeBox box) {
+template <class Layout>
+BreakCounts genericPass(const Layout& layout, const BondPhysics& physics, NodeFields& nodes, BondState& state,
+                        NodeBox box) {
   const Subdomain& sd = layout.subdomain();
   const KernelView view(nodes, physics, layout.horizon(), sd, state);
   for (int ly = box.ly0; ly < box.ly1; ++ly) {
@@ -153,8 +167,9 @@ std::string describe(double m, bool halo, int threads, const NodeBox& b) {
 }
 
 // One pass of each path from the same start; everything they write must agree.
-void expectPassIdentical(const Sample& s, const GridStencilLayout& layout, const BondState& start, NodeBox box,
-                         int threads, const std::string& what, BreakCounts* total = nullptr) {
+template <class Layout>
+void expectPassIdentical(const Sample& s, const Layout& layout, const BondState& start, NodeBox box, int threads,
+                         const std::string& what, BreakCounts* total = nullptr) {
   NodeFields ref_nodes = s.nodes, fast_nodes = s.nodes;
   // Forces outside the box must stay untouched, inside they must be rewritten.
   std::fill(ref_nodes.fx.begin(), ref_nodes.fx.end(), 7.0);
@@ -175,36 +190,41 @@ void expectPassIdentical(const Sample& s, const GridStencilLayout& layout, const
   if (total != nullptr) *total += ref;
 }
 
-class StencilFast : public ::testing::TestWithParam<double> {};
-
-TEST_P(StencilFast, MatchesGenericVisitorBitwiseOnEveryBox) {
-  const double m = GetParam();
+template <class Layout>
+void everyBox(double m) {
   for (bool halo : {false, true}) {
     Sample s = makeSample(m, 70, 40, halo, 11 + static_cast<std::uint64_t>(4 * m) + halo);
     perturb(s, 5 + halo);
-    GridStencilLayout layout(s.sd, s.h);
+    const Layout layout = makeLayout<Layout>(s);
     const BondState start = initialState(layout, s, 3);
     BreakCounts broken;
     for (const NodeBox& box : boxesOf(s.sd))
       for (int threads : {1, 2, 3})
-        expectPassIdentical(s, layout, start, box, threads, describe(m, halo, threads, box),
+        expectPassIdentical(s, layout, start, box, threads,
+                            std::string(Layout::kName) + " " + describe(m, halo, threads, box),
                             box.lx1 - box.lx0 == s.sd.nx && box.ly1 - box.ly0 == s.sd.ny && threads == 1 ? &broken
                                                                                                         : nullptr);
     // The full-box pass broke bonds of every class, so every branch of the
     // break bookkeeping ran.
     for (BondClass c : {BondClass::Matrix, BondClass::Grain, BondClass::Interface, BondClass::InterGrain})
-      EXPECT_GT(broken.ofClass(c), 0) << "m=" << m << (halo ? " halo" : " whole") << ": no " << bondClassName(c)
-                                      << " bond broke";
+      EXPECT_GT(broken.ofClass(c), 0) << Layout::kName << " m=" << m << (halo ? " halo" : " whole") << ": no "
+                                      << bondClassName(c) << " bond broke";
   }
 }
+
+class StencilFast : public ::testing::TestWithParam<double> {};
+TEST_P(StencilFast, MatchesGenericVisitorBitwiseOnEveryBox) { everyBox<GridStencilLayout>(GetParam()); }
+TEST_P(StencilFast, MaskMatchesGenericVisitorBitwiseOnEveryBox) { everyBox<HorizonMaskLayout>(GetParam()); }
+TEST_P(StencilFast, CsrMatchesGenericVisitorBitwiseOnEveryBox) { everyBox<CsrLayout>(GetParam()); }
 
 INSTANTIATE_TEST_SUITE_P(HorizonFactors, StencilFast, ::testing::Values(3.0, 2.5, 4.0));
 
 // Several passes in a row on the same fields: damage accumulates and broken
 // bonds stay broken the same way on both paths.
-TEST(StencilFastPasses, ConsecutivePassesStayIdentical) {
+template <class Layout>
+void consecutivePasses() {
   Sample s = makeSample(3.0, 70, 40, true, 99);
-  GridStencilLayout layout(s.sd, s.h);
+  const Layout layout = makeLayout<Layout>(s);
   BondState ref_state = initialState(layout, s, 8), fast_state = ref_state;
   NodeFields ref_nodes = s.nodes, fast_nodes = s.nodes;
   for (int pass = 0; pass < 4; ++pass) {
@@ -224,6 +244,9 @@ TEST(StencilFastPasses, ConsecutivePassesStayIdentical) {
     EXPECT_EQ(ref.by_class_shell, fast.by_class_shell) << "pass " << pass;
   }
 }
+TEST(StencilFastPasses, ConsecutivePassesStayIdentical) { consecutivePasses<GridStencilLayout>(); }
+TEST(StencilFastPasses, MaskConsecutivePassesStayIdentical) { consecutivePasses<HorizonMaskLayout>(); }
+TEST(StencilFastPasses, CsrConsecutivePassesStayIdentical) { consecutivePasses<CsrLayout>(); }
 
 // Rows wider than one column strip of the sweep (kStencilStripWidth): the
 // strips recompute their neighbours' edge bonds and must not change a bit.
@@ -235,6 +258,9 @@ TEST(StencilFastPasses, WideRowsCutIntoStrips) {
   const BondState start = initialState(layout, s, 44);
   for (const NodeBox& box : {NodeBox::owned(s.sd), NodeBox{5, nx - 1, 1, 11}})
     for (int threads : {1, 2}) expectPassIdentical(s, layout, start, box, threads, describe(3.0, true, threads, box));
+  HorizonMaskLayout mask(s.sd, s.h);
+  const BondState mask_start = initialState(mask, s, 45);
+  expectPassIdentical(s, mask, mask_start, NodeBox{5, nx - 1, 1, 11}, 2, "mask " + describe(3.0, true, 2, {}));
 }
 
 // Two grains stacked along a long horizontal interface: row blocks of the sweep
@@ -243,6 +269,7 @@ TEST(StencilFastPasses, WideRowsCutIntoStrips) {
 TEST(StencilFastPasses, LayeredGrainsWithLongInterfaces) {
   for (bool halo : {false, true}) {
     Sample s = makeSample(3.0, 150, 30, halo, 7);
+    // (the mask layout below sees the same layered sample)
     for (int ly = -s.sd.ghost; ly < s.sd.ny + s.sd.ghost; ++ly)
       for (int lx = -s.sd.ghost; lx < s.sd.nx + s.sd.ghost; ++lx) {
         const std::size_t i = s.sd.index(lx, ly);
@@ -262,6 +289,12 @@ TEST(StencilFastPasses, LayeredGrainsWithLongInterfaces) {
     EXPECT_GT(broken.ofClass(BondClass::InterGrain), 0);
     expectPassIdentical(s, layout, initialState(layout, s, 9), NodeBox{2, 140, 3, 27}, 2,
                         describe(3.0, halo, 2, NodeBox{2, 140, 3, 27}));
+    HorizonMaskLayout mask(s.sd, s.h);
+    expectPassIdentical(s, mask, makeInitialBondState(mask, s.nodes, s.notch), NodeBox::owned(s.sd), 2,
+                        "mask " + describe(3.0, halo, 2, NodeBox::owned(s.sd)));
+    CsrLayout csr(s.sd, s.h, s.nodes, s.notch);
+    expectPassIdentical(s, csr, initialState(csr, s, 9), NodeBox{2, 140, 3, 27}, 2,
+                        "csr " + describe(3.0, halo, 2, NodeBox{2, 140, 3, 27}));
   }
 }
 
