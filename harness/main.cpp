@@ -1,14 +1,23 @@
 // perigrain: the driver binary. Subcommands: run, pack.
 #include <CLI/CLI.hpp>
 
+#include "harness/mpi_comm.hpp"
 #include "harness/pack_command.hpp"
 #include "harness/run_command.hpp"
+#include "harness/scale_command.hpp"
+#include "harness/verify_command.hpp"
+#include "harness/study_command.hpp"
 
 int main(int argc, char** argv) {
+  // MPI_Init_thread when started by mpiexec (MPI_Finalize when this leaves main).
+  const perigrain::MpiSession mpi(&argc, &argv);
   CLI::App app{"PeriGrain: bond-based peridynamic fracture of particle-laden composites"};
   app.require_subcommand(1);
   perigrain::addRunCommand(app);
   perigrain::addPackCommand(app);
+  perigrain::addScaleCommand(app);
+  perigrain::addVerifyCommand(app);
+  perigrain::addStudyCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

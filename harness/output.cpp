@@ -4,6 +4,9 @@
 #include <fmt/format.h>
 #include <hdf5.h>
 #include <unistd.h>
+#ifdef H5_HAVE_PARALLEL
+#include <mpi.h>
+#endif
 
 #include <array>
 #include <cerrno>
@@ -70,6 +73,10 @@ void check(herr_t status, const std::string& what) {
 // then calls createRows with the same global shape and writeRows with its own block.
 struct RowBlock {
   hsize_t first = 0, count = 0;
+  // A 2D block of the grid (MPI: each rank's subdomain) is `count` runs of `run`
+  // nodes, `stride` nodes apart; run == 0 means one contiguous run of `count` rows.
+  hsize_t run = 0, stride = 0;
+  std::size_t values() const { return run == 0 ? count : count * run; }
 };
 
 // Creates a contiguous dataset of global shape rows (cols == 0) or rows x cols.
@@ -90,13 +97,18 @@ void writeRows(hid_t dset, hid_t mem_type, hsize_t cols, RowBlock block, const v
   const int rank = cols == 0 ? 1 : 2;
   std::array<hsize_t, 2> start{block.first, 0}, count{block.count, cols};
   H5Id file_space(H5Dget_space(dset), H5Sclose, "H5Dget_space " + name);
-  H5Id mem_space(H5Screate_simple(rank, count.data(), nullptr), H5Sclose, "H5Screate_simple " + name);
-  if (block.count == 0) {
+  std::array<hsize_t, 2> mem_count{static_cast<hsize_t>(block.values()), cols};
+  H5Id mem_space(H5Screate_simple(rank, mem_count.data(), nullptr), H5Sclose, "H5Screate_simple " + name);
+  if (block.values() == 0) {
     // A rank with no rows must still take part in a collective write.
     check(H5Sselect_none(file_space), "H5Sselect_none " + name);
     check(H5Sselect_none(mem_space), "H5Sselect_none " + name);
-  } else {
+  } else if (block.run == 0) {
     check(H5Sselect_hyperslab(file_space, H5S_SELECT_SET, start.data(), nullptr, count.data(), nullptr),
+          "H5Sselect_hyperslab " + name);
+  } else {
+    std::array<hsize_t, 2> stride{block.stride, 1}, blk{block.run, cols == 0 ? 1 : cols}, cnt{block.count, 1};
+    check(H5Sselect_hyperslab(file_space, H5S_SELECT_SET, start.data(), stride.data(), cnt.data(), blk.data()),
           "H5Sselect_hyperslab " + name);
   }
   check(H5Dwrite(dset, mem_type, mem_space, file_space, xfer, data), "H5Dwrite " + name);
@@ -152,20 +164,55 @@ void writeFileAtomic(const std::string& path, std::string_view contents) {
 
 // ---- FieldsWriter ----------------------------------------------------------------------
 
-FieldsWriter::FieldsWriter(const std::string& out_dir, const StaticFields& fields)
-    : out_dir_(out_dir), nx_(fields.nx), ny_(fields.ny), dx_(fields.dx) {
+bool FieldsWriter::parallelSupported() {
+#ifdef H5_HAVE_PARALLEL
+  return true;
+#else
+  return false;
+#endif
+}
+
+namespace {
+#ifdef H5_HAVE_PARALLEL
+MPI_Comm commOf(const void* c) { return *static_cast<const MPI_Comm*>(c); }
+#endif
+}  // namespace
+
+FieldsWriter::FieldsWriter(const std::string& out_dir, const StaticFields& fields, const FieldsBlock& b)
+    : out_dir_(out_dir), nx_(fields.nx), ny_(fields.ny), dx_(fields.dx), comm_(b.mpi_comm) {
   if (fields.nx <= 0 || fields.ny <= 0) throw std::invalid_argument("FieldsWriter: grid must be at least 1 x 1");
   const std::size_t n = static_cast<std::size_t>(fields.nx) * static_cast<std::size_t>(fields.ny);
-  if (fields.phase.size() != n || fields.grain.size() != n)
+  bx0_ = comm_ ? b.x0 : 0;
+  by0_ = comm_ ? b.y0 : 0;
+  bnx_ = comm_ ? b.nx : fields.nx;
+  bny_ = comm_ ? b.ny : fields.ny;
+  if (bx0_ < 0 || by0_ < 0 || bnx_ < 0 || bny_ < 0 || bx0_ + bnx_ > nx_ || by0_ + bny_ > ny_)
+    throw std::invalid_argument("FieldsWriter: block outside the grid");
+  const std::size_t mine = static_cast<std::size_t>(bnx_) * static_cast<std::size_t>(bny_);
+  if (fields.phase.size() != mine || fields.grain.size() != mine)
     throw std::invalid_argument(fmt::format("FieldsWriter: phase ({}) and grain ({}) must hold nx*ny = {} values",
-                                            fields.phase.size(), fields.grain.size(), n));
-  first_row_ = 0;
-  row_count_ = static_cast<std::int64_t>(n);
+                                            fields.phase.size(), fields.grain.size(), mine));
+  first_row_ = static_cast<std::int64_t>(by0_) * nx_ + bx0_;
+  row_count_ = static_cast<std::int64_t>(mine);
+#ifdef H5_HAVE_PARALLEL
+  if (comm_) {
+    int r = 0;
+    MPI_Comm_rank(commOf(comm_), &r);
+    root_ = r == 0;
+  }
+#else
+  if (comm_) throw std::logic_error("FieldsWriter: this HDF5 has no parallel support (H5_HAVE_PARALLEL)");
+#endif
 
   std::error_code ec;
-  std::filesystem::create_directories(out_dir_, ec);
-  if (ec) throw std::runtime_error("cannot create directory '" + out_dir_ + "': " + ec.message());
-  std::filesystem::remove(std::filesystem::path(out_dir_) / kH5Name, ec);  // a stale complete file
+  if (root_) {
+    std::filesystem::create_directories(out_dir_, ec);
+    if (ec) throw std::runtime_error("cannot create directory '" + out_dir_ + "': " + ec.message());
+    std::filesystem::remove(std::filesystem::path(out_dir_) / kH5Name, ec);  // a stale complete file
+  }
+#ifdef H5_HAVE_PARALLEL
+  if (comm_) MPI_Barrier(commOf(comm_));
+#endif
 
   const std::string partial = (std::filesystem::path(out_dir_) / kPartialName).string();
   {
@@ -180,33 +227,43 @@ FieldsWriter::FieldsWriter(const std::string& out_dir, const StaticFields& field
     // whole snapshot before the .xmf names it, so a concurrent reader sees complete data.
     check(H5Pset_file_locking(fapl, false, true), "H5Pset_file_locking");
 #endif
+#ifdef H5_HAVE_PARALLEL
+    if (comm_) check(H5Pset_fapl_mpio(fapl, commOf(comm_), MPI_INFO_NULL), "H5Pset_fapl_mpio");
+#endif
     file_id_ = H5Fcreate(partial.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, fapl);
   }
   if (file_id_ < 0) throw std::runtime_error("HDF5: cannot create '" + partial + "'");
 
   try {
     const hid_t file = file_id_;
-    const RowBlock block{static_cast<hsize_t>(first_row_), static_cast<hsize_t>(row_count_)};
+    H5Id xfer(H5Pcreate(H5P_DATASET_XFER), H5Pclose, "H5Pcreate xfer");
+#ifdef H5_HAVE_PARALLEL
+    if (comm_) check(H5Pset_dxpl_mpio(xfer, H5FD_MPIO_COLLECTIVE), "H5Pset_dxpl_mpio");
+#endif
+    RowBlock block{static_cast<hsize_t>(first_row_), static_cast<hsize_t>(row_count_)};
+    if (comm_) block = RowBlock{static_cast<hsize_t>(first_row_), static_cast<hsize_t>(bny_),
+                                static_cast<hsize_t>(bnx_), static_cast<hsize_t>(nx_)};
     writeScalarAttribute<std::int32_t>(file, "nx", H5T_STD_I32LE, H5T_NATIVE_INT32, nx_);
     writeScalarAttribute<std::int32_t>(file, "ny", H5T_STD_I32LE, H5T_NATIVE_INT32, ny_);
     writeScalarAttribute<double>(file, "dx", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, dx_);
 
-    // This process's rows of each static field.
-    std::vector<double> coordinates(static_cast<std::size_t>(row_count_) * 3);
-    for (std::int64_t r = 0; r < row_count_; ++r) {
-      const std::int64_t node = first_row_ + r;
-      coordinates[3 * r] = (static_cast<double>(node % nx_) + 0.5) * dx_;
-      coordinates[3 * r + 1] = (static_cast<double>(node / nx_) + 0.5) * dx_;
-      coordinates[3 * r + 2] = 0.0;
-    }
+    // This process's nodes of each static field, in block row-major order.
+    std::vector<double> coordinates(mine * 3);
+    std::size_t r = 0;
+    for (int ly = 0; ly < bny_; ++ly)
+      for (int lx = 0; lx < bnx_; ++lx, ++r) {
+        coordinates[3 * r] = (static_cast<double>(bx0_ + lx) + 0.5) * dx_;
+        coordinates[3 * r + 1] = (static_cast<double>(by0_ + ly) + 0.5) * dx_;
+        coordinates[3 * r + 2] = 0.0;
+      }
     H5Id coords(createRows(file, "coordinates", H5T_IEEE_F64LE, n, 3), H5Dclose, "coordinates");
-    writeRows(coords, H5T_NATIVE_DOUBLE, 3, block, coordinates.data(), H5P_DEFAULT, "coordinates");
+    writeRows(coords, H5T_NATIVE_DOUBLE, 3, block, coordinates.data(), xfer, "coordinates");
     H5Id phase(createRows(file, "phase", H5T_STD_U8LE, n, 0), H5Dclose, "phase");
-    writeRows(phase, H5T_NATIVE_UINT8, 0, block, fields.phase.data() + first_row_, H5P_DEFAULT, "phase");
+    writeRows(phase, H5T_NATIVE_UINT8, 0, block, fields.phase.data(), xfer, "phase");
     H5Id grain(createRows(file, "grain_id", H5T_STD_I32LE, n, 0), H5Dclose, "grain_id");
-    writeRows(grain, H5T_NATIVE_INT32, 0, block, fields.grain.data() + first_row_, H5P_DEFAULT, "grain_id");
+    writeRows(grain, H5T_NATIVE_INT32, 0, block, fields.grain.data(), xfer, "grain_id");
     check(H5Fflush(file, H5F_SCOPE_GLOBAL), "H5Fflush");
-    writeXmf(kPartialName);
+    if (root_) writeXmf(kPartialName);
   } catch (...) {
     closeFile();
     throw;
@@ -229,8 +286,14 @@ void FieldsWriter::writeSnapshot(std::int64_t step, double time, double strain,
     throw std::invalid_argument(fmt::format("FieldsWriter::writeSnapshot: damage ({}), ux ({}), uy ({}) must hold {} values",
                                             damage.size(), ux.size(), uy.size(), rows));
   const hsize_t n = static_cast<hsize_t>(nx_) * static_cast<hsize_t>(ny_);
-  const RowBlock block{static_cast<hsize_t>(first_row_), static_cast<hsize_t>(row_count_)};
+  RowBlock block{static_cast<hsize_t>(first_row_), static_cast<hsize_t>(row_count_)};
+  if (comm_) block = RowBlock{static_cast<hsize_t>(first_row_), static_cast<hsize_t>(bny_),
+                              static_cast<hsize_t>(bnx_), static_cast<hsize_t>(nx_)};
   const std::string name = snapshotName(snapshots_.size());
+  H5Id xfer(H5Pcreate(H5P_DATASET_XFER), H5Pclose, "H5Pcreate xfer");
+#ifdef H5_HAVE_PARALLEL
+  if (comm_) check(H5Pset_dxpl_mpio(xfer, H5FD_MPIO_COLLECTIVE), "H5Pset_dxpl_mpio");
+#endif
 
   std::vector<double> displacement(rows * 3);
   for (std::size_t r = 0; r < rows; ++r) {
@@ -245,13 +308,13 @@ void FieldsWriter::writeSnapshot(std::int64_t step, double time, double strain,
     writeScalarAttribute<double>(group, "time", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, time);
     writeScalarAttribute<double>(group, "strain", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, strain);
     H5Id dmg(createRows(group, "damage", H5T_STD_U16LE, n, 0), H5Dclose, name + "/damage");
-    writeRows(dmg, H5T_NATIVE_UINT16, 0, block, damage.data(), H5P_DEFAULT, name + "/damage");
+    writeRows(dmg, H5T_NATIVE_UINT16, 0, block, damage.data(), xfer, name + "/damage");
     H5Id disp(createRows(group, "displacement", H5T_IEEE_F64LE, n, 3), H5Dclose, name + "/displacement");
-    writeRows(disp, H5T_NATIVE_DOUBLE, 3, block, displacement.data(), H5P_DEFAULT, name + "/displacement");
+    writeRows(disp, H5T_NATIVE_DOUBLE, 3, block, displacement.data(), xfer, name + "/displacement");
   }
   // H5Fflush hands everything (data and metadata) to the OS, which is what makes the file
   // readable after a killed process; the fsync also survives a power loss. Only then may
-  // the index name the snapshot.
+  // the index name the snapshot. (With MPI-IO, H5Fflush is collective and syncs the file.)
   check(H5Fflush(file_id_, H5F_SCOPE_GLOBAL), "H5Fflush");
   {
     H5Id fapl(H5Fget_access_plist(file_id_), H5Pclose, "H5Fget_access_plist");
@@ -261,7 +324,7 @@ void FieldsWriter::writeSnapshot(std::int64_t step, double time, double strain,
     }
   }
   snapshots_.push_back({step, time, strain});
-  writeXmf(kPartialName);
+  if (root_) writeXmf(kPartialName);
 }
 
 void FieldsWriter::finish() {
@@ -269,17 +332,22 @@ void FieldsWriter::finish() {
   if (file_id_ < 0) throw std::logic_error("FieldsWriter::finish: file is not open");
   const hid_t file = file_id_;
   file_id_ = -1;
-  check(H5Fclose(file), "H5Fclose");
+  check(H5Fclose(file), "H5Fclose");  // collective under MPI: every rank's data is in the file after it
   const std::filesystem::path dir(out_dir_);
   const std::string partial = (dir / kPartialName).string(), complete = (dir / kH5Name).string();
-  // H5Fclose does not fsync: do it so the renamed file is complete on disk.
-  if (int fd = ::open(partial.c_str(), O_RDONLY | O_CLOEXEC); fd >= 0) {
-    ::fsync(fd);
-    ::close(fd);
+  if (root_) {
+    // H5Fclose does not fsync: do it so the renamed file is complete on disk.
+    if (int fd = ::open(partial.c_str(), O_RDONLY | O_CLOEXEC); fd >= 0) {
+      ::fsync(fd);
+      ::close(fd);
+    }
+    renameDurably(partial, complete);
   }
-  renameDurably(partial, complete);
   finished_ = true;
-  writeXmf(kH5Name);
+  if (root_) writeXmf(kH5Name);
+#ifdef H5_HAVE_PARALLEL
+  if (comm_) MPI_Barrier(commOf(comm_));  // nobody reads fields.h5 before rank 0 renamed it
+#endif
 }
 
 // XDMF 3 written by hand. One uniform 2DSMesh grid per snapshot (explicit XYZ geometry

@@ -32,6 +32,15 @@ struct StaticFields {
 };
 
 
+// This process's block of the global grid for a parallel (MPI) writer: owned nodes
+// [x0, x0 + nx) x [y0, y0 + ny); `mpi_comm` points at the MPI_Comm of the ranks that
+// write together (every rank of it constructs the writer and calls every method).
+// The default (mpi_comm == nullptr) is the serial writer of the whole grid.
+struct FieldsBlock {
+  int x0 = 0, y0 = 0, nx = -1, ny = -1;
+  const void* mpi_comm = nullptr;
+};
+
 // Layout of out_dir/fields.h5 (all datasets contiguous, first dimension = node index):
 //   /                attributes nx, ny (int32), dx (double)
 //   /coordinates     N x 3 float64, (x, y, 0)
@@ -52,7 +61,15 @@ class FieldsWriter {
   // by an earlier run is deleted, so the directory never pairs a complete-looking file
   // with another run's index. Throws std::invalid_argument on inconsistent sizes and
   // std::runtime_error on I/O errors.
-  FieldsWriter(const std::string& out_dir, const StaticFields& fields);
+  //
+  // With a FieldsBlock that names a communicator, the file is opened with the MPI-IO
+  // driver (parallel HDF5), every dataset is written collectively, each rank writing
+  // its block as a strided hyperslab; fields.phase / grain and the snapshot spans then
+  // hold the block's nx·ny values in block row-major order. Rank 0 alone deletes,
+  // renames and writes the .xmf. Needs HDF5 built with H5_HAVE_PARALLEL
+  // (parallelSupported()); std::logic_error otherwise.
+  FieldsWriter(const std::string& out_dir, const StaticFields& fields, const FieldsBlock& block = {});
+  static bool parallelSupported();
   FieldsWriter(const FieldsWriter&) = delete;
   FieldsWriter& operator=(const FieldsWriter&) = delete;
   ~FieldsWriter();  // closes the file WITHOUT renaming if finish() was not called
@@ -91,6 +108,10 @@ class FieldsWriter {
   std::int64_t first_row_ = 0, row_count_ = 0;
   std::vector<SnapshotInfo> snapshots_;
   bool finished_ = false;
+  // The block written by this process (the whole grid when serial) and the MPI state.
+  int bx0_ = 0, by0_ = 0, bnx_ = 0, bny_ = 0;
+  const void* comm_ = nullptr;
+  bool root_ = true;
 };
 
 }  // namespace perigrain

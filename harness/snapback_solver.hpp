@@ -18,6 +18,11 @@
 //  - full failure: the grips are no longer connected through intact bonds
 //    (union-find), confirmed by a reaction stress below 1% of the peak once the
 //    pieces have come to rest.
+// Under MPI every rank runs this same solver on its subdomain; every global
+// quantity (reaction stress, kinetic energy, break counts, released energy, the
+// largest stretch ratio, dt_crit, the crack extent, the stability check, grip
+// connectivity) goes through DomainComm as an exact or order-free reduction, so
+// every rank takes the same decisions as the serial run, bit for bit.
 // Before the first break the response is linear, so with loading.elastic_jump
 // the ramp is skipped: the equilibrium at a small probe strain is scaled until
 // the most loaded bond reaches 95% of its critical stretch.
@@ -33,6 +38,8 @@
 #include <string>
 
 #include "harness/connectivity.hpp"
+#include "harness/mpi_comm.hpp"
+#include "harness/mpi_gather.hpp"
 #include "harness/sample.hpp"
 #include "harness/scene.hpp"
 #include "kernel/exact_sum.hpp"
@@ -87,10 +94,11 @@ template <BondLayout L>
 class SnapBackSolver {
  public:
   SnapBackSolver(const L& layout, const BondPhysics& physics, const Scene& scene, const Sample& sample,
-                 const DerivedConstants& dc, NodeFields& nodes, BondState& state, RunObserver& observer)
+                 const DerivedConstants& dc, NodeFields& nodes, BondState& state, RunObserver& observer,
+                 DomainComm& comm)
       : layout_(layout), physics_(physics), scene_(scene), sample_(sample), dc_(dc), nodes_(nodes), state_(state),
-        obs_(observer), sd_(layout.subdomain()) {
-    out_.dt_crit = criticalTimeStep(layout_, physics_, nodes_, state_);
+        obs_(observer), sd_(layout.subdomain()), comm_(comm), boxes_(overlapBoxes(sd_, comm.hasNeighbour())) {
+    out_.dt_crit = comm_.minDouble(criticalTimeStep(layout_, physics_, nodes_, state_));
     out_.dt = scene.solver.dt_factor * out_.dt_crit;
     checkTimeStep(out_.dt, out_.dt_crit, scene.solver.force_dt);
     params_ = {out_.dt, dc.gamma};
@@ -163,7 +171,7 @@ class SnapBackSolver {
         if (mode != Mode::Final && total_breaks_ != last_connect_check_break &&
             (out_.steps % (10 * check) == 0 || mode == Mode::Loading)) {
           last_connect_check_break = total_breaks_;
-          if (!gripsConnected(layout_, nodes_, state_)) {
+          if (!gripsConnectedGlobal(layout_, nodes_, state_, comm_)) {
             record("disconnected");
             mode = Mode::Final;
             equilibrium_hits_ = 0;
@@ -184,15 +192,23 @@ class SnapBackSolver {
   }
 
   double stress() const { return stress_; }
+  const StepTimers& timers() const { return timers_; }
 
  private:
+  // Rows (local) that lie in the global top or bottom grip_rows (a rank of the
+  // middle of the sample has none).
+  bool isGripRow(int ly) const {
+    const int gy = sd_.y0 + ly;
+    return gy < sample_.grip_rows || gy >= sd_.ny_global - sample_.grip_rows;
+  }
+
   // Grip nodes follow the homogeneous field u_y = strain·(y - H/2): a rigid
   // translation of whole grip layers would over-stretch the bonds that cross the
   // grip's inner edge (by ~ strain·thickness/dx) and break the material there.
   void imposeGrips(double strain) {
     const double yc = 0.5 * sample_.height;
     for (int ly = 0; ly < sd_.ny; ++ly) {
-      if (ly >= sample_.grip_rows && ly < sd_.ny - sample_.grip_rows) continue;
+      if (!isGripRow(ly)) continue;
       const double uy = strain * (sd_.positionY(ly) - yc);
       for (int lx = 0; lx < sd_.nx; ++lx) {
         const std::size_t i = sd_.index(lx, ly);
@@ -205,17 +221,37 @@ class SnapBackSolver {
 
   // Mean of the forces the sample exerts on the two grips, over sigma_m:
   // sigma = (F_bottom - F_top) / (2 W), summed exactly.
-  double reactionStress() const {
+  ExactSum localReaction() const {
     ExactSum f;
     for (int ly = 0; ly < sd_.ny; ++ly) {
-      if (ly >= sample_.grip_rows && ly < sd_.ny - sample_.grip_rows) continue;
+      if (!isGripRow(ly)) continue;
       for (int lx = 0; lx < sd_.nx; ++lx) {
         const std::size_t i = sd_.index(lx, ly);
         if (nodes_.constraint[i] == kGripBottom) f.add(nodes_.fy[i]);
         if (nodes_.constraint[i] == kGripTop) f.add(-nodes_.fy[i]);
       }
     }
-    return f.value() / (2.0 * sample_.width) / dc_.sigma_m;
+    return f;
+  }
+
+  // The per-step reduction, one allreduce: this rank's break counts (integers) and
+  // the digits of its reaction-force sum. Returns the global counts; sets stress_.
+  BreakCounts reduceStep(BreakCounts c) {
+    ExactSum f = localReaction();
+    if (comm_.size() > 1) {
+      f.normalize();
+      constexpr std::size_t nc = static_cast<std::size_t>(kBondClassCount) * kMaxShells;
+      std::array<std::int64_t, nc + ExactSum::kDigits> buf;
+      for (int k = 0; k < kBondClassCount; ++k)
+        std::copy(c.by_class_shell[k].begin(), c.by_class_shell[k].end(), buf.begin() + k * kMaxShells);
+      std::copy(f.digits().begin(), f.digits().end(), buf.begin() + nc);
+      comm_.sumInt64(buf.data(), buf.size());
+      for (int k = 0; k < kBondClassCount; ++k)
+        std::copy_n(buf.begin() + k * kMaxShells, kMaxShells, c.by_class_shell[k].begin());
+      std::copy_n(buf.begin() + nc, ExactSum::kDigits, f.digits().begin());
+    }
+    stress_ = f.value() / (2.0 * sample_.width) / dc_.sigma_m;
+    return c;
   }
 
   void account(const BreakCounts& c) {
@@ -229,19 +265,20 @@ class SnapBackSolver {
 
   void passForces() {
     imposeGrips(strain_);
-    account(computeForcesAndDamage(layout_, physics_, nodes_, state_, NodeBox::owned(sd_)));
+    CommHalo halo{comm_, nodes_};
+    const BreakCounts c = overlappedForcePass(layout_, physics_, nodes_, state_, boxes_, halo);
     ++out_.kernel_passes;
-    stress_ = reactionStress();
+    account(reduceStep(c));
   }
 
   void stepOnce() {
     imposeGrips(strain_);
-    const BreakCounts c = advanceOneStep(layout_, physics_, nodes_, state_, params_);
+    CommHalo halo{comm_, nodes_};
+    const BreakCounts c = advanceOneStepOverlapped(layout_, physics_, nodes_, state_, params_, boxes_, halo, &timers_);
     ++out_.steps;
     ++out_.kernel_passes;
     out_.time += out_.dt;
-    account(c);
-    stress_ = reactionStress();
+    account(reduceStep(c));
     if (stress_ > out_.peak_stress) {
       out_.peak_stress = stress_;
       out_.strain_at_peak = strain_;
@@ -261,7 +298,9 @@ class SnapBackSolver {
   }
 
   bool atEquilibrium() {
-    const double ke = kineticEnergy(nodes_, physics_, sd_).value();
+    ExactSum ke_sum = kineticEnergy(nodes_, physics_, sd_);
+    sumExact(comm_, ke_sum);
+    const double ke = ke_sum.value();
     // Elastic energy in equilibrium = work of the grips, (1/2)·F·displacement:
     // no extra pass over the bonds needed.
     const double u = 0.5 * (stress_ * dc_.sigma_m * sample_.width) * (strain_ * sample_.height);
@@ -272,16 +311,26 @@ class SnapBackSolver {
     return equilibrium_hits_ >= 2;
   }
 
+  // The first non-finite node in global index order (the same node whatever the
+  // split), reported identically by every rank.
   void checkStability() {
-    for (int ly = 0; ly < sd_.ny; ++ly)
+    std::int64_t bad = std::numeric_limits<std::int64_t>::max();
+    for (int ly = 0; ly < sd_.ny && bad == std::numeric_limits<std::int64_t>::max(); ++ly)
       for (int lx = 0; lx < sd_.nx; ++lx) {
         const std::size_t i = sd_.index(lx, ly);
         if (!std::isfinite(nodes_.ux[i]) || !std::isfinite(nodes_.uy[i]) || !std::isfinite(nodes_.vx[i]) ||
-            !std::isfinite(nodes_.vy[i]))
+            !std::isfinite(nodes_.vy[i])) {
+          bad = static_cast<std::int64_t>(sd_.globalIndex(i));
+          break;
+        }
+      }
+    bad = comm_.minInt64(bad);
+    if (bad != std::numeric_limits<std::int64_t>::max()) {
+      const int gx = static_cast<int>(bad % sd_.nx_global), gy = static_cast<int>(bad / sd_.nx_global);
           throw InstabilityError(
               "numerical instability at step " + std::to_string(out_.steps) + ": node " +
-              std::to_string(sd_.globalIndex(i)) + " at (" + std::to_string(sd_.positionX(lx)) + ", " +
-              std::to_string(sd_.positionY(ly)) +
+              std::to_string(bad) + " at (" + std::to_string((gx + 0.5) * sd_.dx) + ", " +
+              std::to_string((gy + 0.5) * sd_.dx) +
               ") has a non-finite displacement or velocity; likely cause: the time step (solver.dt_factor = " +
               std::to_string(scene_.solver.dt_factor) + ", dt/dt_crit) or too little damping (solver.damping)");
       }
@@ -306,7 +355,7 @@ class SnapBackSolver {
     }
     adaptDamping();  // sets the reference secant stiffness of the intact sample
     if (total_breaks_ > 0) return;  // not linear any more: load normally from here
-    const double q = maxStretchRatio(layout_, physics_, nodes_, state_);
+    const double q = comm_.maxDouble(maxStretchRatio(layout_, physics_, nodes_, state_));
     if (!(q > 0.0)) return;
     const double factor = 0.95 / q;
     for (std::size_t i = 0; i < nodes_.size(); ++i) {
@@ -331,7 +380,8 @@ class SnapBackSolver {
     }
   }
 
-  double crackExtent() const {
+  // Rightmost damaged column of the global grid (a max over ranks), over the width.
+  double crackExtent() {
     int max_x = -1;
     for (int ly = 0; ly < sd_.ny; ++ly)
       for (int lx = sd_.nx - 1; lx > max_x; --lx)
@@ -339,7 +389,8 @@ class SnapBackSolver {
           max_x = lx;
           break;
         }
-    return (max_x + 1.0) / sd_.nx;
+    const std::int64_t global_x = comm_.maxInt64(max_x < 0 ? -1 : sd_.x0 + max_x);
+    return (static_cast<double>(global_x) + 1.0) / sd_.nx_global;
   }
 
   void record(const char* event) {
@@ -376,6 +427,9 @@ class SnapBackSolver {
   BondState& state_;
   RunObserver& obs_;
   const Subdomain& sd_;
+  DomainComm& comm_;
+  OverlapBoxes boxes_;
+  StepTimers timers_;
   VerletParameters params_;
   RunOutcome out_;
   double strain_ = 0, stress_ = 0, energy_since_relax_ = 0;

@@ -1,7 +1,13 @@
 // One explicit time step over a layout: drift, forces and damage, kick.
-// (With MPI, harness/ wraps the same pieces as: start halo exchange, interior
-// bonds, finish halo, boundary bonds, integrate.)
+// With MPI (harness/) the same pieces run as: drift, start halo exchange,
+// interior bonds, finish halo, boundary strips, apply breaks, kick. kernel/
+// knows nothing of MPI: the halo is any object with start() and finish().
 #pragma once
+#include <array>
+#include <chrono>
+#include <cstdint>
+#include <vector>
+
 #include "kernel/force_kernel.hpp"
 #include "kernel/integrator.hpp"
 
@@ -16,6 +22,95 @@ BreakCounts advanceOneStep(const L& layout, const BondPhysics& physics, NodeFiel
   verletFirstHalf(nodes, physics, layout.subdomain(), owned, p);
   const BreakCounts broken = computeForcesAndDamage(layout, physics, nodes, state, owned);
   verletSecondHalf(nodes, physics, layout.subdomain(), owned, p);
+  return broken;
+}
+
+// The owned box cut for overlap: `interior` (owned nodes whose whole horizon is
+// owned on the sides that have a neighbour, i.e. shrunk by the ghost width there)
+// can be computed before the halo arrives; `boundary` (at most four strips: bottom
+// and top rows over the full width, then left and right columns between them)
+// needs it. Together they tile the owned box exactly once. Sides without a
+// neighbour (the global edge) are not shrunk: their ghosts are void.
+struct OverlapBoxes {
+  NodeBox interior;
+  std::vector<NodeBox> boundary;
+};
+
+// has_neighbour: {left, right, bottom, top}.
+inline OverlapBoxes overlapBoxes(const Subdomain& sd, const std::array<bool, 4>& has_neighbour) {
+  const int g = sd.ghost;
+  int xl = has_neighbour[0] ? g : 0, xr = sd.nx - (has_neighbour[1] ? g : 0);
+  int yb = has_neighbour[2] ? g : 0, yt = sd.ny - (has_neighbour[3] ? g : 0);
+  OverlapBoxes b;
+  if (xl >= xr || yb >= yt) {  // too small to have an interior: everything waits for the halo
+    b.interior = NodeBox{0, 0, 0, 0};
+    b.boundary.push_back(NodeBox::owned(sd));
+    return b;
+  }
+  b.interior = NodeBox{xl, xr, yb, yt};
+  if (yb > 0) b.boundary.push_back(NodeBox{0, sd.nx, 0, yb});
+  if (yt < sd.ny) b.boundary.push_back(NodeBox{0, sd.nx, yt, sd.ny});
+  if (xl > 0) b.boundary.push_back(NodeBox{0, xl, yb, yt});
+  if (xr < sd.nx) b.boundary.push_back(NodeBox{xr, sd.nx, yb, yt});
+  return b;
+}
+
+// Wall-clock split of the steps (for the scaling harness): seconds summed over steps.
+struct StepTimers {
+  double interior = 0, halo_wait = 0, boundary = 0, integrate = 0;
+  std::int64_t steps = 0;
+};
+
+// A halo with nothing to exchange (one subdomain holding the whole grid).
+struct NoHalo {
+  void start() {}
+  void finish() {}
+};
+
+// The force pass of one step, overlapped with the halo exchange. Per-node bond
+// sums stay in canonical offset order inside every box, and breaks are applied
+// only after all boxes, so the result is bitwise that of one pass over the owned
+// box (tests/test_mpi.cpp checks it for every layout).
+template <BondLayout L, class Halo>
+BreakCounts overlappedForcePass(const L& layout, const BondPhysics& physics, NodeFields& nodes, BondState& state,
+                                const OverlapBoxes& boxes, Halo& halo, StepTimers* timers = nullptr) {
+  using Clock = std::chrono::steady_clock;
+  auto t0 = Clock::now();
+  std::vector<std::size_t> broken;
+  halo.start();
+  BreakCounts total = computeForcesAndDamageDeferred(layout, physics, nodes, state, boxes.interior, broken);
+  auto t1 = Clock::now();
+  halo.finish();
+  auto t2 = Clock::now();
+  for (const NodeBox& b : boxes.boundary) total += computeForcesAndDamageDeferred(layout, physics, nodes, state, b, broken);
+  for (std::size_t slot : broken) state.breakBond(slot);
+  auto t3 = Clock::now();
+  if (timers) {
+    timers->interior += std::chrono::duration<double>(t1 - t0).count();
+    timers->halo_wait += std::chrono::duration<double>(t2 - t1).count();
+    timers->boundary += std::chrono::duration<double>(t3 - t2).count();
+  }
+  return total;
+}
+
+// One step: drift, overlapped force pass, kick.
+template <BondLayout L, class Halo>
+BreakCounts advanceOneStepOverlapped(const L& layout, const BondPhysics& physics, NodeFields& nodes, BondState& state,
+                                     const VerletParameters& p, const OverlapBoxes& boxes, Halo& halo,
+                                     StepTimers* timers = nullptr) {
+  using Clock = std::chrono::steady_clock;
+  const NodeBox owned = NodeBox::owned(layout.subdomain());
+  auto t0 = Clock::now();
+  verletFirstHalf(nodes, physics, layout.subdomain(), owned, p);
+  auto t1 = Clock::now();
+  const BreakCounts broken = overlappedForcePass(layout, physics, nodes, state, boxes, halo, timers);
+  auto t2 = Clock::now();
+  verletSecondHalf(nodes, physics, layout.subdomain(), owned, p);
+  auto t3 = Clock::now();
+  if (timers) {
+    timers->integrate += std::chrono::duration<double>((t1 - t0) + (t3 - t2)).count();
+    ++timers->steps;
+  }
   return broken;
 }
 
