@@ -14,10 +14,13 @@
 #include <variant>
 #include <vector>
 
+#include "harness/mpi_comm.hpp"
+#include "harness/mpi_gather.hpp"
 #include "harness/output.hpp"
 #include "harness/plot.hpp"
 #include "harness/sample.hpp"
 #include "harness/scene.hpp"
+#include "harness/event_solver.hpp"
 #include "harness/snapback_solver.hpp"
 #include "kernel/checksum.hpp"
 #include "layouts/csr_layout.hpp"
@@ -99,17 +102,34 @@ Scene toSolverUnits(Scene s) {
   return s;
 }
 
+// Under MPI every rank runs the observer (the calls are collective: snapshots
+// gather the owned blocks); only rank 0 writes files and prints.
 class DriverObserver final : public RunObserver {
  public:
-  DriverObserver(const fs::path& dir, const Sample& sample, bool quiet, const UnitScales& units)
-      : dir_(dir), sample_(sample), quiet_(quiet), units_(units), tty_(isatty(2)), last_write_(std::chrono::steady_clock::now()),
+  DriverObserver(const fs::path& dir, const Sample& sample, bool quiet, const UnitScales& units, DomainComm& comm)
+      : dir_(dir), sample_(sample), quiet_(quiet || comm.rank() != 0), units_(units), comm_(comm),
+        root_(comm.rank() == 0), parallel_(comm.size() > 1 && FieldsWriter::parallelSupported()), tty_(isatty(2)), last_write_(std::chrono::steady_clock::now()),
         last_progress_(last_write_) {
     history_ =
         "step,time,strain,stress_over_sigma_m,broken_matrix,broken_grain,broken_interface,broken_inter_grain,"
         "released_energy,snapbacks,event\n";
+    // `sample` is the whole grid (every rank builds it): the static fields need no gather.
     StaticFields f{sample.sd.nx, sample.sd.ny, sample.sd.dx, globalField(sample.sd, sample.nodes.phase),
                    globalField(sample.sd, sample.nodes.grain)};
-    fields_.emplace(dir.string(), f);
+    if (parallel_) {
+      // Parallel HDF5: every rank writes its own block of fields.h5 collectively.
+      const Subdomain sd = comm.subdomain();
+      StaticFields mine{sample.sd.nx, sample.sd.ny, sample.sd.dx, {}, {}};
+      for (int ly = 0; ly < sd.ny; ++ly)
+        for (int lx = 0; lx < sd.nx; ++lx) {
+          const std::size_t g = sample.sd.index(sd.x0 + lx, sd.y0 + ly);
+          mine.phase.push_back(sample.nodes.phase[g]);
+          mine.grain.push_back(sample.nodes.grain[g]);
+        }
+      fields_.emplace(dir.string(), mine, FieldsBlock{sd.x0, sd.y0, sd.nx, sd.ny, comm.nativeComm()});
+    } else if (root_) {
+      fields_.emplace(dir.string(), f);
+    }
     static_fields_ = std::move(f);
   }
 
@@ -132,8 +152,14 @@ class DriverObserver final : public RunObserver {
   }
 
   void onSnapshot(std::int64_t step, double time, double strain, const NodeFields& n) override {
-    const auto& sd = sample_.sd;
-    fields_->writeSnapshot(step, time, strain, globalField(sd, n.damage), globalField(sd, n.ux), globalField(sd, n.uy));
+    if (parallel_) {
+      const Subdomain sd = comm_.subdomain();
+      fields_->writeSnapshot(step, time, strain, globalField(sd, n.damage), globalField(sd, n.ux), globalField(sd, n.uy));
+      return;
+    }
+    const auto damage = gatherOwned(comm_, n.damage);
+    const auto ux = gatherOwned(comm_, n.ux), uy = gatherOwned(comm_, n.uy);
+    if (root_) fields_->writeSnapshot(step, time, strain, damage, ux, uy);
   }
 
   void onProgress(const ProgressInfo& p) override {
@@ -157,13 +183,17 @@ class DriverObserver final : public RunObserver {
     if (!quiet_ && tty_) std::fprintf(stderr, "\n");
   }
 
-  void writeHistory() { writeFileAtomic((dir_ / "history.csv").string(), history_); }
+  void writeHistory() {
+    if (root_) writeFileAtomic((dir_ / "history.csv").string(), history_);
+  }
 
   void finish(const NodeFields& n, std::int64_t step, double time, double strain, const std::string& title) {
     onSnapshot(step, time, strain, n);
-    fields_->finish();
+    const auto damage = gatherOwned(comm_, n.damage);
+    if (parallel_) fields_->finish();  // collective
+    if (!root_) return;
+    if (!parallel_) fields_->finish();
     writeHistory();
-    const auto damage = globalField(sample_.sd, n.damage);
     renderCrackMap((dir_ / "crack.png").string(), static_fields_, damage, sample_.horizon.size(),
                    sample_.notch.length, sample_.notch.y, title);
     std::vector<Series> series{{strain_, stress_, Rgb{30, 90, 180}, "stress / sigma_m", false}};
@@ -176,6 +206,9 @@ class DriverObserver final : public RunObserver {
   const Sample& sample_;
   bool quiet_;
   UnitScales units_;
+  DomainComm& comm_;
+  bool root_;
+  bool parallel_;  // fields.h5 by parallel HDF5 (else gathered to rank 0, which writes it)
   bool tty_;
   std::string history_;
   std::optional<FieldsWriter> fields_;
@@ -231,49 +264,93 @@ int runScene(const RunOptions& o) {
   if (!o.layout.empty()) user_scene.solver.layout = o.layout;
   const UnitScales units = unitScales(user_scene);
   Scene scene = toSolverUnits(user_scene);
-  if (scene.solver.method != "snapback")
-    throw SceneError(scene.source, 0, 0, "solver.method",
-                     fmt::format("solver.method = \"{}\" is not available in this version; allowed: \"snapback\"",
-                                 scene.solver.method));
+  // Every rank builds the whole sample (packing, meshing: cheap and deterministic,
+  // so all ranks hold the same bits), then keeps its own subdomain of it.
   Sample sample = buildSample(scene);
+  std::unique_ptr<DomainComm> comm_owner;
+  try {
+    comm_owner = makeDomainComm(sample.sd.nx, sample.sd.ny, sample.sd.ghost, sample.sd.dx);
+  } catch (const std::invalid_argument& e) {
+    throw SceneError(scene.source, 0, 0, "sample.nodes_per_diameter", e.what());
+  }
+  DomainComm& comm = *comm_owner;
+  if (scene.solver.method == "event" && comm.size() > 1)  // issue 9: one rank for now
+    throw SceneError(scene.source, 0, 0, "solver.method",
+                     fmt::format("solver.method = \"event\" runs on one MPI rank only (got {} ranks); allowed: "
+                                 "\"event\" on 1 rank, or \"snapback\" on any number of ranks",
+                                 comm.size()));
+  const bool root = comm.rank() == 0;
+  // No rank leaves before rank 0 has written everything: mpiexec kills the other
+  // ranks as soon as one exits with a non-zero code (4: not finished).
+  struct WaitForRoot {
+    DomainComm& comm;
+    ~WaitForRoot() {
+      if (comm.size() > 1) comm.barrier();
+    }
+  } wait_for_root{comm};
+  std::optional<Sample> local_storage;
+  if (comm.size() > 1) {
+    local_storage.emplace(sample);
+    local_storage->sd = comm.subdomain();
+    local_storage->nodes = extractSubdomain(sample.nodes, sample.sd, local_storage->sd);
+  }
+  Sample& local = local_storage ? *local_storage : sample;
   const DerivedConstants dc = deriveConstants(scene, sample);
   const BondPhysics physics(sample.materials, dc.dx, dc.horizon);
-  AnyLayout any = makeLayout(scene.solver.layout, sample);
-  BondState state = std::visit([&](const auto& l) { return makeInitialBondState(l, sample.nodes, sample.notch); }, any);
-  const std::size_t bonds = countBonds(any, sample, state);
+  AnyLayout any = makeLayout(scene.solver.layout, local);
+  BondState state = std::visit([&](const auto& l) { return makeInitialBondState(l, local.nodes, local.notch); }, any);
+  const std::size_t bonds =
+      static_cast<std::size_t>(sumInt64(comm, static_cast<std::int64_t>(countBonds(any, local, state))));
   const double field_bytes = 6 * 8 + 1 + 4 + 2 + 1;
-  const double bytes = field_bytes * sample.sd.paddedSize() / sample.sd.ownedCount() +
+  const double bytes = field_bytes * local.sd.paddedSize() / local.sd.ownedCount() +
                        std::visit([](const auto& l) { return l.bytesPerNode(); }, any);
-  const double dt_crit =
-      std::visit([&](const auto& l) { return criticalTimeStep(l, physics, sample.nodes, state); }, any);
+  const double dt_crit = comm.minDouble(
+      std::visit([&](const auto& l) { return criticalTimeStep(l, physics, local.nodes, state); }, any));
   try {
     checkTimeStep(scene.solver.dt_factor * dt_crit, dt_crit, scene.solver.force_dt);
   } catch (const std::invalid_argument& e) {
     throw SceneError(scene.source, 0, 0, "solver.dt_factor", e.what());
   }
   if (o.check) {
-    printConstants(scene, sample, dc, physics, bonds, bytes, dt_crit);
+    if (root) printConstants(scene, sample, dc, physics, bonds, bytes, dt_crit);
     return kExitOk;
   }
-  if (!o.quiet) {
-    fmt::print(stderr, "perigrain run: {} x {} nodes, {} bonds, {} grains (phi = {:.3f}), layout {}, {} threads -> {}\n",
-               sample.sd.nx, sample.sd.ny, bonds, sample.grain_count, sample.meshed_phi, scene.solver.layout,
+  if (!o.quiet && root) {
+    const std::string ranks =
+        comm.size() > 1 ? fmt::format("{} ranks ({} x {}) x ", comm.size(), comm.decomposition().px,
+                                      comm.decomposition().py)
+                        : std::string();
+    fmt::print(stderr, "perigrain run: {} x {} nodes, {} bonds, {} grains (phi = {:.3f}), layout {}, {}{} threads -> {}\n",
+               sample.sd.nx, sample.sd.ny, bonds, sample.grain_count, sample.meshed_phi, scene.solver.layout, ranks,
                omp_get_max_threads(), o.out_dir);
   }
   const fs::path dir(o.out_dir);
   if (fs::exists(dir) && !fs::is_directory(dir))
     throw SceneError("--out", 0, 0, "--out",
                      fmt::format("--out {}: exists and is not a directory; allowed: a directory path", o.out_dir));
-  fs::create_directories(dir);
-  writeFileAtomic((dir / "scene.resolved.toml").string(), resolvedSceneToml(user_scene));
+  if (root) {
+    fs::create_directories(dir);
+    writeFileAtomic((dir / "scene.resolved.toml").string(), resolvedSceneToml(user_scene));
+  }
+  comm.barrier();
 
-  DriverObserver obs(dir, sample, o.quiet, units);
+  DriverObserver obs(dir, sample, o.quiet, units, comm);
   RunOutcome out;
   int code = kExitOk;
   std::string error;
   std::visit(
       [&](const auto& layout) {
-        SnapBackSolver solver(layout, physics, scene, sample, dc, sample.nodes, state, obs);
+        if (scene.solver.method == "event") {  // exact quasi-static solver (harness/event_solver.hpp)
+          EventSolver solver(layout, physics, scene, local, dc, local.nodes, state, obs);
+          try {
+            out = solver.run();
+          } catch (const InstabilityError& e) {
+            error = e.what();
+            code = kExitUnstable;
+          }
+          return;
+        }
+        SnapBackSolver solver(layout, physics, scene, local, dc, local.nodes, state, obs, comm);
         try {
           out = solver.run();
         } catch (const InstabilityError& e) {
@@ -284,19 +361,22 @@ int runScene(const RunOptions& o) {
       any);
   obs.endProgress();
   const std::uint64_t checksum =
-      std::visit([&](const auto& l) { return stateChecksum(l, sample.nodes, state); }, any);
+      std::visit([&](const auto& l) { return globalStateChecksum(l, local.nodes, state, comm); }, any);
   // d (Eq. 8) from the node field: N_g = sum of n(x) over grain nodes, N_tot over all.
-  std::int64_t n_grain = 0, n_total = 0;
-  for (int ly = 0; ly < sample.sd.ny; ++ly)
-    for (int lx = 0; lx < sample.sd.nx; ++lx) {
-      const std::size_t i = sample.sd.index(lx, ly);
-      n_total += sample.nodes.damage[i];
-      if (sample.nodes.phase[i] == kPhaseGrain) n_grain += sample.nodes.damage[i];
+  std::array<std::int64_t, 2> n_sums{0, 0};
+  for (int ly = 0; ly < local.sd.ny; ++ly)
+    for (int lx = 0; lx < local.sd.nx; ++lx) {
+      const std::size_t i = local.sd.index(lx, ly);
+      n_sums[1] += local.nodes.damage[i];
+      if (local.nodes.phase[i] == kPhaseGrain) n_sums[0] += local.nodes.damage[i];
     }
+  comm.sumInt64(n_sums.data(), n_sums.size());
+  const std::int64_t n_grain = n_sums[0], n_total = n_sums[1];
   const double d = n_total > 0 ? static_cast<double>(n_grain) / n_total : 0.0;
   const std::string title = fmt::format("phi = {}, psi = {}, d = {:.3f}", scene.sample.grains.phi,
                                         scene.materials.psi ? fmt::format("{}", *scene.materials.psi) : "-", d);
-  obs.finish(sample.nodes, out.steps, out.time, out.strain, title);
+  obs.finish(local.nodes, out.steps, out.time, out.strain, title);
+  if (!root) return code == kExitUnstable ? code : (out.full_failure ? kExitOk : kExitNotFinished);
 
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
   nlohmann::ordered_json j;
@@ -332,7 +412,7 @@ int runScene(const RunOptions& o) {
   j["dt_crit"] = out.dt_crit * units.time;
   j["wall_seconds"] = wall;
   j["layout"] = scene.solver.layout;
-  j["ranks"] = 1;
+  j["ranks"] = comm.size();
   j["threads"] = omp_get_max_threads();
   j["state_checksum"] = fmt::format("{:016x}", checksum);
   writeFileAtomic((dir / "summary.json").string(), j.dump(2) + "\n");
@@ -365,12 +445,18 @@ void addRunCommand(CLI::App& app) {
     try {
       code = runScene(*o);
     } catch (const SceneError& e) {
-      fmt::print(stderr, "perigrain run: error: {}\n", e.what());
+      // Input is parsed identically on every rank: all ranks fail here, rank 0 says why.
+      if (worldRank() == 0) fmt::print(stderr, "perigrain run: error: {}\n", e.what());
       code = kExitBadInput;
     } catch (const std::filesystem::filesystem_error& e) {
-      fmt::print(stderr, "perigrain run: error: cannot use the output directory: {}\n", e.what());
+      if (worldRank() == 0) fmt::print(stderr, "perigrain run: error: cannot use the output directory: {}\n", e.what());
       code = kExitBadInput;
     } catch (const std::exception& e) {
+      // Possibly one rank only, with the others waiting in a collective: end them all.
+      if (worldSize() > 1) {
+        fmt::print(stderr, "perigrain run: error on rank {}: {}\n", worldRank(), e.what());
+        abortAllRanks(1);
+      }
       fmt::print(stderr, "perigrain run: error: {}\n", e.what());
       code = 1;
     }

@@ -180,6 +180,9 @@ constexpr KeyInfo kKeys[] = {
     {"solver.max_steps", Kind::Integer},
     {"solver.accuracy", Kind::String},
     {"solver.layout", Kind::String},
+    {"solver.cg_tolerance", Kind::Number},
+    {"solver.event_preconditioner", Kind::String},
+    {"solver.event_operator", Kind::String},
     {"output.snapshots", Kind::Integer},
     {"output.history_every", Kind::Integer},
     {"units.system", Kind::String},
@@ -494,6 +497,69 @@ bool positiveFinite(double v) { return v > 0 && std::isfinite(v); }
 // TOML value; text that is not one (a bare word, a path) is taken as a string,
 // and so is any value given to a string key, so --set solver.method=event and
 // --set sample.grains.packing=p.csv both do what they say.
+// TOML 1.0 allows non-ASCII characters only inside strings and comments. Found by
+// fuzzing (tests/fuzz/regressions/fuzz_scene/): toml++ 3.3 reaches
+// __builtin_unreachable (undefined behaviour) in is_non_ascii_horizontal_whitespace
+// for a non-ASCII character where whitespace may appear (e.g. U+021A in "G = \u021a"),
+// so such text is refused here, with its position, before toml++ sees it.
+// Returns the 1-based line and column (in characters) and the code point of the
+// first one, or line 0. Invalid UTF-8 is left to toml++ (it reports it).
+struct NonAscii {
+  int line = 0, column = 0;
+  char32_t code = 0;
+};
+NonAscii firstNonAsciiOutsideStrings(std::string_view t) {
+  int line = 1, column = 0;
+  std::size_t i = 0;
+  auto at = [&](std::size_t k) { return k < t.size() ? t[k] : '\0'; };
+  auto advance = [&](std::size_t k) {  // past byte k, keeping line/column
+    const unsigned char c = static_cast<unsigned char>(t[k]);
+    if (c == '\n') {
+      ++line;
+      column = 0;
+    } else if ((c & 0xC0) != 0x80) {
+      ++column;
+    }
+  };
+  while (i < t.size()) {
+    const unsigned char c = static_cast<unsigned char>(t[i]);
+    if (c == '#') {
+      while (i < t.size() && t[i] != '\n') advance(i++);
+    } else if (c == '"' || c == '\'') {
+      const bool multi = at(i + 1) == static_cast<char>(c) && at(i + 2) == static_cast<char>(c);
+      const std::size_t open = multi ? 3 : 1;
+      for (std::size_t k = 0; k < open; ++k) advance(i++);
+      while (i < t.size()) {
+        if (c == '"' && t[i] == '\\' && i + 1 < t.size()) {
+          advance(i++);
+          advance(i++);
+          continue;
+        }
+        if (!multi && t[i] == '\n') break;
+        if (t[i] == static_cast<char>(c) && (!multi || (at(i + 1) == static_cast<char>(c) && at(i + 2) == static_cast<char>(c)))) {
+          for (std::size_t k = 0; k < open; ++k) advance(i++);
+          break;
+        }
+        advance(i++);
+      }
+    } else if (c >= 0x80) {
+      const int len = (c & 0xE0) == 0xC0 ? 2 : (c & 0xF0) == 0xE0 ? 3 : (c & 0xF8) == 0xF0 ? 4 : 0;
+      bool valid = len > 0 && i + len <= t.size();
+      char32_t code = len == 2 ? c & 0x1F : len == 3 ? c & 0x0F : c & 0x07;
+      for (int k = 1; valid && k < len; ++k) {
+        const unsigned char cc = static_cast<unsigned char>(t[i + k]);
+        valid = (cc & 0xC0) == 0x80;
+        code = (code << 6) | (cc & 0x3F);
+      }
+      if (valid) return {line, column + 1, code};
+      advance(i++);
+    } else {
+      advance(i++);
+    }
+  }
+  return {};
+}
+
 void applyOverride(toml::table& root, const std::string& text, OverrideMap& origins) {
   const auto eq = text.find('=');
   std::size_t key_lead = 0;
@@ -532,8 +598,11 @@ void applyOverride(toml::table& root, const std::string& text, OverrideMap& orig
   toml::table parsed;
   bool is_toml_value = false;
   try {
-    parsed = toml::parse(std::string_view(value_doc), std::string_view("--set"));
-    is_toml_value = parsed.size() == 1 && parsed.contains("v");
+    // Not a TOML value if it has non-ASCII outside strings (see firstNonAsciiOutsideStrings).
+    if (firstNonAsciiOutsideStrings(value_doc).line == 0) {
+      parsed = toml::parse(std::string_view(value_doc), std::string_view("--set"));
+      is_toml_value = parsed.size() == 1 && parsed.contains("v");
+    }
   } catch (const toml::parse_error&) {
   }
   const bool bare = !is_toml_value;
@@ -606,6 +675,11 @@ std::string_view embeddedDefaultSceneText() { return kDefaultSceneText; }
 
 Scene parseScene(std::string_view toml_text, const std::string& source_name,
                  const std::vector<std::string>& overrides) {
+  if (const NonAscii na = firstNonAsciiOutsideStrings(toml_text); na.line > 0)
+    throw SceneError(source_name, na.line, na.column, "",
+                     fmt::format("TOML syntax error: non-ASCII character U+{:04X} outside a string or comment; "
+                                 "allowed: ASCII keys and values (non-ASCII text only inside \"strings\" and # comments)",
+                                 static_cast<std::uint32_t>(na.code)));
   toml::table root;
   try {
     root = toml::parse(toml_text, source_name);
@@ -734,6 +808,10 @@ Scene parseScene(std::string_view toml_text, const std::string& source_name,
   v.max_steps = r.integer("solver.max_steps", v.max_steps, "max_steps >= 1", [](std::int64_t x) { return x >= 1; });
   v.accuracy = r.choice("solver.accuracy", v.accuracy, {"fast", "default", "fine"});
   v.layout = r.choice("solver.layout", v.layout, {"csr", "stencil", "mask"});
+  v.cg_tolerance = r.number("solver.cg_tolerance", v.cg_tolerance, "1e-14 <= cg_tolerance <= 1e-3",
+                            [](double x) { return x >= 1e-14 && x <= 1e-3; });
+  v.event_preconditioner = r.choice("solver.event_preconditioner", v.event_preconditioner, {"cholesky", "ic", "jacobi"});
+  v.event_operator = r.choice("solver.event_operator", v.event_operator, {"assembled", "matrix_free"});
 
   auto& u = s.units;
   u.system = r.choice("units.system", u.system, {"nondimensional", "SI"});
@@ -854,6 +932,9 @@ std::string resolvedSceneToml(const Scene& s) {
   line(fmt::format("max_steps = {}", s.solver.max_steps));
   line(fmt::format("accuracy = {}", tomlString(s.solver.accuracy)));
   line(fmt::format("layout = {}", tomlString(s.solver.layout)));
+  num("cg_tolerance", s.solver.cg_tolerance, "event solver: ||K u - f|| / ||f||");
+  line(fmt::format("event_preconditioner = {}", tomlString(s.solver.event_preconditioner)));
+  line(fmt::format("event_operator = {}", tomlString(s.solver.event_operator)));
   line("");
   line("[units]");
   line(fmt::format("system = {}", tomlString(s.units.system)));

@@ -92,6 +92,11 @@ struct Scene {
     std::int64_t max_steps = 2000000;
     std::string accuracy = "default";  // "fast" | "default" | "fine"
     std::string layout = "stencil";    // "csr" | "stencil" | "mask"
+    // solver.method = "event" (harness/event_solver.hpp): PCG tolerance ||K u - f|| / ||f||,
+    // preconditioner and operator of the static solves.
+    double cg_tolerance = 1e-10;
+    std::string event_preconditioner = "cholesky";  // "cholesky" | "ic" | "jacobi"
+    std::string event_operator = "assembled";       // "assembled" | "matrix_free"
     bool operator==(const Solver&) const = default;
   } solver;
   // "nondimensional" (default): lengths in mean grain diameters D, E, G, density

@@ -227,7 +227,7 @@ std::vector<BadCase> badCases() {
        {"sample.notch_length", "notch_length < width"}},
       {"dt_factor_1_5_without_force_dt", "[solver]\ndt_factor = 1.5\n", {},
        {"solver.dt_factor", "dt_factor <= 1", "force_dt"}},
-      {"method_event_not_available", "[solver]\nmethod = \"event\"\n", {}, {"solver.method", "snapback"}},
+      {"method_unknown", "[solver]\nmethod = \"implicit\"\n", {}, {"solver.method", "snapback", "event"}},
       {"phi_above_packing_phi0", "[sample.grains]\nphi = 0.85\n", {}, {"sample.grains.phi", "phi0"}},
       {"grid_too_small_for_grips", S + "height = 1.0\nnodes_per_diameter = 4\n", {}, {"sample.height", "at least"}},
       {"packing_grain_outside_box", kSmallPackingScene, {},
