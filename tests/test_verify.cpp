@@ -1,0 +1,89 @@
+// The helpers behind `perigrain verify` against independent closed forms.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "harness/verify_command.hpp"
+#include "harness/verify_elastic.hpp"
+#include "kernel/bond_physics.hpp"
+#include "kernel/horizon.hpp"
+#include "kernel/lattice.hpp"
+
+namespace perigrain {
+namespace {
+
+// The verify lattice sum is written separately from kernel/lattice.hpp: they must agree.
+TEST(Verify, CubicModuliMatchKernelLatticeSum) {
+  for (double m : {2.0, 3.0, 4.0}) {
+    const HorizonStencil h(m, 0.05);
+    const LatticeModuli k = latticeModuli(h, microModulus(1.0, m * 0.05));
+    const verify::CubicModuli v = verify::squareLatticeModuli(m, 1.0);
+    EXPECT_NEAR(v.c11, k.c1111, 1e-12 * k.c1111) << m;
+    EXPECT_NEAR(v.c12, k.c1122, 1e-12 * k.c1122) << m;
+  }
+}
+
+// Large horizons approach the continuum: moduli (Eq. 4) and fracture energy (Eq. 6).
+TEST(Verify, LargeHorizonApproachesContinuum) {
+  // The sharp cut |o| <= m converges like the lattice-point count of a disk
+  // (relative error O(1/m) with oscillations): 1.8% at m = 24, 0.2% at m = 64.
+  const verify::CubicModuli v = verify::squareLatticeModuli(64.0, 1.0), c = verify::continuumModuli(1.0);
+  EXPECT_NEAR(v.c11 / c.c11, 1.0, 0.005);
+  EXPECT_NEAR(v.c12 / c.c12, 1.0, 0.005);
+  EXPECT_NEAR(verify::lineFractureEnergyFactor(64.0, 0, 1), 1.0, 0.005);
+  EXPECT_NEAR(verify::lineFractureEnergyFactor(64.0, 1, 1), 1.0, 0.005);
+  EXPECT_NEAR(c.c11, 9.0 / 8.0, 1e-15);
+}
+
+// m = 1: the four nearest neighbours only, G_line = (1/m^4) sum |o||o.n| = 2 for a row.
+TEST(Verify, NearestNeighbourLineCount) {
+  EXPECT_DOUBLE_EQ(verify::lineFractureEnergyFactor(1.0, 0, 1), 2.0);
+  // 45 degrees: four bonds with |o.n| = 1/sqrt2
+  EXPECT_NEAR(verify::lineFractureEnergyFactor(1.0, 1, 1), 4.0 / std::sqrt(2.0), 1e-12);
+}
+
+// The kernel's break counts of a rigid separation equal the lattice count.
+TEST(Verify, SeparationMatchesLineCount) {
+  EXPECT_NEAR(verify::separationEnergyFactor(16, 2.0, false), verify::lineFractureEnergyFactor(2.0, 0, 1), 1e-9);
+  EXPECT_NEAR(verify::separationEnergyFactor(16, 2.0, true), verify::lineFractureEnergyFactor(2.0, 1, 1), 1e-9);
+}
+
+// A periodic homogeneous cell under affine strain: the virial stress is C·strain.
+TEST(Verify, PeriodicCellGivesLatticeModuli) {
+  verify::CellSpec s;
+  s.nx = s.ny = 12;
+  s.dx = 0.1;
+  s.m = 2.0;
+  s.periodic_x = s.periodic_y = true;
+  s.materials.matrix = {1.0, 1.0, 1.0};
+  s.materials.grain = s.materials.matrix;
+  const verify::ElasticResult r = verify::solveElastic(s, 0.0, 1e-6);
+  const verify::CubicModuli v = verify::squareLatticeModuli(2.0, 1.0);
+  EXPECT_NEAR(r.syy / 1e-6, v.c11, 1e-5 * v.c11);
+  EXPECT_NEAR(r.sxx / 1e-6, v.c12, 1e-5 * v.c12);
+}
+
+TEST(Verify, RegimeWarnings) {
+  Scene s;
+  DerivedConstants dc;
+  dc.lowest_omega = 0.4;  // the default scene: pi·sqrt(E_x)/H, H = 8
+  dc.strain_m = 2.7e-3;
+  s.loading.strain_rate = 1e-7;  // lag 7.85e-6/6.75e-4 ~ 0.1%: quiet
+  for (const auto& m : sceneRegimeWarnings(s, dc)) EXPECT_EQ(m.find("strain_rate"), std::string::npos) << m;
+  s.solver.kappa_fraction = 0.3;
+  s.loading.strain_rate = 1e-3;
+  s.solver.damping = 0.05;
+  const auto w = sceneRegimeWarnings(s, dc);
+  int kappa = 0, rate = 0, damping = 0;
+  for (const auto& m : w) {
+    kappa += m.find("kappa_fraction") != std::string::npos;
+    rate += m.find("strain_rate") != std::string::npos;
+    damping += m.find("damping") != std::string::npos;
+  }
+  EXPECT_EQ(kappa, 1);
+  EXPECT_EQ(rate, 1);
+  EXPECT_EQ(damping, 1);
+}
+
+}  // namespace
+}  // namespace perigrain
