@@ -1,0 +1,380 @@
+// Tests of `perigrain study` (issue 7): the study-file parser and presets (fast), and the
+// smoke preset end to end through the binary (a few seconds): aggregation against the
+// runs' own summary.json counts and against the damage field, resuming after a deleted
+// run and after a SIGTERM, failed runs recorded and not retried, runs that did not reach
+// full failure excluded, and the Slurm script.
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdint>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <set>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "harness/scene.hpp"
+#include "harness/study_command.hpp"
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+std::string readFile(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+std::vector<std::string> split(const std::string& s, char sep) {
+  std::vector<std::string> out;
+  std::string cur;
+  std::stringstream ss(s);
+  while (std::getline(ss, cur, sep)) out.push_back(cur);
+  if (!s.empty() && s.back() == sep) out.emplace_back();
+  return out;
+}
+
+// CSV as header -> column values.
+struct Csv {
+  std::vector<std::string> header;
+  std::vector<std::vector<std::string>> rows;
+  std::string at(std::size_t r, const std::string& col) const {
+    for (std::size_t c = 0; c < header.size(); ++c)
+      if (header[c] == col) return rows.at(r).at(c);
+    ADD_FAILURE() << "no column " << col;
+    return "";
+  }
+};
+
+Csv readCsv(const fs::path& p) {
+  std::ifstream in(p);
+  Csv c;
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.empty() || line[0] == '#') continue;
+    if (c.header.empty())
+      c.header = split(line, ',');
+    else
+      c.rows.push_back(split(line, ','));
+  }
+  return c;
+}
+
+struct Proc {
+  int code = -1;
+  std::string err;
+};
+
+// Runs the binary with args, stderr captured to a file; returns the exit code.
+Proc runBin(const std::vector<std::string>& args, const fs::path& err_file) {
+  std::string cmd = std::string("'") + PERIGRAIN_BIN + "'";
+  for (const auto& a : args) cmd += " '" + a + "'";
+  cmd += " > /dev/null 2> '" + err_file.string() + "'";
+  const int st = std::system(cmd.c_str());
+  Proc p;
+  p.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+  p.err = readFile(err_file);
+  return p;
+}
+
+fs::path tempDir(const std::string& name) {
+  const fs::path d = fs::temp_directory_path() / ("perigrain_test_study_" + name + "_" + std::to_string(getpid()));
+  fs::remove_all(d);
+  fs::create_directories(d);
+  return d;
+}
+
+// ------------------------------------------------------------------ parser and presets
+
+TEST(StudyPresets, EmbeddedTextEqualsExampleFiles) {
+  for (const auto& name : perigrain::studyPresetNames()) {
+    const fs::path p = fs::path(PERIGRAIN_SOURCE_DIR) / "examples" / "studies" / (name + ".toml");
+    ASSERT_TRUE(fs::exists(p)) << p;
+    EXPECT_EQ(readFile(p), std::string(perigrain::studyPresetText(name))) << name;
+  }
+}
+
+TEST(StudyPresets, QuickIsThePapersGridPlusFig5AndPsi1) {
+  const auto s = perigrain::parseStudy(perigrain::studyPresetText("quick"), "<preset quick>");
+  const auto runs = perigrain::expandStudy(s);
+  ASSERT_EQ(runs.size(), 108u + 12u + 6u);
+  std::set<std::string> ids;
+  int paper = 0;
+  const std::set<double> phis{0.3, 0.5, 0.7}, psis{0.25, 0.375, 0.5, 2.0, 3.0, 4.0};
+  for (const auto& r : runs) {
+    ids.insert(r.id);
+    paper += phis.count(r.phi) && psis.count(r.psi) && r.seed >= 1 && r.seed <= 6;
+  }
+  EXPECT_EQ(ids.size(), runs.size());
+  EXPECT_EQ(paper, 108);
+  // The run's scene is what the id says.
+  const auto& r = runs[7];
+  const auto scene = perigrain::defaultScene(r.sets);
+  EXPECT_EQ(scene.sample.grains.phi, r.phi);
+  ASSERT_TRUE(scene.materials.psi.has_value());
+  EXPECT_EQ(*scene.materials.psi, r.psi);
+  EXPECT_EQ(static_cast<std::int64_t>(scene.sample.grains.seed), r.seed);
+  EXPECT_EQ(scene.sample.nodes_per_diameter, 14);
+}
+
+TEST(StudyPresets, PaperResolution) {
+  const auto s = perigrain::parseStudy(perigrain::studyPresetText("paper"), "<preset paper>");
+  const auto runs = perigrain::expandStudy(s);
+  const auto scene = perigrain::defaultScene(runs[0].sets);
+  const double nodes = std::pow(scene.sample.width * scene.sample.nodes_per_diameter, 2);
+  EXPECT_NEAR(nodes, 500000, 20000);  // the paper's ~500,000 nodes, ~50 per mean diameter
+  EXPECT_EQ(scene.sample.nodes_per_diameter, 50);
+}
+
+void expectStudyError(const std::string& text, int line, const std::string& key, const std::string& fragment) {
+  try {
+    (void)perigrain::expandStudy(perigrain::parseStudy(text, "s.toml"));
+    ADD_FAILURE() << "accepted: " << text;
+  } catch (const perigrain::SceneError& e) {
+    EXPECT_EQ(e.line, line) << e.what();
+    EXPECT_EQ(e.key, key) << e.what();
+    EXPECT_NE(std::string(e.what()).find(fragment), std::string::npos) << e.what();
+  }
+}
+
+TEST(StudyParse, BadInputsNameLineAndKey) {
+  const std::string grid = "[[grid]]\nphi = [0.5]\npsi = [1.0]\nseeds = [1]\n";
+  expectStudyError("[study]\nnmae = \"x\"\n" + grid, 2, "study.nmae", "allowed keys in [study]");
+  expectStudyError("[study]\nname = \"x\"\n[[grid]]\nphi = [0.95]\npsi = [1.0]\nseeds = [1]\n", 4, "grid.phi",
+                   "0 < phi < 0.9");
+  expectStudyError("[[grid]]\nphi = [0.5]\npsi = [1.0]\nseeds = [1.5]\n", 4, "grid.seeds", "integers");
+  expectStudyError("[[grid]]\nphi = [0.5]\npsi = [1.0]\n", 1, "grid", "needs phi, psi and seeds");
+  expectStudyError("[[grid]]\nphi = [0.5]\npsi = [1.0]\nseeds = [1]\ncolour = 3\n", 5, "grid.colour", "allowed keys");
+  expectStudyError("[study]\nname = \"x\"\n", 1, "grid", "at least one [[grid]]");
+  expectStudyError("[study]\nscene = \"no_such_scene.toml\"\n" + grid, 2, "study.scene", "no such file");
+  // A bad override is found by the scene parser before anything runs.
+  try {
+    (void)perigrain::expandStudy(perigrain::parseStudy("[study]\nset = [\"sample.nodes_per_diameter=2\"]\n" + grid, "s.toml"));
+    ADD_FAILURE() << "accepted nodes_per_diameter=2";
+  } catch (const perigrain::SceneError& e) {
+    EXPECT_EQ(e.key, "sample.nodes_per_diameter") << e.what();
+  }
+}
+
+TEST(StudyCli, BadInputExitsWithTwoAndWritesNothing) {
+  const fs::path d = tempDir("cli");
+  const fs::path bad = d / "bad.toml";
+  std::ofstream(bad) << "[study]\nname = \"x\"\nwat = 1\n[[grid]]\nphi = [0.5]\npsi = [1.0]\nseeds = [1]\n";
+  auto p = runBin({"study", bad.string(), "--out", (d / "o").string()}, d / "err.txt");
+  EXPECT_EQ(p.code, 2) << p.err;
+  EXPECT_NE(p.err.find("bad.toml:3:7"), std::string::npos) << p.err;
+  EXPECT_FALSE(fs::exists(d / "o"));
+  p = runBin({"study", "--preset", "nope", "--out", (d / "o").string()}, d / "err.txt");
+  EXPECT_EQ(p.code, 2) << p.err;
+  EXPECT_NE(p.err.find("allowed: smoke, quick, medium, paper"), std::string::npos) << p.err;
+  p = runBin({"study", "--preset", "smoke", "--jobs", "0", "--out", (d / "o").string()}, d / "err.txt");
+  EXPECT_EQ(p.code, 2) << p.err;
+  EXPECT_FALSE(fs::exists(d / "o"));
+  fs::remove_all(d);
+}
+
+// ------------------------------------------------------------------ end to end
+
+std::map<std::string, fs::file_time_type> summaryTimes(const fs::path& dir) {
+  std::map<std::string, fs::file_time_type> t;
+  for (const auto& e : fs::directory_iterator(dir / "runs"))
+    if (fs::exists(e.path() / "summary.json")) t[e.path().filename().string()] = fs::last_write_time(e.path() / "summary.json");
+  return t;
+}
+
+// aggregate.csv against the runs' own summary.json and against the damage fields.
+void checkAggregate(const fs::path& dir, std::size_t expected_samples) {
+  const Csv agg = readCsv(dir / "aggregate.csv");
+  const std::vector<std::string> lead{"phi", "psi", "d", "d_std", "broken_matrix", "broken_grain", "broken_interface",
+                                      "broken_inter_grain", "samples"};
+  ASSERT_GE(agg.header.size(), lead.size());
+  for (std::size_t i = 0; i < lead.size(); ++i) EXPECT_EQ(agg.header[i], lead[i]);
+  ASSERT_EQ(agg.rows.size(), 4u);
+  std::size_t samples = 0;
+  for (std::size_t r = 0; r < agg.rows.size(); ++r) {
+    const double phi = std::stod(agg.at(r, "phi")), psi = std::stod(agg.at(r, "psi"));
+    std::int64_t b[4] = {0, 0, 0, 0}, ng = 0, nt = 0, field_total = 0;
+    int n = 0;
+    for (const auto& e : fs::directory_iterator(dir / "runs")) {
+      if (!fs::exists(e.path() / "summary.json")) continue;
+      const json j = json::parse(readFile(e.path() / "summary.json"));
+      if (j["phi_target"].get<double>() != phi || j["psi"].get<double>() != psi) continue;
+      ++n;
+      const char* cls[] = {"matrix", "grain", "interface", "inter_grain"};
+      for (int c = 0; c < 4; ++c) b[c] += j["broken_bonds"][cls[c]].get<std::int64_t>();
+      ng += j["damage_grain_N_g"].get<std::int64_t>();
+      nt += j["damage_total_N_tot"].get<std::int64_t>();
+      // Independent of the summary: the exported final damage field sums to N_tot.
+      const Csv dmg = readCsv(dir / "post" / e.path().filename() / "damage.csv");
+      for (std::size_t k = 0; k < dmg.rows.size(); ++k) field_total += std::stoll(dmg.at(k, "n"));
+    }
+    EXPECT_EQ(std::stoll(agg.at(r, "samples")), n);
+    samples += n;
+    EXPECT_EQ(std::stoll(agg.at(r, "broken_matrix")), b[0]);
+    EXPECT_EQ(std::stoll(agg.at(r, "broken_grain")), b[1]);
+    EXPECT_EQ(std::stoll(agg.at(r, "broken_interface")), b[2]);
+    EXPECT_EQ(std::stoll(agg.at(r, "broken_inter_grain")), b[3]);
+    // n(x) counts each broken bond at both ends: N_tot = 2 x broken bonds, and a grain node
+    // gets both ends of a grain or inter-grain bond and one end of an interface bond.
+    EXPECT_EQ(nt, 2 * (b[0] + b[1] + b[2] + b[3]));
+    EXPECT_EQ(ng, 2 * b[1] + b[2] + 2 * b[3]);
+    EXPECT_EQ(field_total, nt);
+    EXPECT_DOUBLE_EQ(std::stod(agg.at(r, "d")), static_cast<double>(ng) / nt);  // Eq. 8, cumulated
+    EXPECT_EQ(std::stod(agg.at(r, "d_std")), 0.0);  // one sample each
+    // Soft grains break, hard grains do not (paper Fig. 3 and 4).
+    if (psi < 1) EXPECT_GT(b[1], 0) << phi << " " << psi;
+    if (psi > 3) EXPECT_EQ(b[1], 0) << phi << " " << psi;
+  }
+  EXPECT_EQ(samples, expected_samples);
+}
+
+TEST(StudyEndToEnd, SmokeAggregatesAndResumes) {
+  const fs::path d = tempDir("smoke");
+  const fs::path out = d / "study";
+  auto p = runBin({"study", "--preset", "smoke", "--jobs", "2", "--out", out.string(), "--no-figures"}, d / "err1.txt");
+  ASSERT_EQ(p.code, 0) << p.err;
+  checkAggregate(out, 4);
+  EXPECT_EQ(readCsv(out / "runs.csv").rows.size(), 4u);
+
+  // Resume: delete one run; only that one runs again.
+  auto before = summaryTimes(out);
+  ASSERT_EQ(before.size(), 4u);
+  const std::string victim = before.begin()->first;
+  fs::remove_all(out / "runs" / victim);
+  std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  p = runBin({"study", "--preset", "smoke", "--jobs", "2", "--out", out.string(), "--no-figures"}, d / "err2.txt");
+  ASSERT_EQ(p.code, 0) << p.err;
+  EXPECT_NE(p.err.find("3 already finished (skipped)"), std::string::npos) << p.err;
+  EXPECT_NE(p.err.find("1 to run"), std::string::npos) << p.err;
+  const auto after = summaryTimes(out);
+  ASSERT_EQ(after.size(), 4u);
+  for (const auto& [id, t] : before)
+    if (id != victim) EXPECT_EQ(after.at(id), t) << id << " was rerun";
+  checkAggregate(out, 4);
+
+  // Another study in the same directory is refused.
+  p = runBin({"study", "--preset", "quick", "--out", out.string()}, d / "err3.txt");
+  EXPECT_EQ(p.code, 2) << p.err;
+  EXPECT_NE(p.err.find("holds another study"), std::string::npos) << p.err;
+
+  // --aggregate alone gives the same table.
+  const std::string agg = readFile(out / "aggregate.csv");
+  fs::remove(out / "aggregate.csv");
+  p = runBin({"study", "--aggregate", out.string(), "--no-figures"}, d / "err4.txt");
+  ASSERT_EQ(p.code, 0) << p.err;
+  EXPECT_EQ(readFile(out / "aggregate.csv"), agg);
+  fs::remove_all(d);
+}
+
+TEST(StudyEndToEnd, KilledStudyResumesWhereItStopped) {
+  const fs::path d = tempDir("kill");
+  const fs::path out = d / "study";
+  const pid_t pid = fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    const std::string err = (d / "err1.txt").string();
+    freopen(err.c_str(), "w", stderr);
+    freopen("/dev/null", "w", stdout);
+    // One thread: OpenMP teams crawl on an oversubscribed machine.
+    execl(PERIGRAIN_BIN, PERIGRAIN_BIN, "study", "--preset", "smoke", "--jobs", "1", "--threads", "1", "--out",
+          out.c_str(), "--no-figures", static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  // Wait for the first finished run, then stop the study in the middle of the second.
+  const auto t0 = std::chrono::steady_clock::now();
+  std::size_t finished = 0;
+  while (std::chrono::steady_clock::now() - t0 < std::chrono::seconds(300)) {
+    finished = fs::exists(out / "runs") ? summaryTimes(out).size() : 0;
+    if (finished >= 1) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  kill(pid, SIGTERM);  // also when the wait timed out: leave no study behind
+  int st = 0;
+  waitpid(pid, &st, 0);
+  ASSERT_GE(finished, 1u);
+  ASSERT_TRUE(WIFEXITED(st));
+  const auto before = summaryTimes(out);
+  if (before.size() < 4u) EXPECT_EQ(WEXITSTATUS(st), 5) << readFile(d / "err1.txt");
+  EXPECT_FALSE(fs::exists(out / "aggregate.csv"));  // no aggregate of a half study
+
+  const auto p = runBin({"study", "--preset", "smoke", "--jobs", "2", "--out", out.string(), "--no-figures"}, d / "err2.txt");
+  ASSERT_EQ(p.code, 0) << p.err;
+  EXPECT_NE(p.err.find(std::to_string(before.size()) + " already finished (skipped)"), std::string::npos) << p.err;
+  const auto after = summaryTimes(out);
+  for (const auto& [id, t] : before) EXPECT_EQ(after.at(id), t) << id << " was rerun";
+  checkAggregate(out, 4);
+  fs::remove_all(d);
+}
+
+TEST(StudyEndToEnd, FailedRunsAreRecordedNotRetriedAndUnfinishedRunsExcluded) {
+  const fs::path d = tempDir("fail");
+  // A launcher that always fails: every run ends without a summary.json.
+  auto p = runBin({"study", "--preset", "smoke", "--mpi", "1", "--mpi-launcher", "/bin/false", "--out",
+                   (d / "a").string(), "--no-figures"},
+                  d / "err1.txt");
+  EXPECT_EQ(p.code, 1) << p.err;
+  EXPECT_NE(p.err.find("FAILED with exit code 1"), std::string::npos) << p.err;
+  int marks = 0;
+  for (const auto& e : fs::directory_iterator(d / "a" / "runs")) marks += e.path().extension() == ".failed";
+  EXPECT_EQ(marks, 4);
+  const Csv agg = readCsv(d / "a" / "aggregate.csv");
+  ASSERT_EQ(agg.rows.size(), 4u);
+  for (std::size_t r = 0; r < 4; ++r) EXPECT_EQ(agg.at(r, "samples"), "0");
+  p = runBin({"study", "--preset", "smoke", "--out", (d / "a").string(), "--no-figures"}, d / "err2.txt");
+  EXPECT_EQ(p.code, 1) << p.err;
+  EXPECT_NE(p.err.find("4 failed before (not retried"), std::string::npos) << p.err;
+  EXPECT_NE(p.err.find("0 to run"), std::string::npos) << p.err;
+
+  // Runs stopped by max_steps (exit 4, summary written) are listed but not aggregated.
+  const fs::path study = d / "short.toml";
+  std::ofstream(study) << "[study]\nname = \"short\"\nset = [\"sample.width=3.0\", \"sample.height=3.0\", "
+                          "\"sample.nodes_per_diameter=8\", \"solver.max_steps=20\", \"output.snapshots=0\"]\n"
+                          "[[grid]]\nphi = [0.5]\npsi = [0.25]\nseeds = [1, 2]\n";
+  p = runBin({"study", study.string(), "--out", (d / "b").string(), "--no-figures"}, d / "err3.txt");
+  EXPECT_EQ(p.code, 0) << p.err;
+  const Csv agg2 = readCsv(d / "b" / "aggregate.csv");
+  ASSERT_EQ(agg2.rows.size(), 1u);
+  EXPECT_EQ(agg2.at(0, "samples"), "0");
+  EXPECT_EQ(agg2.at(0, "excluded"), "2");
+  const Csv runs = readCsv(d / "b" / "runs.csv");
+  ASSERT_EQ(runs.rows.size(), 2u);
+  EXPECT_EQ(runs.at(0, "status"), "not_full_failure");
+  fs::remove_all(d);
+}
+
+TEST(StudyEndToEnd, EmitSlurmWritesOneTaskPerRun) {
+  const fs::path d = tempDir("slurm");
+  auto p = runBin({"study", "--preset", "smoke", "--emit-slurm", "--mpi", "4", "--threads", "2",
+                   "--slurm-max-parallel", "2", "--out", d.string() + "/s"},
+                  d / "err.txt");
+  ASSERT_EQ(p.code, 0) << p.err;
+  const std::string sb = readFile(d / "s" / "slurm" / "study.sbatch");
+  EXPECT_NE(sb.find("#SBATCH --array=0-3%2"), std::string::npos) << sb;
+  EXPECT_NE(sb.find("#SBATCH --ntasks=4"), std::string::npos) << sb;
+  EXPECT_NE(sb.find("#SBATCH --cpus-per-task=2"), std::string::npos) << sb;
+  EXPECT_NE(sb.find("srun "), std::string::npos) << sb;
+  EXPECT_NE(sb.find("study --aggregate"), std::string::npos) << sb;
+  const auto manifest = split(readFile(d / "s" / "slurm" / "manifest.tsv"), '\n');
+  EXPECT_EQ(manifest.size(), 1u + 4u + 1u);  // header, 4 tasks, trailing empty
+  for (int i = 0; i < 4; ++i) {
+    const auto args = split(readFile(d / "s" / "slurm" / "tasks" / (std::to_string(i) + ".args")), '\n');
+    ASSERT_GE(args.size(), 4u);
+    EXPECT_EQ(args[0], "run");
+    EXPECT_EQ(args[args.size() - 2], "--quiet");  // ARGS[-2] in the script is the --out directory
+  }
+  EXPECT_FALSE(fs::exists(d / "s" / "runs" / "phi0.3_psi0.25_s1"));  // nothing ran
+  fs::remove_all(d);
+}
+
+}  // namespace
