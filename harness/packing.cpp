@@ -607,7 +607,9 @@ Packing readPacking(const std::string& path) {
         if (key == "box_width" || key == "box_height") {
           double v;
           number(v);
-          if (v <= 0) fail(path, line_no, "'" + key + "' must be > 0");
+          // Upper bound: coordinates / dx must fit an int when meshed (found by fuzzing:
+          // tests/fuzz/regressions/fuzz_packing/).
+          if (v <= 0 || v > 1e6) fail(path, line_no, "'" + key + "' must be in (0, 1e6] (mean diameters)");
           (key == "box_width" ? p.box_width : p.box_height) = v;
         } else if (key == "phi0") {
           number(p.phi0);
@@ -665,6 +667,8 @@ Packing readPacking(const std::string& path) {
       if (!parseDouble(field[k + 1], *dst[k]))
         fail(path, line_no, std::string(names[k]) + " is not a finite number: '" + std::string(field[k + 1]) + "'");
     if (d.r <= 0) fail(path, line_no, "radius must be > 0");
+    if (d.r > std::max(p.box_width, p.box_height))
+      fail(path, line_no, "radius " + std::string(field[3]) + " is larger than the box; allowed 0 < r <= max(box_width, box_height)");
     if (d.x < 0 || d.x > p.box_width || d.y < 0 || d.y > p.box_height)
       fail(path, line_no, "disk centre outside the box");
     p.disks.push_back(d);

@@ -29,3 +29,61 @@ perigrain_test(test_driver test_driver.cpp)
 target_compile_definitions(test_driver PRIVATE PERIGRAIN_BIN="$<TARGET_FILE:perigrain>" PERIGRAIN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(test_driver perigrain)
 perigrain_kernel_test(test_stencil_fast test_stencil_fast.cpp)
+# --- reliability (issue 10) ---
+foreach(t test_checkpoint test_stop_signal)
+  add_executable(${t} ${t}.cpp)
+  target_link_libraries(${t} PRIVATE perigrain_reliability GTest::gtest_main)
+  gtest_discover_tests(${t} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+endforeach()
+add_subdirectory(fuzz)
+# Event-driven quasi-static solver (issue 9); links Eigen through the harness.
+perigrain_test(test_event_solver test_event_solver.cpp)
+target_compile_definitions(test_event_solver PRIVATE PERIGRAIN_BIN="$<TARGET_FILE:perigrain>")
+add_dependencies(test_event_solver perigrain)
+# Its measurements for docs/accuracy.md (event vs snap-back, iterations vs grid): slow.
+add_executable(test_event_compare test_event_solver.cpp)
+target_link_libraries(test_event_compare PRIVATE perigrain_harness GTest::gtest_main)
+target_compile_definitions(test_event_compare PRIVATE PERIGRAIN_EVENT_COMPARE PERIGRAIN_BIN="$<TARGET_FILE:perigrain>")
+gtest_discover_tests(test_event_compare DISCOVERY_TIMEOUT 60
+  PROPERTIES TIMEOUT 7200 LABELS slow ENVIRONMENT "PERIGRAIN_COMPARE_SMALL=1")
+foreach(t test_bad_input test_crash_safety)
+  add_executable(${t} ${t}.cpp)
+  target_link_libraries(${t} PRIVATE GTest::gtest_main nlohmann_json::nlohmann_json hdf5::hdf5)
+  target_compile_definitions(${t} PRIVATE PERIGRAIN_BIN="$<TARGET_FILE:perigrain>")
+  add_dependencies(${t} perigrain)
+endforeach()
+gtest_discover_tests(test_bad_input DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+gtest_discover_tests(test_crash_safety DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900 LABELS slow)
+perigrain_kernel_test(test_fast_mode test_fast_mode.cpp)
+# --- parametric study (issue 7): parser/presets fast; the smoke preset end to end (seconds) ---
+perigrain_test(test_study test_study.cpp)
+target_compile_definitions(test_study PRIVATE PERIGRAIN_BIN="$<TARGET_FILE:perigrain>" PERIGRAIN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_dependencies(test_study perigrain)
+# --- MPI (issue 5): the equivalence matrix under mpiexec -n 1..4 x OMP threads 1, 2 ---
+# The root/oversubscription settings of ci/env.sh are repeated as ENVIRONMENT so that
+# `ctest` alone works (as root, with more ranks than cores).
+set(PERIGRAIN_MPI_ENV OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
+    OMPI_MCA_rmaps_base_oversubscribe=1 OMPI_MCA_mpi_yield_when_idle=1 OMP_WAIT_POLICY=passive)
+add_executable(test_mpi test_mpi.cpp)
+target_link_libraries(test_mpi PRIVATE perigrain_harness GTest::gtest)
+foreach(ranks 1 2 3 4)
+  foreach(threads 1 2)
+    add_test(NAME test_mpi_n${ranks}_t${threads}
+             COMMAND ${MPIEXEC_EXECUTABLE} ${MPIEXEC_NUMPROC_FLAG} ${ranks} ${MPIEXEC_PREFLAGS}
+                     $<TARGET_FILE:test_mpi> ${MPIEXEC_POSTFLAGS})
+    set_tests_properties(test_mpi_n${ranks}_t${threads} PROPERTIES TIMEOUT 300 PROCESSORS ${ranks}
+                         ENVIRONMENT "${PERIGRAIN_MPI_ENV};OMP_NUM_THREADS=${threads}")
+  endforeach()
+endforeach()
+add_executable(test_mpi_driver test_mpi_driver.cpp)
+target_link_libraries(test_mpi_driver PRIVATE GTest::gtest_main hdf5::hdf5 MPI::MPI_CXX)
+target_compile_definitions(test_mpi_driver PRIVATE PERIGRAIN_BIN="$<TARGET_FILE:perigrain>" MPIEXEC="${MPIEXEC_EXECUTABLE}")
+add_dependencies(test_mpi_driver perigrain)
+gtest_discover_tests(test_mpi_driver DISCOVERY_TIMEOUT 60
+                     PROPERTIES TIMEOUT 300 ENVIRONMENT "${PERIGRAIN_MPI_ENV};OMP_NUM_THREADS=1")
+# perigrain verify (issue 8): unit checks of the verification helpers, and the
+# quick verification itself (fails when any check in verify.json fails).
+perigrain_test(test_verify test_verify.cpp)
+add_test(NAME verify_quick COMMAND $<TARGET_FILE:perigrain> verify --quick --out ${CMAKE_BINARY_DIR}/verify_quick)
+set_tests_properties(verify_quick PROPERTIES TIMEOUT 600 ENVIRONMENT "OMP_NUM_THREADS=1")
+perigrain_kernel_test(test_layout_fast test_layout_fast.cpp)
