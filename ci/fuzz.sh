@@ -9,7 +9,8 @@
 # $FUZZ_WORK/<target>/crashes/ (copy it to tests/fuzz/regressions/<target>/ once fixed);
 # the script exits 1 if any target crashed. Prints executions per target.
 # Environment: FUZZ_SECONDS, FUZZ_BUILD (build dir, default build/fuzz), FUZZ_WORK
-# (corpora and crashes, default $FUZZ_BUILD/work), FUZZ_TARGETS (subset).
+# (corpora and crashes, default $FUZZ_BUILD/work), FUZZ_TARGETS (subset), FUZZ_SEED (default 1:
+# CI runs are reproducible up to the time cut-off).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 secs=${FUZZ_SECONDS:-60}
@@ -37,7 +38,7 @@ for t in $targets; do
   echo "== $t: ${secs} s, corpus $(ls "$corpus" | wc -l) files"
   set +e
   "$build/tests/fuzz/$t" "$corpus" "${dict[@]}" -max_total_time="$secs" -max_len=8192 -timeout=20 \
-    -rss_limit_mb=2048 -print_final_stats=1 -artifact_prefix="$crashes/" >"$log" 2>&1
+    -rss_limit_mb=2048 -seed="${FUZZ_SEED:-1}" -print_final_stats=1 -artifact_prefix="$crashes/" >"$log" 2>&1
   rc=$?
   set -e
   execs=$(grep -o "stat::number_of_executed_units: *[0-9]*" "$log" | tail -1 | grep -o "[0-9]*$" || echo "?")

@@ -5,7 +5,7 @@ set -euo pipefail
 
 PACKAGES=(
   build-essential cmake ninja-build pkg-config git
-  g++ clang libomp-14-dev
+  g++ clang libomp-14-dev libclang-rt-14-dev
   libopenmpi-dev openmpi-bin
   libeigen3-dev
   libhdf5-dev libhdf5-openmpi-dev hdf5-tools

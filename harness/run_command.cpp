@@ -1,4 +1,5 @@
 #include "harness/run_command.hpp"
+#include "harness/verify_command.hpp"
 
 #include <fmt/format.h>
 #include <omp.h>
@@ -311,10 +312,20 @@ int runScene(const RunOptions& o) {
   } catch (const std::invalid_argument& e) {
     throw SceneError(scene.source, 0, 0, "solver.dt_factor", e.what());
   }
+  // Regimes where the snap-back method is known to lose accuracy (thresholds measured
+  // by `perigrain verify --full`, docs/accuracy.md); the event solver is quasi-static
+  // by construction, so rate, kappa and damping do not apply to it.
+  const std::vector<std::string> warnings =
+      scene.solver.method == "event" ? std::vector<std::string>{} : sceneRegimeWarnings(scene, dc);
   if (o.check) {
-    if (root) printConstants(scene, sample, dc, physics, bonds, bytes, dt_crit);
+    if (root) {
+      printConstants(scene, sample, dc, physics, bonds, bytes, dt_crit);
+      for (const auto& w : warnings) fmt::print("warning          {}\n", w);
+    }
     return kExitOk;
   }
+  if (!o.quiet && root)
+    for (const auto& w : warnings) fmt::print(stderr, "perigrain run: warning: {}\n", w);
   if (!o.quiet && root) {
     const std::string ranks =
         comm.size() > 1 ? fmt::format("{} ranks ({} x {}) x ", comm.size(), comm.decomposition().px,
@@ -413,6 +424,7 @@ int runScene(const RunOptions& o) {
   j["wall_seconds"] = wall;
   j["layout"] = scene.solver.layout;
   j["ranks"] = comm.size();
+  j["warnings"] = warnings;
   j["threads"] = omp_get_max_threads();
   j["state_checksum"] = fmt::format("{:016x}", checksum);
   writeFileAtomic((dir / "summary.json").string(), j.dump(2) + "\n");

@@ -1,6 +1,7 @@
 // `perigrain run` end to end under mpiexec: -n 2 and -n 3 (oversubscribed) must
 // write byte-identical history.csv and summary checksum to the serial run, and a
 // fields.h5 (written collectively by parallel HDF5) with identical datasets.
+#include <algorithm>
 #include <gtest/gtest.h>
 #include <hdf5.h>
 #include <sys/wait.h>
@@ -106,11 +107,18 @@ TEST_P(MpiDriver, MatchesSerialRunByteForByte) {
     ASSERT_NE(it, d_mpi.end()) << name;
     EXPECT_TRUE(it->second == bytes) << name << " differs at " << ranks << " ranks";
   }
-  // Only rank 0 prints: the banner and the closing line once each.
+  // Only rank 0 prints: the banner and the closing line once each, and each
+  // regime warning (scene-dependent, see sceneRegimeWarnings) once.
   std::istringstream lines(slurp(log));
   int said = 0;
-  for (std::string l; std::getline(lines, l);) said += l.rfind("perigrain run: ", 0) == 0;
+  std::vector<std::string> warnings;
+  for (std::string l; std::getline(lines, l);) {
+    if (l.rfind("perigrain run: warning: ", 0) == 0) warnings.push_back(l);
+    else said += l.rfind("perigrain run: ", 0) == 0;
+  }
   EXPECT_EQ(said, 2) << slurp(log);
+  std::sort(warnings.begin(), warnings.end());
+  EXPECT_EQ(std::adjacent_find(warnings.begin(), warnings.end()), warnings.end()) << "a warning printed twice";
   fs::remove_all(base);
 }
 
