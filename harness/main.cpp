@@ -1,4 +1,4 @@
-// perigrain: the driver binary. Subcommands: run, pack.
+// perigrain: the driver binary. Subcommands: run, pack, scale, verify, study.
 #include <CLI/CLI.hpp>
 
 #include "harness/mpi_comm.hpp"
@@ -20,10 +20,14 @@ int main(int argc, char** argv) {
   perigrain::addStudyCommand(app);
   try {
     app.parse(argc, argv);
+  } catch (const CLI::RuntimeError& e) {
+    // A subcommand's own exit code (3 unstable, 4 unfinished, 5 study interrupted,
+    // 130 / 143 stopped by SIGINT / SIGTERM, ...), passed through unchanged.
+    return e.get_exit_code();
   } catch (const CLI::ParseError& e) {
     const int code = app.exit(e);
     // Command-line errors are bad input (exit code 2), as for scenes.
-    return code == static_cast<int>(CLI::ExitCodes::Success) ? 0 : (e.get_exit_code() > 100 ? 2 : code);
+    return code == static_cast<int>(CLI::ExitCodes::Success) ? 0 : (e.get_exit_code() >= 100 ? 2 : code);
   }
   return 0;
 }

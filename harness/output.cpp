@@ -341,10 +341,25 @@ void FieldsWriter::finish() {
       ::fsync(fd);
       ::close(fd);
     }
-    renameDurably(partial, complete);
   }
   finished_ = true;
-  if (root_) writeXmf(kH5Name);
+  if (root_) {
+    // The XDMF names fields.h5.partial until it is rewritten: give the file its final
+    // name as a second hard link first, rewrite the XDMF (atomically), and only then
+    // drop the .partial name, so the XDMF never names a file that does not exist
+    // (the SIGKILL test's reported window). Without hard links: a plain rename.
+    std::error_code ec;
+    std::filesystem::remove(complete, ec);  // a previous run's file: no XDMF names it now
+    if (::link(partial.c_str(), complete.c_str()) == 0) {
+      fsyncDirectoryOf(complete);
+      writeXmf(kH5Name);
+      std::filesystem::remove(partial, ec);
+      fsyncDirectoryOf(complete);
+    } else {
+      renameDurably(partial, complete);
+      writeXmf(kH5Name);
+    }
+  }
 #ifdef H5_HAVE_PARALLEL
   if (comm_) MPI_Barrier(commOf(comm_));  // nobody reads fields.h5 before rank 0 renamed it
 #endif

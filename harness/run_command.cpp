@@ -21,6 +21,7 @@
 #include "harness/plot.hpp"
 #include "harness/sample.hpp"
 #include "harness/scene.hpp"
+#include "harness/stop_signal.hpp"
 #include "harness/event_solver.hpp"
 #include "harness/snapback_solver.hpp"
 #include "kernel/checksum.hpp"
@@ -346,6 +347,10 @@ int runScene(const RunOptions& o) {
   comm.barrier();
 
   DriverObserver obs(dir, sample, o.quiet, units, comm);
+  // SIGINT / SIGTERM stop the snap-back solver at its next check (<= 20 steps);
+  // the outputs are then written as for any unfinished run and the exit code is
+  // 128 + signal (130 / 143). The event solver does not poll yet.
+  installStopSignalHandlers();
   RunOutcome out;
   int code = kExitOk;
   std::string error;
@@ -387,7 +392,8 @@ int runScene(const RunOptions& o) {
   const std::string title = fmt::format("phi = {}, psi = {}, d = {:.3f}", scene.sample.grains.phi,
                                         scene.materials.psi ? fmt::format("{}", *scene.materials.psi) : "-", d);
   obs.finish(local.nodes, out.steps, out.time, out.strain, title);
-  if (!root) return code == kExitUnstable ? code : (out.full_failure ? kExitOk : kExitNotFinished);
+  const int finish_code = out.stop_signal ? 128 + out.stop_signal : (out.full_failure ? kExitOk : kExitNotFinished);
+  if (!root) return code == kExitUnstable ? code : finish_code;
 
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
   nlohmann::ordered_json j;
@@ -425,6 +431,7 @@ int runScene(const RunOptions& o) {
   j["layout"] = scene.solver.layout;
   j["ranks"] = comm.size();
   j["warnings"] = warnings;
+  j["stop_signal"] = out.stop_signal;  // 2 (SIGINT) / 15 (SIGTERM) when stopped early, else 0
   j["threads"] = omp_get_max_threads();
   j["state_checksum"] = fmt::format("{:016x}", checksum);
   writeFileAtomic((dir / "summary.json").string(), j.dump(2) + "\n");
@@ -437,7 +444,7 @@ int runScene(const RunOptions& o) {
                        "{:.1f} s; outputs in {}\n",
                out.full_failure ? "full failure" : out.stop_reason, out.steps, out.snapbacks, out.peak_stress, d, wall,
                dir.string());
-  return out.full_failure ? kExitOk : kExitNotFinished;
+  return finish_code;
 }
 
 }  // namespace

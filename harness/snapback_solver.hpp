@@ -27,8 +27,11 @@
 // the ramp is skipped: the equilibrium at a small probe strain is scaled until
 // the most loaded bond reaches 95% of its critical stretch.
 #pragma once
+#include <fmt/format.h>
+
 #include <algorithm>
 #include <chrono>
+#include <csignal>
 #include <cmath>
 #include <cstdint>
 #include <functional>
@@ -42,6 +45,7 @@
 #include "harness/mpi_gather.hpp"
 #include "harness/sample.hpp"
 #include "harness/scene.hpp"
+#include "harness/stop_signal.hpp"
 #include "kernel/exact_sum.hpp"
 #include "kernel/force_kernel.hpp"
 #include "kernel/time_step.hpp"
@@ -81,6 +85,7 @@ struct InstabilityError : std::runtime_error {
 struct RunOutcome {
   bool full_failure = false;
   std::string stop_reason;
+  int stop_signal = 0;  // SIGINT / SIGTERM that stopped the run, 0 if none
   std::int64_t steps = 0, kernel_passes = 0;
   double time = 0, strain = 0;
   double peak_stress = 0, strain_at_peak = 0, final_stress = 0;  // normalised by sigma_m
@@ -141,6 +146,15 @@ class SnapBackSolver {
         maybeSnapshot();
       }
       if (out_.steps % check == 0) {
+        // SIGINT / SIGTERM (harness/stop_signal.hpp): every rank stops at the same
+        // step, whichever rank the signal reached (one collective per check).
+        if (comm_.anyTrue(stopRequested())) {
+          out_.stop_signal = static_cast<int>(comm_.maxInt64(stopSignal()));
+          out_.stop_reason = fmt::format("stopped by signal {} ({}) before full failure", out_.stop_signal,
+                                         out_.stop_signal == SIGINT ? "SIGINT" : "SIGTERM");
+          record("stopped");
+          break;
+        }
         checkStability();
         if (mode == Mode::Final) {
           // Disconnected: done once the grips carry (next to) nothing at two checks in a row.

@@ -15,7 +15,7 @@ static_assert(std::atomic<int>::is_always_lock_free);
 struct sigaction g_old_int, g_old_term;
 bool g_installed = false;
 
-extern "C" void onStopSignal(int sig) {
+extern "C" void onPerigrainStopSignal(int sig) {
   int expected = 0;
   if (!g_signal.compare_exchange_strong(expected, sig)) {
     // Second signal: the user insists. Default action, re-raised.
@@ -29,7 +29,7 @@ extern "C" void onStopSignal(int sig) {
 void installStopSignalHandlers() {
   g_signal.store(0);
   struct sigaction sa {};
-  sa.sa_handler = onStopSignal;
+  sa.sa_handler = onPerigrainStopSignal;
   sigemptyset(&sa.sa_mask);
   sa.sa_flags = SA_RESTART;
   if (!g_installed) {

@@ -166,7 +166,7 @@ std::vector<double> numberList(const toml::node& n, const std::string& source, c
 // Running: one child process per run.
 
 std::atomic<int> g_stop_signal{0};
-extern "C" void onStopSignal(int sig) { g_stop_signal.store(sig); }
+extern "C" void onStudyStopSignal(int sig) { g_stop_signal.store(sig); }
 
 std::string selfExe() {
   std::error_code ec;
@@ -185,6 +185,14 @@ struct Paths {
   fs::path root;
   fs::path runDir(const std::string& id) const { return root / "runs" / id; }
   fs::path summary(const std::string& id) const { return runDir(id) / "summary.json"; }
+  // A run is finished when its summary exists and does not say it was stopped by
+  // SIGINT/SIGTERM (a stopped run writes complete outputs but is not a result).
+  bool finished(const std::string& id) const {
+    std::ifstream f(summary(id));
+    if (!f) return false;
+    const nlohmann::json j = nlohmann::json::parse(f, nullptr, false);
+    return j.is_object() && j.value("stop_signal", 0) == 0;
+  }
   fs::path failedMark(const std::string& id) const { return root / "runs" / (id + ".failed"); }
   fs::path log(const std::string& id) const { return root / "logs" / (id + ".log"); }
   fs::path post(const std::string& id) const { return root / "post" / id; }
@@ -287,7 +295,7 @@ int executeRuns(const StudyOptions& o, const Study& s, const std::vector<StudyRu
   int skipped = 0, failed_before = 0;
   for (std::size_t i = 0; i < runs.size(); ++i) {
     const auto& id = runs[i].id;
-    if (fs::exists(P.summary(id))) {
+    if (P.finished(id)) {
       ++skipped;
       continue;
     }
@@ -308,7 +316,7 @@ int executeRuns(const StudyOptions& o, const Study& s, const std::vector<StudyRu
                todo.size(), jobs, threads, o.mpi > 0 ? fmt::format(" x {} MPI ranks", o.mpi) : "", P.root.string());
 
   struct sigaction sa {};
-  sa.sa_handler = onStopSignal;
+  sa.sa_handler = onStudyStopSignal;
   sigemptyset(&sa.sa_mask);
   struct sigaction old_int {}, old_term {};
   sigaction(SIGINT, &sa, &old_int);
@@ -359,7 +367,7 @@ int executeRuns(const StudyOptions& o, const Study& s, const std::vector<StudyRu
     const int code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
     running.erase(it);
     if (g_stop_signal.load() != 0) break;
-    if (fs::exists(P.summary(r.id))) {
+    if (P.finished(r.id)) {
       ++done;  // exit 0 (full failure) or 3/4 with a summary: the aggregation reads which
       if (code != 0 && !o.quiet)
         fmt::print(stderr, "{}study: run {} exited with code {} (summary written; see {})\n", tty ? "\n" : "", r.id,
@@ -369,7 +377,7 @@ int executeRuns(const StudyOptions& o, const Study& s, const std::vector<StudyRu
       writeFileAtomic(P.failedMark(r.id).string(),
                       fmt::format("exit_code = {}\nlog = \"{}\"\n", code, P.log(r.id).string()));
       if (!o.quiet)
-        fmt::print(stderr, "{}study: run {} FAILED with exit code {} (no summary.json); log: {}\n", tty ? "\n" : "",
+        fmt::print(stderr, "{}study: run {} FAILED with exit code {} (no finished summary.json); log: {}\n", tty ? "\n" : "",
                    r.id, code, P.log(r.id).string());
     }
     progress(true);
@@ -558,7 +566,7 @@ int aggregate(const fs::path& root, bool quiet) {
   int missing = 0, post_errors = 0;
   for (const auto& r : rows) {
     auto& a = acc[{r.phi, r.psi}];
-    if (!fs::exists(P.summary(r.id))) {
+    if (!P.finished(r.id)) {
       ++a.missing;
       ++missing;
       runs_csv += fmt::format("{},{},{},{},{},,,,,,,,,,,,,,,,,,,\n", r.id, gShort(r.phi), gShort(r.psi), r.seed,
@@ -694,7 +702,9 @@ void emitSlurm(const StudyOptions& o, const Study& s, const std::vector<StudyRun
       "set -euo pipefail\n"
       "mapfile -t ARGS < {dir}/tasks/${{SLURM_ARRAY_TASK_ID}}.args\n"
       "OUT=\"${{ARGS[-2]}}\"\n"
-      "if [ -f \"$OUT/summary.json\" ]; then echo \"$OUT finished before; skipping\"; exit 0; fi\n"
+      "if [ -f \"$OUT/summary.json\" ] && ! grep -q '\"stop_signal\": [1-9]' \"$OUT/summary.json\"; then\n"
+      "  echo \"$OUT finished before; skipping\"; exit 0\n"
+      "fi\n"
       "rm -rf \"$OUT\"\n"
       "export OMP_NUM_THREADS=${{SLURM_CPUS_PER_TASK:-{threads}}}\n"
       "srun {exe} \"${{ARGS[@]}}\"\n",

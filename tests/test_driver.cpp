@@ -72,8 +72,17 @@ void writeFile(const fs::path& p, const std::string& text) {
 // `capture_dir` (outside cwd, so they never count as files the driver left behind).
 // `env` entries replace (or add to) the inherited environment; OMP_NUM_THREADS is 1
 // unless given.
+// With `stop.signal` set, sends that signal once `stop.when_exists` has existed for
+// `stop.delay_s` seconds (a user pressing Ctrl-C / a scheduler's SIGTERM mid-run).
+struct SignalPlan {
+  int signal = 0;
+  fs::path when_exists;
+  double delay_s = 0;
+};
+
 ProcResult runPerigrain(const std::vector<std::string>& args, const fs::path& cwd, const fs::path& capture_dir,
-                        std::map<std::string, std::string> env = {}, int timeout_s = 300) {
+                        std::map<std::string, std::string> env = {}, int timeout_s = 300,
+                        const SignalPlan& stop = {}) {
   static int counter = 0;
   const int id = counter++;
   fs::create_directories(capture_dir);
@@ -119,9 +128,18 @@ ProcResult runPerigrain(const std::vector<std::string>& args, const fs::path& cw
   }
   ProcResult r;
   int status = 0;
+  std::optional<std::chrono::steady_clock::time_point> seen;
+  bool signalled = false;
   while (true) {
     const pid_t w = waitpid(pid, &status, WNOHANG);
     if (w == pid) break;
+    if (stop.signal && !signalled) {
+      if (!seen && fs::exists(stop.when_exists)) seen = std::chrono::steady_clock::now();
+      if (seen && std::chrono::steady_clock::now() - *seen > std::chrono::duration<double>(stop.delay_s)) {
+        kill(pid, stop.signal);
+        signalled = true;
+      }
+    }
     if (std::chrono::steady_clock::now() - t0 > std::chrono::seconds(timeout_s)) {
       kill(pid, SIGKILL);
       waitpid(pid, &status, 0);
@@ -366,6 +384,36 @@ TEST_F(DriverCli, MaxStepsStopsUnfinishedWithOutputs) {
   EXPECT_GT(steps, 0);
   // Regression: the elastic jump's relaxation used to ignore max_steps.
   EXPECT_LE(steps, 10);
+}
+
+// SIGTERM / SIGINT mid-run: the solver stops at its next check, writes every
+// output complete (nothing .tmp/.partial), and exits 128 + signal.
+TEST_F(DriverCli, SignalStopsCleanlyWithOutputsAndExitCode) {
+  writeFile(work() / "scene.toml",
+            "[sample]\nwidth = 4.0\nheight = 4.0\nnodes_per_diameter = 8\nnotch_length = 0.8\n"
+            "[loading]\nstrain_rate = 1e-12\n[solver]\nmax_steps = 100000000\n");  // would run for hours
+  for (const auto& [sig, name] : std::vector<std::pair<int, std::string>>{{SIGTERM, "SIGTERM"}, {SIGINT, "SIGINT"}}) {
+    const fs::path out = work() / ("out_" + name);
+    const ProcResult r = runPerigrain({"run", "scene.toml", "--quiet", "--out", out.string()}, work(),
+                                      capture(), {}, 120,
+                                      SignalPlan{sig, out / "scene.resolved.toml", 2.0});
+    ASSERT_FALSE(r.timed_out) << name << ": " << r.describe();
+    ASSERT_EQ(r.term_signal, 0) << name << " killed the process instead of stopping it: " << r.describe();
+    EXPECT_EQ(r.exit_code, 128 + sig) << r.describe();
+    for (const char* file : {"history.csv", "summary.json", "fields.h5", "fields.xmf", "crack.png",
+                             "stress_strain.png", "scene.resolved.toml"})
+      EXPECT_TRUE(fs::is_regular_file(out / file)) << name << ": " << file << " missing";
+    for (const auto& rel : listTree(out)) {
+      EXPECT_FALSE(rel.ends_with(".tmp")) << rel << " left behind";
+      EXPECT_FALSE(rel.ends_with(".partial")) << rel << " left behind";
+    }
+    std::ifstream in(out / "summary.json");
+    const json j = json::parse(in, nullptr, false);
+    ASSERT_TRUE(j.is_object()) << name;
+    EXPECT_FALSE(j.value("full_failure", true));
+    EXPECT_TRUE(contains(j.value("stop_reason", ""), name)) << j.dump(2);
+    EXPECT_TRUE(contains(readFile(out / "history.csv"), "stopped")) << name;
+  }
 }
 
 // Rejected input must not touch an output directory left by an earlier run.
