@@ -344,6 +344,36 @@ TEST_F(DriverCli, CheckDefaultScenePrintsSizesAndWritesNothing) {
   EXPECT_TRUE(listTree(work()).empty()) << "--check wrote files";
 }
 
+// The snap-back regime warnings (thresholds from `perigrain verify --full`): the
+// default loading rate is flagged with its estimated lag, a slow rate is not, and a
+// large kappa is; the event solver (quasi-static by construction) gets none.
+TEST_F(DriverCli, CheckWarnsAboutSnapbackRegimes) {
+  auto warnings = [](const std::string& out) {
+    std::vector<std::string> w;
+    std::istringstream in(out);
+    for (std::string l; std::getline(in, l);)
+      if (l.rfind("warning", 0) == 0) w.push_back(l);
+    return w;
+  };
+  auto mentions = [](const std::vector<std::string>& w, const std::string& key) {
+    return std::any_of(w.begin(), w.end(), [&](const std::string& l) { return contains(l, key); });
+  };
+  const ProcResult def = run({"run", "--check"});
+  ASSERT_EQ(def.exit_code, 0) << def.describe();
+  EXPECT_TRUE(mentions(warnings(def.out), "loading.strain_rate")) << def.out;
+  const ProcResult slow = run({"run", "--check", "--set", "loading.strain_rate=1e-7"});
+  ASSERT_EQ(slow.exit_code, 0) << slow.describe();
+  EXPECT_FALSE(mentions(warnings(slow.out), "loading.strain_rate")) << slow.out;
+  EXPECT_FALSE(mentions(warnings(slow.out), "kappa_fraction")) << slow.out;
+  const ProcResult kappa = run({"run", "--check", "--set", "loading.strain_rate=1e-7", "--set",
+                                "solver.kappa_fraction=0.2"});
+  ASSERT_EQ(kappa.exit_code, 0) << kappa.describe();
+  EXPECT_TRUE(mentions(warnings(kappa.out), "kappa_fraction")) << kappa.out;
+  const ProcResult event = run({"run", "--check", "--set", "solver.method=event"});
+  ASSERT_EQ(event.exit_code, 0) << event.describe();
+  EXPECT_TRUE(warnings(event.out).empty()) << event.out;
+}
+
 TEST_F(DriverCli, HelpAndMissingSubcommand) {
   const ProcResult run_help = run({"run", "--help"});
   EXPECT_EQ(run_help.exit_code, 0) << run_help.describe();
