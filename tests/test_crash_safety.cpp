@@ -57,6 +57,7 @@ std::string slurp(const fs::path& p) {
 }
 
 pid_t spawn(const fs::path& work, const fs::path& out) {
+  std::fflush(nullptr);  // else the child inherits unflushed stdout and prints it again
   const pid_t pid = fork();
   if (pid == 0) {
     if (chdir(work.c_str()) != 0) _exit(126);
