@@ -544,15 +544,8 @@ class EventSolver {
     }
   }
 
-  double crackExtent() const {
-    int max_x = -1;
-    for (int ly = 0; ly < sd_.ny; ++ly)
-      for (int lx = sd_.nx - 1; lx > max_x; --lx)
-        if (nodes_.damage[sd_.index(lx, ly)] > 0) {
-          max_x = lx;
-          break;
-        }
-    return (max_x + 1.0) / sd_.nx;
+  double crackExtent() const {  // one rank: the subdomain is the whole grid
+    return (static_cast<double>(rightmostDamagedColumn(nodes_, sd_)) + 1.0) / sd_.nx_global;
   }
 
   void record(double strain, double stress, const char* event) {

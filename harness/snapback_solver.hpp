@@ -52,6 +52,19 @@
 
 namespace perigrain {
 
+// Rightmost damaged column of this subdomain, as a global column index (-1 if no
+// node is damaged). Both solvers report crack extent = (max over ranks + 1) / nx_global.
+inline std::int64_t rightmostDamagedColumn(const NodeFields& nodes, const Subdomain& sd) {
+  int max_x = -1;
+  for (int ly = 0; ly < sd.ny; ++ly)
+    for (int lx = sd.nx - 1; lx > max_x; --lx)
+      if (nodes.damage[sd.index(lx, ly)] > 0) {
+        max_x = lx;
+        break;
+      }
+  return max_x < 0 ? -1 : sd.x0 + max_x;
+}
+
 struct HistoryRow {
   std::int64_t step = 0;
   double time = 0, strain = 0, stress = 0;  // stress / sigma_m
@@ -396,15 +409,7 @@ class SnapBackSolver {
 
   // Rightmost damaged column of the global grid (a max over ranks), over the width.
   double crackExtent() {
-    int max_x = -1;
-    for (int ly = 0; ly < sd_.ny; ++ly)
-      for (int lx = sd_.nx - 1; lx > max_x; --lx)
-        if (nodes_.damage[sd_.index(lx, ly)] > 0) {
-          max_x = lx;
-          break;
-        }
-    const std::int64_t global_x = comm_.maxInt64(max_x < 0 ? -1 : sd_.x0 + max_x);
-    return (static_cast<double>(global_x) + 1.0) / sd_.nx_global;
+    return (static_cast<double>(comm_.maxInt64(rightmostDamagedColumn(nodes_, sd_))) + 1.0) / sd_.nx_global;
   }
 
   void record(const char* event) {
