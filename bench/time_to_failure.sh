@@ -49,7 +49,7 @@ for r in rows:
         mode = "relaxation"
     elif ev == "equilibrium" and mode == "relaxation":
         mode = "crack growth" if first_break is not None else "elastic ramp"
-    elif ev == "disconnected":
+    elif ev in ("disconnected", "no_stiffness"):
         mode = "final"
 phase[mode] += steps_total - prev
 wall = float(s["wall_seconds"])

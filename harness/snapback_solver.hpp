@@ -234,15 +234,26 @@ class SnapBackSolver {
           if (final_hits_ >= 2) {
             out_.full_failure = true;
             out_.stop_reason = final_by_stiffness_
-                                   ? "full failure: below 5% of the peak the stress stopped growing with the strain "
-                                     "(a residual ligament remains), then the pieces came to rest"
+                                   ? "full failure: below 5% of the peak the stress the sample carries stopped growing with "
+                                     "the strain (a residual ligament remains), then the stress fell below 1% of the peak"
                                    : "full failure: grips disconnected and the stress fell below 1% of the peak";
             record("final");
             break;
           }
-          // Came to rest still carrying more than 1% of the peak: the ligament is a
-          // load path after all; loading resumes (and the window starts again).
+          // Came to rest after the no-stiffness window: a ligament that still
+          // carries at most kResidualStrengthAtRest of the peak (with < 4% of the
+          // secant stiffness, the window's test) is what is left of a failed
+          // sample; one that carries more is a load path after all: loading
+          // resumes (and the window starts again).
           if (final_by_stiffness_ && atEquilibrium()) {
+            if (std::abs(stress_) <= kResidualStrengthAtRest * out_.peak_stress) {
+              out_.full_failure = true;
+              out_.stop_reason =
+                  "full failure: below 5% of the peak the stress the sample carries stopped growing with the strain, "
+                  "and at rest the residual ligament carries at most 5% of the peak";
+              record("final");
+              break;
+            }
             record("equilibrium");
             mode_ = Mode::Loading;
             final_by_stiffness_ = false;
@@ -266,25 +277,28 @@ class SnapBackSolver {
         // The same while loading goes on. After the crack has crossed, a one-node
         // ligament (a hinge) can keep the grips connected while the two halves are
         // dragged along by the grips: the reaction is then the viscous drag of the
-        // moving halves (constant, ~1.5% of the peak in `verify --full`'s SENT), so
+        // moving halves (constant: ~1.5% of the peak in `verify --full`'s SENT, 5.6%
+        // in the 700 x 700 paper-size sample, where it ran 15,000 steps), so
         // neither "below 1% of the peak" nor the equilibrium test above (kinetic
         // against the grips' elastic energy, ~0 here) ever passes, and loading ran on
         // to ~10x the peak strain until the bonds next to the grips broke across the
-        // width (+40% released energy). What is gone is the STIFFNESS: if, below 5%
-        // of the peak stress, the stress rises by less than 1% of the peak while the
+        // width (+40% released energy). What is gone is the STIFFNESS: if, below
+        // kNoStiffnessCeiling (5%) of the peak, the stress the sample carries (the
+        // grip reaction less the drag, transmittedStress()), the stress rises by less than 1% of the peak while the
         // applied strain grows by a quarter of the strain at the peak (an incremental
         // modulus below ~4% of the secant at the peak), no load path that matters is
         // left: loading stops and, as after a disconnection, the run ends once the
         // stress has fallen below 1% of the peak; if the sample comes to rest still
         // carrying more, it is a load path after all and loading resumes.
         // A snap-back or an equilibrium restarts the window.
+        double carried = 0.0;
         if (mode_ == Mode::Loading && out_.peak_stress > 0 && strain_ > out_.strain_at_peak &&
-            std::abs(stress_) <= 0.05 * out_.peak_stress) {
+            std::abs(carried = transmittedStress()) <= kNoStiffnessCeiling * out_.peak_stress) {
           if (plateau_strain_ < 0.0) {
             plateau_strain_ = strain_;
-            plateau_stress_ = stress_;
+            plateau_stress_ = carried;
           } else if (strain_ - plateau_strain_ >= 0.25 * out_.strain_at_peak) {
-            if (stress_ - plateau_stress_ <= 0.01 * out_.peak_stress) {
+            if (carried - plateau_stress_ <= 0.01 * out_.peak_stress) {
               record("no_stiffness");
               mode_ = Mode::Final;
               target_strain_ = strain_;  // hold the grips where they are
@@ -292,7 +306,7 @@ class SnapBackSolver {
               final_by_stiffness_ = true;
             }
             plateau_strain_ = strain_;
-            plateau_stress_ = stress_;
+            plateau_stress_ = carried;
           }
         } else {
           plateau_strain_ = -1.0;
@@ -414,6 +428,30 @@ class SnapBackSolver {
         nodes_.vy[i] = 0.0;
       }
     }
+  }
+
+  // The stress the sample carries, over sigma_m: the mean grip reaction less the
+  // viscous drag of the moving nodes, D = gamma·sum_free sign(y - H/2)·m·v_y. By
+  // the momentum balance of each half (m·a = f_bonds - gamma·m·v, Sec. 3's
+  // damping), reaction - D is the force transmitted across the mid-plane plus
+  // inertia: ~0 for two halves dragged rigidly by their grips through a hinge,
+  // whose reaction is all drag. Summed exactly (same on every rank split).
+  double transmittedStress() {
+    ExactSum drag;
+    const double yc = 0.5 * sample_.height;
+    for (int ly = 0; ly < sd_.ny; ++ly) {
+      const double y = sd_.positionY(ly);
+      if (y == yc) continue;
+      for (int lx = 0; lx < sd_.nx; ++lx) {
+        const std::size_t i = sd_.index(lx, ly);
+        if (nodes_.constraint[i] != kFree) continue;
+        const double m = physics_.nodeMassOf(nodes_.phase[i]);
+        if (m > 0.0 && nodes_.vy[i] != 0.0) drag.add((y > yc ? m : -m) * nodes_.vy[i]);
+      }
+    }
+    sumExact(comm_, drag);
+    const double d = params_.damping * drag.value() / (2.0 * sample_.width) / dc_.sigma_m;
+    return stress_ - d;
   }
 
   // Mean of the forces the sample exerts on the two grips, over sigma_m:
@@ -707,6 +745,12 @@ class SnapBackSolver {
   int equilibrium_hits_ = 0, final_hits_ = 0, snapshots_taken_ = 0;
   double secant0_ = 0, target_strain_ = 0, cut_step_ = 0;
   // Start of the current "no stiffness left" window (see the loop), -1 if none.
+  // The no-stiffness window runs below this fraction of the peak stress, on the
+  // drag-corrected stress (transmittedStress()): the drag itself grows with
+  // rate x damping x H^2 (5.6% of the peak at 700 x 700, above this ceiling).
+  static constexpr double kNoStiffnessCeiling = 0.05;
+  // What a ligament may carry at rest for the sample to count as failed.
+  static constexpr double kResidualStrengthAtRest = 0.05;
   double plateau_strain_ = -1.0, plateau_stress_ = 0.0;
   bool final_by_stiffness_ = false;  // Final mode entered by that window (not by disconnection)
   double work_ = 0;                 // work of the grips on the sample (energy check)
