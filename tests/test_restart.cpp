@@ -290,33 +290,62 @@ namespace {
 // on to ~10x the peak strain and the bonds next to both grips broke across the width.
 // Now the run ends once the stress stops growing with the strain: the dissipated
 // energy per unit ligament is within 10% of the straight-cut G_line = 1.026 G.
-TEST(SnapBackRegression, ResidualLigamentDoesNotKeepTheGripsLoading) {
-  const fs::path root = fs::temp_directory_path() / ("perigrain_ligament_" + std::to_string(::getpid()));
+// The SENT of `verify --full` (homogeneous 4 x 4 D plate, a/W = 0.3) at damping
+// `damping` x critical: its last applied strain over the strain at the peak, and
+// the energy released per unit ligament over G.
+struct SentEnd {
+  double final_strain_over_peak, released_per_ligament;
+  json summary;
+};
+static SentEnd runSent(const std::string& tag, const std::string& damping) {
+  const fs::path root = fs::temp_directory_path() / ("perigrain_ligament_" + tag + std::to_string(::getpid()));
   fs::remove_all(root);
   fs::create_directories(root);
   const ProcResult r = runPerigrain(
       {"run", "--quiet", "--out", "out", "--set", "sample.width=4", "--set", "sample.height=4", "--set",
        "sample.nodes_per_diameter=16", "--set", "sample.notch_length=1.2", "--set", "materials.psi=1", "--set",
        "materials.grain.E=1", "--set", "sample.grains.phi=0.05", "--set", "output.snapshots=0", "--set",
-       "loading.strain_rate=5e-6", "--set", "solver.kappa_fraction=0.01", "--set", "solver.damping=1"},
+       "loading.strain_rate=5e-6", "--set", "solver.kappa_fraction=0.01", "--set", "solver.damping=" + damping},
       root, root / "capture");
-  ASSERT_EQ(r.exit_code, 0) << r.describe();
-  const json s = readJson(root / "out" / "summary.json");
-  ASSERT_TRUE(s.is_object());
+  EXPECT_EQ(r.exit_code, 0) << r.describe();
+  SentEnd e{};
+  e.summary = readJson(root / "out" / "summary.json");
+  if (!e.summary.is_object()) return e;
   const double gm = 1e-6, ligament = 4.0 - 1.2;
-  const double per_length = s.at("released_energy").get<double>() / ligament / gm;
-  EXPECT_LT(per_length, 1.15) << "dissipated " << per_length << " G per unit ligament: " << s.dump(2);
-  EXPECT_GT(per_length, 1.0);
-  EXPECT_LT(std::abs(s.at("final_stress").get<double>()), 0.01 * s.at("peak_stress").get<double>());
-  // The last applied strain: close to the peak's, not ~10x it.
+  e.released_per_ligament = e.summary.at("released_energy").get<double>() / ligament / gm;
   const std::string h = readFile(root / "out" / "history.csv");
   const auto last = h.rfind('\n', h.size() - 2);
   const std::string row = h.substr(last + 1);
   const auto c1 = row.find(','), c2 = row.find(',', c1 + 1), c3 = row.find(',', c2 + 1);
-  const double final_strain = std::stod(row.substr(c2 + 1, c3 - c2 - 1));
-  EXPECT_LT(final_strain, 2.0 * s.at("strain_at_peak").get<double>()) << row;
+  e.final_strain_over_peak = std::stod(row.substr(c2 + 1, c3 - c2 - 1)) / e.summary.at("strain_at_peak").get<double>();
   std::error_code ec;
   fs::remove_all(root, ec);
+  return e;
+}
+
+TEST(SnapBackRegression, ResidualLigamentDoesNotKeepTheGripsLoading) {
+  const SentEnd e = runSent("d1_", "1");
+  ASSERT_TRUE(e.summary.is_object());
+  EXPECT_LT(e.released_per_ligament, 1.15) << "dissipated " << e.released_per_ligament << " G per unit ligament: "
+                                           << e.summary.dump(2);
+  EXPECT_GT(e.released_per_ligament, 1.0);
+  EXPECT_LT(std::abs(e.summary.at("final_stress").get<double>()), 0.01 * e.summary.at("peak_stress").get<double>());
+  // The last applied strain: close to the peak's, not ~10x it.
+  EXPECT_LT(e.final_strain_over_peak, 2.0);
+}
+
+// Broke in the 700 x 700 paper-size sample: the drag of the two halves dragged
+// through a hinge by the grips (gamma·m·v, growing with damping x rate x H^2) was
+// 5.6% of the peak there, above the 5% ceiling of the no-stiffness window, which
+// therefore never opened; loading ran on. At 3x critical damping this small SENT
+// shows the same (before the fix: 5.3x the peak strain, 41,320 steps); the window
+// now tests the reaction less the drag.
+TEST(SnapBackRegression, DragOfDraggedHalvesDoesNotHideTheLostStiffness) {
+  const SentEnd e = runSent("d3_", "3");
+  ASSERT_TRUE(e.summary.is_object());
+  EXPECT_LT(e.final_strain_over_peak, 2.0) << e.summary.dump(2);
+  EXPECT_LT(e.released_per_ligament, 1.15) << e.summary.dump(2);
+  EXPECT_TRUE(e.summary.at("full_failure").get<bool>());
 }
 
 }  // namespace
