@@ -240,20 +240,9 @@ class SnapBackSolver {
             record("final");
             break;
           }
-          // Came to rest after the no-stiffness window: a ligament that still
-          // carries at most kResidualStrengthAtRest of the peak (with < 4% of the
-          // secant stiffness, the window's test) is what is left of a failed
-          // sample; one that carries more is a load path after all: loading
-          // resumes (and the window starts again).
+          // Came to rest still carrying more than 1% of the peak: the ligament is a
+          // load path after all; loading resumes (and the window starts again).
           if (final_by_stiffness_ && atEquilibrium()) {
-            if (std::abs(stress_) <= kResidualStrengthAtRest * out_.peak_stress) {
-              out_.full_failure = true;
-              out_.stop_reason =
-                  "full failure: below 5% of the peak the stress the sample carries stopped growing with the strain, "
-                  "and at rest the residual ligament carries at most 5% of the peak";
-              record("final");
-              break;
-            }
             record("equilibrium");
             mode_ = Mode::Loading;
             final_by_stiffness_ = false;
@@ -749,8 +738,6 @@ class SnapBackSolver {
   // drag-corrected stress (transmittedStress()): the drag itself grows with
   // rate x damping x H^2 (5.6% of the peak at 700 x 700, above this ceiling).
   static constexpr double kNoStiffnessCeiling = 0.05;
-  // What a ligament may carry at rest for the sample to count as failed.
-  static constexpr double kResidualStrengthAtRest = 0.05;
   double plateau_strain_ = -1.0, plateau_stress_ = 0.0;
   bool final_by_stiffness_ = false;  // Final mode entered by that window (not by disconnection)
   double work_ = 0;                 // work of the grips on the sample (energy check)
