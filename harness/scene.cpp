@@ -130,6 +130,11 @@ accuracy = "default"
 # Bond storage layout of the kernel: "csr", "stencil" or "mask" (same results,
 # different speed).
 layout = "stencil"
+# Arithmetic of the force pass: "exact" (IEEE double sqrt and divide) or
+# "fast" (single-precision sqrt and divide refined by two Newton steps in
+# double; deterministic across layouts, threads and ranks, but not bitwise
+# exact mode; docs/performance.md, "Fast mode"). Snap-back solver only.
+precision = "exact"
 
 [output]
 # Intermediate damage snapshots, spaced as the crack crosses the sample; the
@@ -194,6 +199,7 @@ constexpr KeyInfo kKeys[] = {
     {"solver.max_steps", Kind::Integer},
     {"solver.accuracy", Kind::String},
     {"solver.layout", Kind::String},
+    {"solver.precision", Kind::String},
     {"solver.cg_tolerance", Kind::Number},
     {"solver.event_preconditioner", Kind::String},
     {"solver.event_operator", Kind::String},
@@ -842,10 +848,18 @@ Scene parseScene(std::string_view toml_text, const std::string& source_name,
                          [&](double x) { return x > 0 && x <= dt_max; });
   v.max_steps = r.integer("solver.max_steps", v.max_steps, "max_steps >= 1", [](std::int64_t x) { return x >= 1; });
   v.layout = r.choice("solver.layout", v.layout, {"csr", "stencil", "mask"});
+  v.precision = r.choice("solver.precision", v.precision, {"exact", "fast"});
   v.cg_tolerance = r.number("solver.cg_tolerance", v.cg_tolerance, "1e-14 <= cg_tolerance <= 1e-3",
                             [](double x) { return x >= 1e-14 && x <= 1e-3; });
   v.event_preconditioner = r.choice("solver.event_preconditioner", v.event_preconditioner, {"cholesky", "ic", "jacobi"});
   v.event_operator = r.choice("solver.event_operator", v.event_operator, {"assembled", "matrix_free"});
+  // The event solver's static solves are linear algebra on the assembled (or
+  // matrix-free exact) stiffness: the fast force pass is not used there, so the
+  // key would be silently ignored. Refused instead.
+  if (v.method == "event" && v.precision == "fast")
+    r.fail("solver.precision",
+           "solver.precision = \"fast\" applies to the snap-back solver only (solver.method = \"snapback\"); "
+           "allowed with solver.method = \"event\": \"exact\"");
 
   auto& o = s.output;
   o.snapshots = static_cast<int>(r.integer("output.snapshots", o.snapshots, "0 <= snapshots <= 10000",
@@ -1020,6 +1034,7 @@ std::string resolvedSceneToml(const Scene& s) {
   line(fmt::format("max_steps = {}", s.solver.max_steps));
   line(fmt::format("accuracy = {}", tomlString(s.solver.accuracy)));
   line(fmt::format("layout = {}", tomlString(s.solver.layout)));
+  line(fmt::format("precision = {}", tomlString(s.solver.precision)));
   num("cg_tolerance", s.solver.cg_tolerance, "event solver: ||K u - f|| / ||f||");
   line(fmt::format("event_preconditioner = {}", tomlString(s.solver.event_preconditioner)));
   line(fmt::format("event_operator = {}", tomlString(s.solver.event_operator)));

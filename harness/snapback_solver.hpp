@@ -490,7 +490,9 @@ class SnapBackSolver {
   void passForces() {
     imposeGrips(strain_);
     CommHalo halo{comm_, nodes_};
-    const BreakCounts c = overlappedForcePass(layout_, physics_, nodes_, state_, boxes_, halo);
+    const BreakCounts c =
+        fast_precision_ ? overlappedForcePass<KernelPrecision::Fast>(layout_, physics_, nodes_, state_, boxes_, halo)
+                        : overlappedForcePass(layout_, physics_, nodes_, state_, boxes_, halo);
     ++out_.kernel_passes;
     account(reduceStep(c));
   }
@@ -498,7 +500,10 @@ class SnapBackSolver {
   void stepOnce() {
     imposeGrips(strain_);
     CommHalo halo{comm_, nodes_};
-    const BreakCounts c = advanceOneStepOverlapped(layout_, physics_, nodes_, state_, params_, boxes_, halo, &timers_);
+    const BreakCounts c =
+        fast_precision_ ? advanceOneStepOverlapped<KernelPrecision::Fast>(layout_, physics_, nodes_, state_, params_,
+                                                                          boxes_, halo, &timers_)
+                        : advanceOneStepOverlapped(layout_, physics_, nodes_, state_, params_, boxes_, halo, &timers_);
     ++out_.steps;
     ++out_.kernel_passes;
     out_.time += out_.dt;
@@ -726,6 +731,12 @@ class SnapBackSolver {
   const Subdomain& sd_;
   DomainComm& comm_;
   OverlapBoxes boxes_;
+  // solver.precision: every force pass of the solver (passForces: the start and
+  // the elastic jump's probe; stepOnce: every step) takes the Exact or the Fast
+  // instantiation of the kernel (kernel/fast_bond_physics.hpp). The other passes
+  // over the bonds (dt_crit, the largest stretch ratio of the elastic jump,
+  // energies) stay exact: they set no forces.
+  const bool fast_precision_ = scene_.solver.precision == "fast";
   StepTimers timers_;
   VerletParameters params_;
   RunOutcome out_;
