@@ -982,9 +982,17 @@ void checkPareto(Ctx& ctx) {
   // so that the preset look-ups below find the exact ones.
   b.push_back(fastTwin(point("pareto_default", full_scene, 0, 0, 0, "default")));
 
+  // The exact quasi-static event solver on the default scene: a second reference,
+  // for the crack path only. The slow snap-back reference is critically damped and
+  // the presets are not, and they take other paths (docs/accuracy.md Sec. 7): the
+  // event solver says which of the two is the quasi-static one. Not a candidate
+  // (its cost is solves, not kernel passes).
+  Point ev_b = point("pareto_default", full_scene, 0, 0, 0, "", "event");
+
   std::thread part_b([&] {
     ref_b.r = runDriver(ctx, ref_b.name, ref_b.sets);
     runAll(b);
+    ev_b.r = runDriver(ctx, ev_b.name, ev_b.sets);
   });
   ref_a.r = runDriver(ctx, ref_a.name, ref_a.sets);
   runAll(a);
@@ -1061,12 +1069,34 @@ void checkPareto(Ctx& ctx) {
                   {"kernel_passes", it->r.passes}, {"wall", it->r.wall}, {"cheapest_within_tolerance", cheapest_name},
                   {"cheapest_passes", c}});
   }
+  // Every default-scene point's crack-path distance to the event solver's path.
+  ordered_json evj = ordered_json::array();
+  {
+    const auto ev_field = ev_b.r.exit_code == 0 ? readFinalDamage(ev_b.r.dir / "fields.h5") : std::nullopt;
+    const std::vector<double> ev_path = ev_field ? crackPath(*ev_field, m, skip) : std::vector<double>{};
+    auto toEvent = [&](const Point& p) {
+      const auto f = p.r.exit_code == 0 ? readFinalDamage(p.r.dir / "fields.h5") : std::nullopt;
+      if (!f || ev_path.empty()) return PathDistance{};
+      return pathDistance(crackPath(*f, m, skip), ev_path);
+    };
+    std::vector<const Point*> all = {&ref_b};
+    for (const auto& p : b) all.push_back(&p);
+    for (const Point* p : all) {
+      const PathDistance pd = toEvent(*p);
+      evj.push_back({{"name", p->name}, {"label", p->label}, {"damping", p->damping}, {"strain_rate", p->rate},
+                     {"path_dist_event_dx", pd.mean_dx}, {"path_shared", pd.shared},
+                     {"path_dist_reference_dx", p == &ref_b ? 0.0 : p->e_path}});
+      fmt::print("    path {:<34} to the event solver's {:6.2f} dx, to the slow snap-back reference's {:6.2f} dx\n",
+                 p->name, pd.mean_dx, p == &ref_b ? 0.0 : p->e_path);
+    }
+  }
   auto refJson = [](const Point& p) {
     return ordered_json{{"sets", p.sets},         {"peak", p.r.peak},   {"d", p.r.d},
                         {"kernel_passes", p.r.passes}, {"wall", p.r.wall}, {"exit_code", p.r.exit_code}};
   };
   ctx.series["pareto"] = {{"small", {{"reference", refJson(ref_a)}, {"points", aj}}},
                           {"default_scene", {{"reference", refJson(ref_b)}, {"points", bj}}},
+                          {"default_scene_event", {{"run", refJson(ev_b)}, {"paths", evj}}},
                           {"presets", pj}};
 
   // Charts: log10 of max(peak error, d error) against log10 kernel passes, with

@@ -46,6 +46,8 @@ def table(points, ref, mark_front):
         p = points[i]
         name = p["preset"] and f"**preset {p['preset']}**" or (
             "event solver" if p["method"] == "event" else "sweep")
+        if p.get("precision") == "fast":
+            name += ", fast arithmetic"
         rate = "—" if p["method"] == "event" else f"{p['strain_rate']:g}"
         kap = "—" if p["method"] == "event" else f"{p['kappa_fraction']:g}"
         damp = "—" if p["method"] == "event" else f"{p['damping']:g}"
@@ -79,6 +81,17 @@ def main():
           f"{ref_a['kernel_passes']} kernel passes, {ref_a['wall']:.0f} s.\n")
     print("### 4 x 4 D sweep (64 x 64)\n")
     table(s["small"]["points"], ref_a, True)
+    ev = s.get("default_scene_event")
+    if ev:
+        r = ev["run"]
+        print(f"### Crack paths on the default scene against the event solver's\n\n"
+              f"Event solver (exact quasi-static): peak {r['peak']:.4f}, d {r['d']:.3f}, {r['wall']:.0f} s.\n")
+        print("| run | rate | damping | to the event solver's path (dx) | to the slow snap-back reference's (dx) |")
+        print("|---|---|---|---|---|")
+        for p in sorted(ev["paths"], key=lambda p: (p["damping"], p["path_dist_event_dx"] or 0)):
+            print(f"| {p['label'] or p['name']} | {p['strain_rate']:g} | {p['damping']:g} "
+                  f"| {num(p['path_dist_event_dx'], '{:.1f}')} | {num(p['path_dist_reference_dx'], '{:.1f}')} |")
+        print()
     print("### Checks\n")
     print("| check | measured | reference | tolerance | pass |")
     print("|---|---|---|---|---|")
