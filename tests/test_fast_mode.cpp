@@ -34,6 +34,7 @@
 #include "layouts/grid_stencil_layout.hpp"
 #include "layouts/horizon_mask_layout.hpp"
 #include "tests/sample_builder.hpp"
+#include "support/run_process.hpp"
 
 namespace perigrain {
 namespace {
@@ -237,28 +238,13 @@ const char* kDriverScene =
     " --set sample.width=3 --set sample.height=3 --set sample.nodes_per_diameter=12 --set solver.accuracy=fast"
     " --set output.snapshots=0";
 
-std::string slurp(const fs::path& p) {
-  std::ifstream f(p, std::ios::binary);
-  std::stringstream s;
-  s << f.rdbuf();
-  return s.str();
-}
-
-// The raw text of a top-level value of summary.json ("" if absent).
-std::string jsonValue(const std::string& json, const std::string& key) {
-  const auto k = json.find("\"" + key + "\"");
-  if (k == std::string::npos) return "";
-  const auto colon = json.find(':', k);
-  const auto end = json.find_first_of(",\n}", colon);
-  std::string v = json.substr(colon + 1, end - colon - 1);
-  v.erase(0, v.find_first_not_of(' '));
-  return v;
-}
+using perigrain_test::readFile;
+using perigrain_test::summaryValue;
 
 struct DriverRun {
   int exit_code = -1;
   std::string history, summary, log;
-  double number(const std::string& key) const { return std::stod(jsonValue(summary, key)); }
+  double number(const std::string& key) const { return std::stod(summaryValue(summary, key)); }
 };
 
 DriverRun driverRun(const fs::path& base, const std::string& precision, const std::string& layout, int threads) {
@@ -270,9 +256,9 @@ DriverRun driverRun(const fs::path& base, const std::string& precision, const st
   const int rc = std::system(cmd.c_str());
   DriverRun r;
   r.exit_code = WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
-  r.history = slurp(dir / "history.csv");
-  r.summary = slurp(dir / "summary.json");
-  r.log = slurp(log);
+  r.history = readFile(dir / "history.csv");
+  r.summary = readFile(dir / "summary.json");
+  r.log = readFile(log);
   return r;
 }
 
@@ -292,8 +278,8 @@ class FastModeDriver : public ::testing::Test {
 TEST_F(FastModeDriver, FullFailureBitwiseAcrossLayoutsAndThreads) {
   const DriverRun ref = driverRun(base_, "fast", "stencil", 1);
   ASSERT_EQ(ref.exit_code, 0) << ref.log;
-  EXPECT_EQ(jsonValue(ref.summary, "precision"), "\"fast\"");
-  EXPECT_EQ(jsonValue(ref.summary, "full_failure"), "true");
+  EXPECT_EQ(summaryValue(ref.summary, "precision"), "\"fast\"");
+  EXPECT_EQ(summaryValue(ref.summary, "full_failure"), "true");
   EXPECT_GT(ref.number("broken_bonds_total"), 500);
   EXPECT_GT(ref.history.size(), 1000u);
   const std::vector<std::pair<std::string, int>> others = {
@@ -302,9 +288,9 @@ TEST_F(FastModeDriver, FullFailureBitwiseAcrossLayoutsAndThreads) {
     const DriverRun r = driverRun(base_, "fast", layout, threads);
     const std::string what = layout + " x" + std::to_string(threads);
     ASSERT_EQ(r.exit_code, 0) << what << "\n" << r.log;
-    EXPECT_EQ(jsonValue(r.summary, "precision"), "\"fast\"") << what;
+    EXPECT_EQ(summaryValue(r.summary, "precision"), "\"fast\"") << what;
     EXPECT_EQ(r.history, ref.history) << "history.csv differs: " << what;
-    EXPECT_EQ(jsonValue(r.summary, "state_checksum"), jsonValue(ref.summary, "state_checksum")) << what;
+    EXPECT_EQ(summaryValue(r.summary, "state_checksum"), summaryValue(ref.summary, "state_checksum")) << what;
   }
 }
 
@@ -320,20 +306,20 @@ TEST_F(FastModeDriver, FullFailureAgainstExactMode) {
   const DriverRun fast = driverRun(base_, "fast", "stencil", 2);
   ASSERT_EQ(exact.exit_code, 0) << exact.log;
   ASSERT_EQ(fast.exit_code, 0) << fast.log;
-  EXPECT_EQ(jsonValue(exact.summary, "precision"), "\"exact\"");
-  EXPECT_EQ(jsonValue(fast.summary, "precision"), "\"fast\"");
+  EXPECT_EQ(summaryValue(exact.summary, "precision"), "\"exact\"");
+  EXPECT_EQ(summaryValue(fast.summary, "precision"), "\"fast\"");
   // The Fast path ran: fast arithmetic is deterministic but not bitwise exact
   // arithmetic, so over a full run its state differs in the last bits. Equal
   // checksums would mean solver.precision reached no force pass.
-  EXPECT_NE(jsonValue(fast.summary, "state_checksum"), jsonValue(exact.summary, "state_checksum"));
+  EXPECT_NE(summaryValue(fast.summary, "state_checksum"), summaryValue(exact.summary, "state_checksum"));
   const double pe = exact.number("peak_stress"), pf = fast.number("peak_stress");
   const double de = exact.number("grain_damage_d"), df = fast.number("grain_damage_d");
   std::printf("driver, fast vs exact: peak %.17g vs %.17g (rel %.3g), d %.6f vs %.6f, steps %s vs %s, "
               "broken %s vs %s\n",
-              pf, pe, pf / pe - 1, df, de, jsonValue(fast.summary, "steps").c_str(),
-              jsonValue(exact.summary, "steps").c_str(), jsonValue(fast.summary, "broken_bonds_total").c_str(),
-              jsonValue(exact.summary, "broken_bonds_total").c_str());
-  EXPECT_EQ(jsonValue(fast.summary, "full_failure"), "true");
+              pf, pe, pf / pe - 1, df, de, summaryValue(fast.summary, "steps").c_str(),
+              summaryValue(exact.summary, "steps").c_str(), summaryValue(fast.summary, "broken_bonds_total").c_str(),
+              summaryValue(exact.summary, "broken_bonds_total").c_str());
+  EXPECT_EQ(summaryValue(fast.summary, "full_failure"), "true");
   EXPECT_LE(std::abs(pf / pe - 1), 1e-9);
   EXPECT_LE(std::abs(df - de), 2e-3);
 }

@@ -15,24 +15,14 @@
 #include <string>
 #include <vector>
 
+#include "support/run_process.hpp"
+
 namespace fs = std::filesystem;
 
 namespace {
 
-std::string slurp(const fs::path& p) {
-  std::ifstream f(p, std::ios::binary);
-  std::stringstream s;
-  s << f.rdbuf();
-  return s.str();
-}
-
-std::string jsonValue(const std::string& json, const std::string& key) {
-  const auto k = json.find("\"" + key + "\"");
-  if (k == std::string::npos) return "";
-  const auto colon = json.find(':', k);
-  const auto end = json.find_first_of(",\n}", colon);
-  return json.substr(colon + 1, end - colon - 1);
-}
+using perigrain_test::readFile;
+using perigrain_test::summaryValue;
 
 herr_t collect(hid_t, const char* name, const H5O_info_t* info, void* data) {
   if (info->type == H5O_TYPE_DATASET) static_cast<std::vector<std::string>*>(data)->push_back(name);
@@ -88,16 +78,16 @@ TEST_P(MpiDriver, MatchesSerialRunByteForByte) {
   ASSERT_EQ(runCommand(std::string(MPIEXEC) + " -n " + std::to_string(ranks) + " " + PERIGRAIN_BIN + " run" + kScene +
                        " --out " + mpi.string() + " 2> " + log.string()),
             4)
-      << slurp(log);
-  const std::string h_serial = slurp(serial / "history.csv"), h_mpi = slurp(mpi / "history.csv");
+      << readFile(log);
+  const std::string h_serial = readFile(serial / "history.csv"), h_mpi = readFile(mpi / "history.csv");
   EXPECT_GT(h_serial.size(), 200u);
   EXPECT_EQ(h_mpi, h_serial) << "history.csv differs at " << ranks << " ranks";
-  const std::string s_serial = slurp(serial / "summary.json"), s_mpi = slurp(mpi / "summary.json");
-  EXPECT_EQ(jsonValue(s_mpi, "state_checksum"), jsonValue(s_serial, "state_checksum"));
-  EXPECT_EQ(jsonValue(s_mpi, "ranks"), " " + std::to_string(ranks));
-  EXPECT_EQ(jsonValue(s_mpi, "full_failure"), " false");
-  EXPECT_EQ(jsonValue(s_mpi, "steps"), " 1500");
-  EXPECT_EQ(slurp(mpi / "fields.xmf"), slurp(serial / "fields.xmf"));
+  const std::string s_serial = readFile(serial / "summary.json"), s_mpi = readFile(mpi / "summary.json");
+  EXPECT_EQ(summaryValue(s_mpi, "state_checksum"), summaryValue(s_serial, "state_checksum"));
+  EXPECT_EQ(summaryValue(s_mpi, "ranks"), std::to_string(ranks));
+  EXPECT_EQ(summaryValue(s_mpi, "full_failure"), "false");
+  EXPECT_EQ(summaryValue(s_mpi, "steps"), "1500");
+  EXPECT_EQ(readFile(mpi / "fields.xmf"), readFile(serial / "fields.xmf"));
   EXPECT_FALSE(fs::exists(mpi / "fields.h5.partial"));
   const auto d_serial = datasets(serial / "fields.h5"), d_mpi = datasets(mpi / "fields.h5");
   EXPECT_GE(d_serial.size(), 5u);  // coordinates, phase, grain_id, >= 1 snapshot (damage, displacement)
@@ -109,14 +99,14 @@ TEST_P(MpiDriver, MatchesSerialRunByteForByte) {
   }
   // Only rank 0 prints: the banner and the closing line once each, and each
   // regime warning (scene-dependent, see sceneRegimeWarnings) once.
-  std::istringstream lines(slurp(log));
+  std::istringstream lines(readFile(log));
   int said = 0;
   std::vector<std::string> warnings;
   for (std::string l; std::getline(lines, l);) {
     if (l.rfind("perigrain run: warning: ", 0) == 0) warnings.push_back(l);
     else said += l.rfind("perigrain run: ", 0) == 0;
   }
-  EXPECT_EQ(said, 2) << slurp(log);
+  EXPECT_EQ(said, 2) << readFile(log);
   std::sort(warnings.begin(), warnings.end());
   EXPECT_EQ(std::adjacent_find(warnings.begin(), warnings.end()), warnings.end()) << "a warning printed twice";
   fs::remove_all(base);
@@ -136,15 +126,15 @@ TEST(MpiDriverFast, FastPrecisionMatchesSerialOnTwoRanks) {
   ASSERT_EQ(runCommand(std::string(MPIEXEC) + " -n 2 " + PERIGRAIN_BIN + " run" + scene + " --quiet --out " +
                        mpi.string() + " 2> " + log.string()),
             4)
-      << slurp(log);
-  const std::string h_serial = slurp(serial / "history.csv");
+      << readFile(log);
+  const std::string h_serial = readFile(serial / "history.csv");
   EXPECT_GT(h_serial.size(), 200u);
-  EXPECT_EQ(slurp(mpi / "history.csv"), h_serial) << "history.csv differs at 2 ranks (fast precision)";
-  const std::string s_serial = slurp(serial / "summary.json"), s_mpi = slurp(mpi / "summary.json");
-  EXPECT_EQ(jsonValue(s_serial, "precision"), " \"fast\"");
-  EXPECT_EQ(jsonValue(s_mpi, "precision"), " \"fast\"");
-  EXPECT_EQ(jsonValue(s_mpi, "ranks"), " 2");
-  EXPECT_EQ(jsonValue(s_mpi, "state_checksum"), jsonValue(s_serial, "state_checksum"));
+  EXPECT_EQ(readFile(mpi / "history.csv"), h_serial) << "history.csv differs at 2 ranks (fast precision)";
+  const std::string s_serial = readFile(serial / "summary.json"), s_mpi = readFile(mpi / "summary.json");
+  EXPECT_EQ(summaryValue(s_serial, "precision"), "\"fast\"");
+  EXPECT_EQ(summaryValue(s_mpi, "precision"), "\"fast\"");
+  EXPECT_EQ(summaryValue(s_mpi, "ranks"), "2");
+  EXPECT_EQ(summaryValue(s_mpi, "state_checksum"), summaryValue(s_serial, "state_checksum"));
   fs::remove_all(base);
 }
 

@@ -47,6 +47,18 @@ inline std::string readFile(const fs::path& p) {
   return s.str();
 }
 
+// The raw text of a top-level value of a summary.json (no JSON parser needed),
+// leading spaces dropped; "" if the key is absent.
+inline std::string summaryValue(const std::string& json, const std::string& key) {
+  const auto k = json.find("\"" + key + "\"");
+  if (k == std::string::npos) return "";
+  const auto colon = json.find(':', k);
+  const auto end = json.find_first_of(",\n}", colon);
+  std::string v = json.substr(colon + 1, end - colon - 1);
+  v.erase(0, v.find_first_not_of(' '));
+  return v;
+}
+
 inline void writeFile(const fs::path& p, const std::string& text) {
   fs::create_directories(p.parent_path());
   std::ofstream(p, std::ios::binary) << text;
