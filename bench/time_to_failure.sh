@@ -13,20 +13,23 @@
 # Wall time per phase is apportioned by steps (every step costs one force pass).
 #
 # usage: bench/time_to_failure.sh [SCENE] [--set key=value ...]
-#   PERIGRAIN_BIN (default build/release/perigrain), OUT (default out/ttf)
+#   PERIGRAIN_BIN (default build/release/perigrain), OUT (default out/ttf);
+#   TTF_ANALYZE_ONLY=1: only print the split of an existing OUT
 set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
 BIN=${PERIGRAIN_BIN:-$ROOT/build/release/perigrain}
 SCENE=${1:-$ROOT/examples/paper_phi05_psi025.toml}
 shift || true
 OUT=${OUT:-$ROOT/out/ttf}
-rm -rf "$OUT"
-echo "== $BIN run $SCENE --out $OUT $* (OMP_NUM_THREADS=${OMP_NUM_THREADS:-all cores})" >&2
-start=$(date +%s.%N)
 rc=0
-"$BIN" run "$SCENE" --out "$OUT" --quiet --set output.history_every=20 "$@" || rc=$?
-end=$(date +%s.%N)
-echo "== exit code $rc, wall $(python3 -c "print(f'{$end - $start:.1f}')") s" >&2
+if [ -z "${TTF_ANALYZE_ONLY:-}" ]; then
+  rm -rf "$OUT"
+  echo "== $BIN run $SCENE --out $OUT $* (OMP_NUM_THREADS=${OMP_NUM_THREADS:-all cores})" >&2
+  start=$(date +%s.%N)
+  "$BIN" run "$SCENE" --out "$OUT" --quiet --set output.history_every=20 "$@" || rc=$?
+  end=$(date +%s.%N)
+  echo "== exit code $rc, wall $(python3 -c "print(f'{$end - $start:.1f}')") s" >&2
+fi
 python3 - "$OUT" <<'EOF'
 import csv, json, sys
 out = sys.argv[1]
@@ -36,8 +39,16 @@ broken = lambda r: sum(int(r[k]) for k in ("broken_matrix", "broken_grain", "bro
 steps_total = int(s["steps"])
 phase = {"elastic ramp": 0, "crack growth": 0, "relaxation": 0, "final": 0}
 mode, prev, first_break = "elastic ramp", 0, None
+# Loading steps (after "start") in which no bond broke: the linear re-loading
+# after relaxations and the ramp from the elastic jump to the first break.
+started, quiet_loading, prev_broken = False, 0, 0
 for r in rows:
     step = int(r["step"])
+    if started and mode in ("elastic ramp", "crack growth") and broken(r) == prev_broken:
+        quiet_loading += step - prev
+    prev_broken = broken(r)
+    if r["event"] == "start":
+        started = True
     if mode == "elastic ramp" and broken(r) > 0:
         first_break = step
         phase[mode] += step - prev
@@ -63,5 +74,7 @@ print("| phase | steps | share | wall (apportioned) |")
 print("|---|---|---|---|")
 for k, v in phase.items():
     print(f"| {k} | {v} | {100.0 * v / max(1, steps_total):.1f}% | {wall * v / max(1, steps_total):.1f} s |")
+print(f"loading steps with no new break (to within the history rows): {quiet_loading} "
+      f"({100.0 * quiet_loading / max(1, steps_total):.1f}% of the steps)")
 EOF
 exit $rc
