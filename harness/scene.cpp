@@ -521,6 +521,13 @@ double presetTimeUnit(const Scene& s) {
   return s.units.mean_diameter * std::sqrt(s.materials.matrix.density / s.materials.matrix.E);
 }
 
+// Whether a resolved value is the preset's: parseScene copies the preset's double
+// (an SI rate through one division, redone identically by the callers); a scene
+// in solver units has it back through one multiplication, so equal to rounding.
+bool isPresetValue(double value, double preset_value) {
+  return std::abs(value - preset_value) <= 1e-12 * std::abs(preset_value);
+}
+
 // ---------------------------------------------------------------- overrides
 
 // Applies "section.key=value" on top of the parsed file. The value is read as a
@@ -902,10 +909,7 @@ std::vector<std::string> accuracyPresetLines(const Scene& scene, bool solver_uni
                             tomlString(p->name), 100 * p->peak_tolerance, p->d_tolerance, p->measured));
   const double t_unit = solver_units ? 1.0 : presetTimeUnit(scene);
   auto item = [&](std::string_view key, double value, double preset_value, std::string_view unit) {
-    // parseScene copies the preset's double (an SI rate through one division,
-    // redone here identically); a scene in solver units has it back through one
-    // multiplication, so equal to rounding.
-    if (std::abs(value - preset_value) <= 1e-12 * std::abs(preset_value))
+    if (isPresetValue(value, preset_value))
       out.push_back(fmt::format("{} = {:.6g}{} (preset {})", key, value, unit, tomlString(p->name)));
     else
       out.push_back(fmt::format("{} = {:.6g}{} (given by the scene; the preset's {:.6g} is overridden)", key, value,
@@ -1012,8 +1016,9 @@ std::string resolvedSceneToml(const Scene& s) {
   // given, with the same values), marked when they are the preset's.
   const AccuracyPreset* preset = findAccuracyPreset(s.solver.accuracy);
   auto from_preset = [&](double value, double preset_value, std::string_view note) {
-    return preset && std::abs(value - preset_value) <= 1e-12 * std::abs(preset_value) ? fmt::format("from solver.accuracy = {}", tomlString(preset->name))
-                                           : std::string(note);
+    return preset && isPresetValue(value, preset_value)
+               ? fmt::format("from solver.accuracy = {}", tomlString(preset->name))
+               : std::string(note);
   };
   num("strain_rate", s.loading.strain_rate,
       from_preset(s.loading.strain_rate, preset ? preset->strain_rate / presetTimeUnit(s) : 0, ""));

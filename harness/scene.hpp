@@ -97,7 +97,7 @@ struct Scene {
     std::string accuracy = "default";  // "fast" | "default" | "fine": accuracyPresets()
     std::string layout = "stencil";    // "csr" | "stencil" | "mask"
     // Arithmetic of the force pass (kernel/fast_bond_physics.hpp): "exact" (IEEE
-    // sqrt and divide) or "fast" (float rsqrt + two Newton steps: deterministic,
+    // sqrt and divide) or "fast" (float sqrt and divide + two Newton steps in double: deterministic,
     // not bitwise exact mode). Physics, unlike the layout: part of the checkpoint
     // hash. Snap-back solver only (the event solver refuses "fast").
     std::string precision = "exact";   // "exact" | "fast"

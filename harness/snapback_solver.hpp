@@ -267,14 +267,14 @@ class SnapBackSolver {
         // ligament (a hinge) can keep the grips connected while the two halves are
         // dragged along by the grips: the reaction is then the viscous drag of the
         // moving halves (constant: ~1.5% of the peak in `verify --full`'s SENT, 5.6%
-        // in the 700 x 700 paper-size sample, where it ran 15,000 steps), so
+        // in the 700 x 700 paper-size sample), so
         // neither "below 1% of the peak" nor the equilibrium test above (kinetic
         // against the grips' elastic energy, ~0 here) ever passes, and loading ran on
         // to ~10x the peak strain until the bonds next to the grips broke across the
-        // width (+40% released energy). What is gone is the STIFFNESS: if, below
-        // kNoStiffnessCeiling (5%) of the peak, the stress the sample carries (the
-        // grip reaction less the drag, transmittedStress()), the stress rises by less than 1% of the peak while the
-        // applied strain grows by a quarter of the strain at the peak (an incremental
+        // width (+40% released energy). What is gone is the STIFFNESS: if the stress
+        // the sample carries (the grip reaction less that drag, transmittedStress()),
+        // below kNoStiffnessCeiling of the peak, rises by less than 1% of the peak while
+        // the applied strain grows by a quarter of the strain at the peak (an incremental
         // modulus below ~4% of the secant at the peak), no load path that matters is
         // left: loading stops and, as after a disconnection, the run ends once the
         // stress has fallen below 1% of the peak; if the sample comes to rest still
@@ -554,12 +554,12 @@ class SnapBackSolver {
   void checkStability() {
     constexpr std::int64_t none = std::numeric_limits<std::int64_t>::max();
     std::int64_t bad = none;
+    // |x| < 1e150 rather than isfinite: a finite but huge velocity would overflow
+    // 0.5·m·v² in the energy check below (and ExactSum::add needs finite addends).
+    auto bad_value = [](double x) { return !(std::abs(x) < 1e150); };
     for (int ly = 0; ly < sd_.ny && bad == none; ++ly)
       for (int lx = 0; lx < sd_.nx; ++lx) {
         const std::size_t i = sd_.index(lx, ly);
-        // |x| < 1e150 rather than isfinite: a finite but huge velocity would overflow
-        // 0.5·m·v² in the energy check below (and ExactSum::add needs finite addends).
-        auto bad_value = [](double x) { return !(std::abs(x) < 1e150); };
         if (bad_value(nodes_.ux[i]) || bad_value(nodes_.uy[i]) || bad_value(nodes_.vx[i]) ||
             bad_value(nodes_.vy[i]) || bad_value(nodes_.fx[i]) || bad_value(nodes_.fy[i])) {
           bad = static_cast<std::int64_t>(sd_.globalIndex(i));
@@ -744,11 +744,12 @@ class SnapBackSolver {
   std::int64_t total_breaks_ = 0, last_break_step_ = -1000;
   int equilibrium_hits_ = 0, final_hits_ = 0, snapshots_taken_ = 0;
   double secant0_ = 0, target_strain_ = 0, cut_step_ = 0;
-  // Start of the current "no stiffness left" window (see the loop), -1 if none.
   // The no-stiffness window runs below this fraction of the peak stress, on the
   // drag-corrected stress (transmittedStress()): the drag itself grows with
   // rate x damping x H^2 (5.6% of the peak at 700 x 700, above this ceiling).
   static constexpr double kNoStiffnessCeiling = 0.05;
+  // Start of the current "no stiffness left" window (see the loop), -1 if none,
+  // and the carried stress there.
   double plateau_strain_ = -1.0, plateau_stress_ = 0.0;
   bool final_by_stiffness_ = false;  // Final mode entered by that window (not by disconnection)
   double work_ = 0;                 // work of the grips on the sample (energy check)

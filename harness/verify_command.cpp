@@ -200,8 +200,6 @@ RunResult runDriver(Ctx& ctx, const std::string& name, const std::vector<std::st
 const std::vector<std::string> kSettingsBeforePresets = {"loading.strain_rate=2e-5", "solver.kappa_fraction=0.01",
                                                          "solver.damping=1"};
 
-// A homogeneous sample through the driver: grains identical to the matrix
-// (Eg = Em, psi = 1 gives Gg = Gm, the interface rule then gives the same E and K).
 // The Pareto front of (cost, err): the points no cheaper point beats, by increasing cost.
 void paretoFront(const std::vector<double>& cost, const std::vector<double>& err, std::vector<double>& fx,
                  std::vector<double>& fy) {
@@ -217,6 +215,8 @@ void paretoFront(const std::vector<double>& cost, const std::vector<double>& err
     }
 }
 
+// A homogeneous sample through the driver: grains identical to the matrix
+// (Eg = Em, psi = 1 gives Gg = Gm, the interface rule then gives the same E and K).
 std::vector<std::string> homogeneousSets(double w, double h, int npd, double m, double a) {
   return {kSettingsBeforePresets[0], kSettingsBeforePresets[1], kSettingsBeforePresets[2],
           fmt::format("sample.width={}", w),         fmt::format("sample.height={}", h),
@@ -883,6 +883,7 @@ void checkPareto(Ctx& ctx) {
     std::vector<std::string> sets;
     RunResult r;
     double e_peak = NAN, e_d = NAN, e_path = NAN, shared = NAN;
+    double e_path_event = NAN, shared_event = NAN;  // B: to the event solver's path
   };
   auto point = [&](const std::string& prefix, std::vector<std::string> base, double r, double k, double z,
                    const std::string& preset = "", const std::string& method = "snapback") {
@@ -918,17 +919,30 @@ void checkPareto(Ctx& ctx) {
   auto runAll = [&](std::vector<Point>& pts) {
     for (auto& p : pts) p.r = runDriver(ctx, p.name, p.sets);
   };
-  auto score = [&](std::vector<Point>& pts, const RunResult& ref) {
-    const auto ref_field = readFinalDamage(ref.dir / "fields.h5");
-    const std::vector<double> ref_path = ref_field ? crackPath(*ref_field, m, skip) : std::vector<double>{};
+  // The crack path of a run's last snapshot (empty if it wrote none).
+  auto pathOf = [&](const RunResult& r) {
+    const auto f = readFinalDamage(r.dir / "fields.h5");
+    return f ? crackPath(*f, m, skip) : std::vector<double>{};
+  };
+  // Errors against the reference `ref`; with `event_path`, also the crack-path
+  // distance to that path.
+  auto score = [&](std::vector<Point>& pts, const RunResult& ref, const std::vector<double>& event_path = {}) {
+    const std::vector<double> ref_path = pathOf(ref);
     ordered_json out = ordered_json::array();
     for (auto& p : pts) {
       p.e_peak = ref.peak > 0 && p.r.exit_code == 0 ? std::abs(p.r.peak / ref.peak - 1) : NAN;
       p.e_d = p.r.exit_code == 0 ? std::abs(p.r.d - ref.d) : NAN;
-      if (const auto f = readFinalDamage(p.r.dir / "fields.h5"); f && !ref_path.empty()) {
-        const PathDistance pd = pathDistance(crackPath(*f, m, skip), ref_path);
-        p.e_path = pd.mean_dx;
-        p.shared = pd.shared;
+      if (const std::vector<double> path = pathOf(p.r); !path.empty()) {
+        if (!ref_path.empty()) {
+          const PathDistance pd = pathDistance(path, ref_path);
+          p.e_path = pd.mean_dx;
+          p.shared = pd.shared;
+        }
+        if (!event_path.empty()) {
+          const PathDistance pd = pathDistance(path, event_path);
+          p.e_path_event = pd.mean_dx;
+          p.shared_event = pd.shared;
+        }
       }
       out.push_back({{"name", p.name}, {"label", p.label}, {"method", p.method}, {"preset", p.preset},
                      {"precision", p.precision},
@@ -997,7 +1011,8 @@ void checkPareto(Ctx& ctx) {
   ref_a.r = runDriver(ctx, ref_a.name, ref_a.sets);
   runAll(a);
   part_b.join();
-  const ordered_json aj = score(a, ref_a.r), bj = score(b, ref_b.r);
+  const std::vector<double> ev_path = pathOf(ev_b.r);
+  const ordered_json aj = score(a, ref_a.r), bj = score(b, ref_b.r, ev_path);
 
   // The reference of A: converged in the rate (the same kappa at twice the rate),
   // and the exact quasi-static event solver must agree with it.
@@ -1069,26 +1084,20 @@ void checkPareto(Ctx& ctx) {
                   {"kernel_passes", it->r.passes}, {"wall", it->r.wall}, {"cheapest_within_tolerance", cheapest_name},
                   {"cheapest_passes", c}});
   }
-  // Every default-scene point's crack-path distance to the event solver's path.
+  // Every default-scene point's crack-path distance to the event solver's path
+  // (and the slow snap-back reference's own).
   ordered_json evj = ordered_json::array();
   {
-    const auto ev_field = ev_b.r.exit_code == 0 ? readFinalDamage(ev_b.r.dir / "fields.h5") : std::nullopt;
-    const std::vector<double> ev_path = ev_field ? crackPath(*ev_field, m, skip) : std::vector<double>{};
-    auto toEvent = [&](const Point& p) {
-      const auto f = p.r.exit_code == 0 ? readFinalDamage(p.r.dir / "fields.h5") : std::nullopt;
-      if (!f || ev_path.empty()) return PathDistance{};
-      return pathDistance(crackPath(*f, m, skip), ev_path);
+    const PathDistance ref_to_event =
+        ev_path.empty() ? PathDistance{} : pathDistance(pathOf(ref_b.r), ev_path);
+    auto row = [&](const Point& p, double to_event, double shared, double to_ref) {
+      evj.push_back({{"name", p.name}, {"label", p.label}, {"damping", p.damping}, {"strain_rate", p.rate},
+                     {"path_dist_event_dx", to_event}, {"path_shared", shared}, {"path_dist_reference_dx", to_ref}});
+      std::fprintf(stderr, "    path %-34s to the event solver's %6.2f dx, to the slow snap-back reference's %6.2f dx\n",
+                   p.name.c_str(), to_event, to_ref);
     };
-    std::vector<const Point*> all = {&ref_b};
-    for (const auto& p : b) all.push_back(&p);
-    for (const Point* p : all) {
-      const PathDistance pd = toEvent(*p);
-      evj.push_back({{"name", p->name}, {"label", p->label}, {"damping", p->damping}, {"strain_rate", p->rate},
-                     {"path_dist_event_dx", pd.mean_dx}, {"path_shared", pd.shared},
-                     {"path_dist_reference_dx", p == &ref_b ? 0.0 : p->e_path}});
-      fmt::print("    path {:<34} to the event solver's {:6.2f} dx, to the slow snap-back reference's {:6.2f} dx\n",
-                 p->name, pd.mean_dx, p == &ref_b ? 0.0 : p->e_path);
-    }
+    row(ref_b, ref_to_event.mean_dx, ref_to_event.shared, 0.0);
+    for (const auto& p : b) row(p, p.e_path_event, p.shared_event, p.e_path);
   }
   auto refJson = [](const Point& p) {
     return ordered_json{{"sets", p.sets},         {"peak", p.r.peak},   {"d", p.r.d},

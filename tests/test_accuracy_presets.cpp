@@ -5,7 +5,6 @@
 // The values are the table of docs/accuracy.md section 7 (chosen there from
 // `perigrain verify --pareto`); a change of preset must change both.
 #include <gtest/gtest.h>
-#include <sys/wait.h>
 #include <unistd.h>
 
 #include <cstdio>
@@ -18,6 +17,7 @@
 #include "harness/output.hpp"
 #include "harness/scene.hpp"
 #include "harness/verify_command.hpp"
+#include "support/run_process.hpp"
 
 namespace {
 
@@ -199,15 +199,14 @@ TEST(AccuracyPresets, ResolvedDumpRoundTripsAndMarksThePresetValues) {
 
 // The driver prints what the preset picked (`perigrain run --check`).
 TEST(AccuracyPresets, CheckPrintsThePresetsChoice) {
-  const std::string cmd = std::string("OMP_NUM_THREADS=1 '") + PERIGRAIN_BIN +
-                          "' run --check --set solver.accuracy=fine --set solver.damping=1 2>&1";
-  FILE* p = ::popen(cmd.c_str(), "r");
-  ASSERT_NE(p, nullptr);
-  std::string out;
-  char buf[4096];
-  for (std::size_t n; (n = std::fread(buf, 1, sizeof buf, p)) > 0;) out.append(buf, n);
-  const int status = ::pclose(p);
-  ASSERT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << out;
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::temp_directory_path() / ("perigrain_presets_check_" + std::to_string(::getpid()));
+  const perigrain_test::ProcResult r = perigrain_test::runPerigrain(
+      {"run", "--check", "--set", "solver.accuracy=fine", "--set", "solver.damping=1"}, fs::temp_directory_path(), dir);
+  std::error_code ec;
+  fs::remove_all(dir, ec);
+  ASSERT_EQ(r.exit_code, 0) << r.describe();
+  const std::string out = r.out + r.err;
   EXPECT_NE(out.find("accuracy         solver.accuracy = \"fine\": peak stress within 2%"), std::string::npos) << out;
   EXPECT_NE(out.find("accuracy         loading.strain_rate = 5e-06 (preset \"fine\")"), std::string::npos) << out;
   EXPECT_NE(out.find("accuracy         solver.kappa_fraction = 0.05 (preset \"fine\")"), std::string::npos) << out;

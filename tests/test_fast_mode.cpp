@@ -13,17 +13,13 @@
 //    stress within the measured tolerance of exact mode.
 #include <gtest/gtest.h>
 #include <omp.h>
-#include <sys/wait.h>
 #include <unistd.h>
 
 #include <cmath>
 #include <cstdio>
-#include <cstdlib>
 #include <cstring>
 #include <filesystem>
-#include <fstream>
 #include <random>
-#include <sstream>
 #include <string>
 #include <vector>
 
@@ -234,9 +230,9 @@ namespace fs = std::filesystem;
 
 // A 3 x 3 D cut of the default scene (36 x 36 nodes) at solver.accuracy = "fast",
 // run to full failure: ~1 s per run on one core.
-const char* kDriverScene =
-    " --set sample.width=3 --set sample.height=3 --set sample.nodes_per_diameter=12 --set solver.accuracy=fast"
-    " --set output.snapshots=0";
+const std::vector<std::string> kDriverScene = {"--set", "sample.width=3",          "--set", "sample.height=3",
+                                               "--set", "sample.nodes_per_diameter=12", "--set", "solver.accuracy=fast",
+                                               "--set", "output.snapshots=0"};
 
 using perigrain_test::readFile;
 using perigrain_test::summaryValue;
@@ -248,17 +244,17 @@ struct DriverRun {
 };
 
 DriverRun driverRun(const fs::path& base, const std::string& precision, const std::string& layout, int threads) {
-  const fs::path dir = base / (precision + "_" + layout + "_t" + std::to_string(threads));
-  const fs::path log = base / (dir.filename().string() + ".log");
-  const std::string cmd = "OMP_NUM_THREADS=" + std::to_string(threads) + " " + PERIGRAIN_BIN + " run" + kDriverScene +
-                          " --set solver.precision=" + precision + " --layout " + layout + " --quiet --out " +
-                          dir.string() + " 2> " + log.string();
-  const int rc = std::system(cmd.c_str());
+  const std::string name = precision + "_" + layout + "_t" + std::to_string(threads);
+  std::vector<std::string> args = {"run"};
+  args.insert(args.end(), kDriverScene.begin(), kDriverScene.end());
+  args.insert(args.end(), {"--set", "solver.precision=" + precision, "--layout", layout, "--quiet", "--out", name});
+  const perigrain_test::ProcResult p =
+      perigrain_test::runPerigrain(args, base, base / "capture", {{"OMP_NUM_THREADS", std::to_string(threads)}});
   DriverRun r;
-  r.exit_code = WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
-  r.history = readFile(dir / "history.csv");
-  r.summary = readFile(dir / "summary.json");
-  r.log = readFile(log);
+  r.exit_code = p.exit_code;
+  r.history = readFile(base / name / "history.csv");
+  r.summary = readFile(base / name / "summary.json");
+  r.log = p.describe();
   return r;
 }
 
