@@ -1,6 +1,6 @@
 // Geometrically linear bond forces: the tangent of the bond forces (Eq. 1-3, 7)
 // at the reference configuration, for the exact quasi-static solver
-// (harness/event_solver.hpp).
+// (harness/solvers/event/event_solver.hpp).
 //
 // The explicit kernel evaluates the bond along the deformed bond vector,
 // f_i = k·s·y/r with s = (|xi + eta| - |xi|)/|xi| (Eq. 2). Linearised about

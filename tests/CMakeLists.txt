@@ -39,7 +39,7 @@ perigrain_kernel_test(test_node_fields_layout test_node_fields_layout.cpp)
 # --- reliability (issue 10) ---
 foreach(t test_checkpoint test_stop_signal)
   add_executable(${t} ${t}.cpp)
-  target_link_libraries(${t} PRIVATE perigrain_reliability GTest::gtest_main)
+  target_link_libraries(${t} PRIVATE perigrain_io perigrain_layouts GTest::gtest_main)
   gtest_discover_tests(${t} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 endforeach()
 add_subdirectory(fuzz)

@@ -14,9 +14,9 @@
 #include <string>
 #include <vector>
 
-#include "harness/output.hpp"
-#include "harness/scene.hpp"
-#include "harness/verify_command.hpp"
+#include "harness/io/output.hpp"
+#include "harness/scene/scene.hpp"
+#include "harness/verify/crack_path.hpp"
 #include "support/run_process.hpp"
 
 namespace {

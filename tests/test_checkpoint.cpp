@@ -1,4 +1,4 @@
-// Checkpoint format (harness/checkpoint.hpp): a checkpoint written from any layout
+// Checkpoint format (harness/io/checkpoint.hpp): a checkpoint written from any layout
 // restores into any layout and the continued run is bitwise identical to the
 // uninterrupted one; every kind of damaged or foreign file is refused with a
 // CheckpointError naming the file and the problem (never a crash).
@@ -15,7 +15,7 @@
 #include <string>
 #include <vector>
 
-#include "harness/checkpoint.hpp"
+#include "harness/io/checkpoint.hpp"
 #include "kernel/checksum.hpp"
 #include "kernel/force_kernel.hpp"
 #include "kernel/time_step.hpp"

@@ -29,7 +29,7 @@
 #include <thread>
 #include <vector>
 
-#include "harness/scene.hpp"
+#include "harness/scene/scene.hpp"
 #include "support/run_process.hpp"
 
 namespace fs = std::filesystem;
@@ -80,7 +80,7 @@ struct BadCase {
 
 void PrintTo(const BadCase& c, std::ostream* os) { *os << c.name; }
 
-// A packing in the format of harness/packing.hpp (readPacking): "# key = value"
+// A packing in the format of harness/sample/packing.hpp (readPacking): "# key = value"
 // comments with box_width, box_height, phi0, then "id,x,y,r" and one row per disk.
 std::string packingCsv(const std::vector<std::string>& rows) {
   std::string s =

@@ -1,4 +1,4 @@
-// The event-driven quasi-static solver (harness/event_solver.hpp): the linear
+// The event-driven quasi-static solver (harness/solvers/event/event_solver.hpp): the linear
 // bond operator against finite differences of the kernel forces and against the
 // assembled matrix, CG residuals, the static modulus of a homogeneous plate
 // against the exact lattice sum, a closed-form break sequence, bitwise
@@ -16,9 +16,9 @@
 #include <variant>
 #include <vector>
 
-#include "harness/event_solver.hpp"
-#include "harness/sample.hpp"
-#include "harness/scene.hpp"
+#include "harness/solvers/event/event_solver.hpp"
+#include "harness/sample/sample.hpp"
+#include "harness/scene/scene.hpp"
 #include "kernel/checksum.hpp"
 #include "kernel/linear_bond_operator.hpp"
 #include "kernel/lattice.hpp"
@@ -374,9 +374,9 @@ TEST(EventSolver, DriverRunsToFullFailure) {
 // Measurements for docs/accuracy.md, section "Event-driven solver vs snap-back"
 // (binary test_event_compare, ctest label slow). Prints markdown tables; with
 // PERIGRAIN_FIGURES=DIR it also draws DIR/event_envelope_<case>.png.
-#include "harness/mpi_comm.hpp"
-#include "harness/plot.hpp"
-#include "harness/snapback_solver.hpp"
+#include "harness/parallel/mpi_comm.hpp"
+#include "harness/io/plot.hpp"
+#include "harness/solvers/snapback/snapback_solver.hpp"
 
 namespace perigrain {
 namespace {

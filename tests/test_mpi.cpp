@@ -13,9 +13,9 @@
 #include <type_traits>
 #include <vector>
 
-#include "harness/decomposition.hpp"
-#include "harness/mpi_comm.hpp"
-#include "harness/mpi_gather.hpp"
+#include "harness/parallel/decomposition.hpp"
+#include "harness/parallel/mpi_comm.hpp"
+#include "harness/parallel/gather.hpp"
 #include "kernel/checksum.hpp"
 #include "kernel/force_kernel.hpp"
 #include "kernel/time_step.hpp"

@@ -16,8 +16,8 @@
 #include <string>
 #include <vector>
 
-#include "harness/output.hpp"
-#include "harness/plot.hpp"
+#include "harness/io/output.hpp"
+#include "harness/io/plot.hpp"
 
 // In perigrain so that gtest finds them by argument-dependent lookup.
 namespace perigrain {

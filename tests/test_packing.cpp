@@ -1,5 +1,5 @@
-// Disk packings (harness/packing.hpp), meshing (harness/meshing.hpp) and the
-// `pack` subcommand (harness/pack_command.hpp).
+// Disk packings (harness/sample/packing.hpp), meshing (harness/sample/meshing.hpp) and the
+// `pack` subcommand (harness/app/pack_command.hpp).
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -17,9 +17,9 @@
 
 #include <unistd.h>
 
-#include "harness/meshing.hpp"
-#include "harness/pack_command.hpp"
-#include "harness/packing.hpp"
+#include "harness/sample/meshing.hpp"
+#include "harness/app/pack_command.hpp"
+#include "harness/sample/packing.hpp"
 
 namespace perigrain {
 namespace {

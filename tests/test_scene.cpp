@@ -1,7 +1,7 @@
 // Scene files: defaults, examples, round trip through the resolved dump,
 // overrides, the psi -> grain G derivation, and a table of bad scenes whose
 // errors must name the file, line, dotted key and the allowed range.
-#include "harness/scene.hpp"
+#include "harness/scene/scene.hpp"
 
 #include <gtest/gtest.h>
 

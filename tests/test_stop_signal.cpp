@@ -1,4 +1,4 @@
-// harness/stop_signal.hpp: SIGINT / SIGTERM only set a flag (the solver stops at the
+// harness/io/stop_signal.hpp: SIGINT / SIGTERM only set a flag (the solver stops at the
 // next step boundary, after a checkpoint), exit codes 130 / 143, a second signal
 // kills the process the default way.
 #include <gtest/gtest.h>
@@ -6,7 +6,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
-#include "harness/stop_signal.hpp"
+#include "harness/io/stop_signal.hpp"
 
 namespace perigrain {
 namespace {

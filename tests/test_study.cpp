@@ -21,8 +21,8 @@
 #include <thread>
 #include <vector>
 
-#include "harness/scene.hpp"
-#include "harness/study_command.hpp"
+#include "harness/scene/scene.hpp"
+#include "harness/study/study_command.hpp"
 
 namespace fs = std::filesystem;
 using nlohmann::json;

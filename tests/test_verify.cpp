@@ -3,8 +3,8 @@
 
 #include <cmath>
 
-#include "harness/verify_command.hpp"
-#include "harness/verify_elastic.hpp"
+#include "harness/solvers/snapback/regime_warnings.hpp"
+#include "harness/verify/verify_elastic.hpp"
 #include "kernel/bond_physics.hpp"
 #include "kernel/horizon.hpp"
 #include "kernel/lattice.hpp"

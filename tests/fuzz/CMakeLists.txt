@@ -11,13 +11,13 @@ set(_src ${PROJECT_SOURCE_DIR})
 # sanitizers check) the TOML parser's code too, not only scene.cpp.
 function(perigrain_fuzz_sources target kind)
   if(kind STREQUAL "scene")
-    target_sources(${target} PRIVATE ${_src}/harness/scene.cpp)
+    target_sources(${target} PRIVATE ${_src}/harness/scene/scene.cpp)
   elseif(kind STREQUAL "packing")
-    target_sources(${target} PRIVATE ${_src}/harness/scene.cpp ${_src}/harness/packing.cpp
-                   ${_src}/harness/image.cpp ${_src}/harness/sample.cpp ${_src}/harness/meshing.cpp)
+    target_sources(${target} PRIVATE ${_src}/harness/scene/scene.cpp ${_src}/harness/sample/packing.cpp
+                   ${_src}/harness/io/image.cpp ${_src}/harness/sample/sample.cpp ${_src}/harness/sample/meshing.cpp)
   endif()
   if(kind STREQUAL "checkpoint")
-    target_link_libraries(${target} PRIVATE perigrain_reliability)
+    target_link_libraries(${target} PRIVATE perigrain_io perigrain_layouts)
   else()
     get_target_property(_toml_inc tomlplusplus::tomlplusplus INTERFACE_INCLUDE_DIRECTORIES)
     target_include_directories(${target} PRIVATE ${_toml_inc})

@@ -1,4 +1,4 @@
-// libFuzzer target: the checkpoint reader (harness/checkpoint.hpp parseCheckpoint).
+// libFuzzer target: the checkpoint reader (harness/io/checkpoint.hpp parseCheckpoint).
 // Expected outcomes: CheckpointData, or a CheckpointError. An accepted file must
 // serialise back to exactly its own bytes (the format is canonical: any accepted
 // input is a file this build could have written).
@@ -8,7 +8,7 @@
 #include <string>
 #include <string_view>
 
-#include "harness/checkpoint.hpp"
+#include "harness/io/checkpoint.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   const std::string_view bytes(reinterpret_cast<const char*>(data), size);

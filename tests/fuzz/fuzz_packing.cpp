@@ -1,4 +1,4 @@
-// libFuzzer target: the packing CSV reader (harness/packing.hpp readPacking) and what
+// libFuzzer target: the packing CSV reader (harness/sample/packing.hpp readPacking) and what
 // the driver does with an accepted file (buildSample: window, shrink to phi, meshing).
 // Input: the file's bytes. Expected outcomes: a Packing (and a Sample or a
 // SceneError from the driver's checks), or a PackingError. Anything else is a finding.
@@ -11,9 +11,9 @@
 #include <filesystem>
 #include <string>
 
-#include "harness/packing.hpp"
-#include "harness/sample.hpp"
-#include "harness/scene.hpp"
+#include "harness/sample/packing.hpp"
+#include "harness/sample/sample.hpp"
+#include "harness/scene/scene.hpp"
 
 namespace {
 

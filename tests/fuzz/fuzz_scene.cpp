@@ -1,4 +1,4 @@
-// libFuzzer target: the scene parser with validation (harness/scene.hpp parseScene).
+// libFuzzer target: the scene parser with validation (harness/scene/scene.hpp parseScene).
 // Input: TOML text, optionally followed by NUL-separated --set overrides.
 // Expected outcomes: a Scene, or a SceneError. Anything else is a finding: another
 // exception type, a sanitizer report, or a scene whose resolved dump does not parse
@@ -10,7 +10,7 @@
 #include <string_view>
 #include <vector>
 
-#include "harness/scene.hpp"
+#include "harness/scene/scene.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   const std::string_view all(reinterpret_cast<const char*>(data), size);

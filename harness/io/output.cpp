@@ -1,0 +1,474 @@
+#include "harness/io/output.hpp"
+
+#include <fcntl.h>
+#include <fmt/format.h>
+#include <hdf5.h>
+#include <unistd.h>
+#ifdef H5_HAVE_PARALLEL
+#include <mpi.h>
+#endif
+
+#include <array>
+#include <cerrno>
+#include <cstring>
+#include <filesystem>
+#include <stdexcept>
+#include <type_traits>
+
+namespace perigrain {
+
+static_assert(std::is_same_v<hid_t, std::int64_t>, "FieldsWriter stores hid_t as std::int64_t (HDF5 >= 1.10)");
+
+namespace {
+
+[[noreturn]] void throwErrno(const std::string& what, const std::string& path) {
+  throw std::runtime_error(what + " '" + path + "': " + std::strerror(errno));
+}
+
+// fsync of the directory makes the rename itself durable (POSIX leaves it in the
+// directory's page cache otherwise). Best effort: some file systems refuse O_RDONLY
+// fsync on directories, and the data itself is already safe by then.
+void fsyncDirectoryOf(const std::string& path) {
+  std::filesystem::path dir = std::filesystem::path(path).parent_path();
+  if (dir.empty()) dir = ".";
+  int fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY);
+  if (fd < 0) return;
+  ::fsync(fd);
+  ::close(fd);
+}
+
+void renameDurably(const std::string& from, const std::string& to) {
+  if (std::rename(from.c_str(), to.c_str()) != 0) throwErrno("cannot rename '" + from + "' to", to);
+  fsyncDirectoryOf(to);
+}
+
+// ---- HDF5 helpers -------------------------------------------------------------------
+
+// Closes an HDF5 identifier with the matching H5?close when it leaves scope, so that an
+// exception half-way through a snapshot leaks nothing and the file can still be closed.
+class H5Id {
+ public:
+  H5Id(hid_t id, herr_t (*close)(hid_t), const std::string& what) : id_(id), close_(close) {
+    if (id_ < 0) throw std::runtime_error("HDF5: " + what + " failed");
+  }
+  H5Id(const H5Id&) = delete;
+  H5Id& operator=(const H5Id&) = delete;
+  ~H5Id() {
+    if (id_ >= 0) close_(id_);
+  }
+  operator hid_t() const { return id_; }
+
+ private:
+  hid_t id_;
+  herr_t (*close_)(hid_t);
+};
+
+void check(herr_t status, const std::string& what) {
+  if (status < 0) throw std::runtime_error("HDF5: " + what + " failed");
+}
+
+// One process's contiguous share of a dataset's rows. The serial writer owns all rows.
+// An MPI writer gives each rank the rows of its strip of the grid and passes a
+// collective transfer list (H5Pset_dxpl_mpio(xfer, H5FD_MPIO_COLLECTIVE)): every rank
+// then calls createRows with the same global shape and writeRows with its own block.
+struct RowBlock {
+  hsize_t first = 0, count = 0;
+  // A 2D block of the grid (MPI: each rank's subdomain) is `count` runs of `run`
+  // nodes, `stride` nodes apart; run == 0 means one contiguous run of `count` rows.
+  hsize_t run = 0, stride = 0;
+  std::size_t values() const { return run == 0 ? count : count * run; }
+};
+
+// Creates a contiguous dataset of global shape rows (cols == 0) or rows x cols.
+// Contiguous (not chunked) because parallel HDF5 writes contiguous data collectively
+// without the extra constraints of chunked/filtered datasets.
+hid_t createRows(hid_t loc, const std::string& name, hid_t file_type, hsize_t rows, hsize_t cols) {
+  std::array<hsize_t, 2> dims{rows, cols};
+  H5Id space(H5Screate_simple(cols == 0 ? 1 : 2, dims.data(), nullptr), H5Sclose, "H5Screate_simple " + name);
+  // No modification times in the object headers: the same run writes the same
+  // bytes (a restarted run's fields.h5 is byte-identical to an uninterrupted one's).
+  H5Id dcpl(H5Pcreate(H5P_DATASET_CREATE), H5Pclose, "H5Pcreate dcpl");
+  check(H5Pset_obj_track_times(dcpl, 0), "H5Pset_obj_track_times");
+  hid_t dset = H5Dcreate2(loc, name.c_str(), file_type, space, H5P_DEFAULT, dcpl, H5P_DEFAULT);
+  if (dset < 0) throw std::runtime_error("HDF5: cannot create dataset " + name);
+  return dset;
+}
+
+// Writes rows [block.first, block.first + block.count) of `dset` from `data`
+// (block.count * max(cols, 1) values of mem_type, row-major).
+void writeRows(hid_t dset, hid_t mem_type, hsize_t cols, RowBlock block, const void* data, hid_t xfer,
+               const std::string& name) {
+  const int rank = cols == 0 ? 1 : 2;
+  std::array<hsize_t, 2> start{block.first, 0}, count{block.count, cols};
+  H5Id file_space(H5Dget_space(dset), H5Sclose, "H5Dget_space " + name);
+  std::array<hsize_t, 2> mem_count{static_cast<hsize_t>(block.values()), cols};
+  H5Id mem_space(H5Screate_simple(rank, mem_count.data(), nullptr), H5Sclose, "H5Screate_simple " + name);
+  if (block.values() == 0) {
+    // A rank with no rows must still take part in a collective write.
+    check(H5Sselect_none(file_space), "H5Sselect_none " + name);
+    check(H5Sselect_none(mem_space), "H5Sselect_none " + name);
+  } else if (block.run == 0) {
+    check(H5Sselect_hyperslab(file_space, H5S_SELECT_SET, start.data(), nullptr, count.data(), nullptr),
+          "H5Sselect_hyperslab " + name);
+  } else {
+    std::array<hsize_t, 2> stride{block.stride, 1}, blk{block.run, cols == 0 ? 1 : cols}, cnt{block.count, 1};
+    check(H5Sselect_hyperslab(file_space, H5S_SELECT_SET, start.data(), stride.data(), cnt.data(), blk.data()),
+          "H5Sselect_hyperslab " + name);
+  }
+  check(H5Dwrite(dset, mem_type, mem_space, file_space, xfer, data), "H5Dwrite " + name);
+}
+
+template <class T>
+void writeScalarAttribute(hid_t loc, const char* name, hid_t file_type, hid_t mem_type, T value) {
+  H5Id space(H5Screate(H5S_SCALAR), H5Sclose, "H5Screate");
+  H5Id attr(H5Acreate2(loc, name, file_type, space, H5P_DEFAULT, H5P_DEFAULT), H5Aclose,
+            std::string("H5Acreate2 ") + name);
+  check(H5Awrite(attr, mem_type, &value), std::string("H5Awrite ") + name);
+}
+
+std::string snapshotName(std::size_t index) { return fmt::format("snapshot_{:04d}", index); }
+
+}  // namespace
+
+void writeFileAtomic(const std::string& path, std::string_view contents) {
+  const std::string tmp = path + ".tmp";
+  int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd < 0) throwErrno("cannot create", tmp);
+  auto fail = [&](const char* what) {
+    int saved = errno;
+    ::close(fd);
+    std::remove(tmp.c_str());
+    errno = saved;
+    throwErrno(what, tmp);
+  };
+  std::size_t done = 0;
+  while (done < contents.size()) {
+    ssize_t n = ::write(fd, contents.data() + done, contents.size() - done);
+    if (n < 0) {
+      if (errno == EINTR) continue;
+      fail("cannot write");
+    }
+    done += static_cast<std::size_t>(n);
+  }
+  // fsync before rename: otherwise a crash can leave the new name pointing at an empty file.
+  if (::fsync(fd) != 0) fail("cannot fsync");
+  if (::close(fd) != 0) {
+    int saved = errno;
+    std::remove(tmp.c_str());
+    errno = saved;
+    throwErrno("cannot close", tmp);
+  }
+  try {
+    renameDurably(tmp, path);
+  } catch (...) {
+    std::remove(tmp.c_str());
+    throw;
+  }
+}
+
+// ---- FieldsWriter ----------------------------------------------------------------------
+
+bool FieldsWriter::parallelSupported() {
+#ifdef H5_HAVE_PARALLEL
+  return true;
+#else
+  return false;
+#endif
+}
+
+namespace {
+#ifdef H5_HAVE_PARALLEL
+MPI_Comm commOf(const void* c) { return *static_cast<const MPI_Comm*>(c); }
+#endif
+}  // namespace
+
+FieldsWriter::FieldsWriter(const std::string& out_dir, const StaticFields& fields, const FieldsBlock& b)
+    : out_dir_(out_dir), nx_(fields.nx), ny_(fields.ny), dx_(fields.dx), comm_(b.mpi_comm) {
+  if (fields.nx <= 0 || fields.ny <= 0) throw std::invalid_argument("FieldsWriter: grid must be at least 1 x 1");
+  const std::size_t n = static_cast<std::size_t>(fields.nx) * static_cast<std::size_t>(fields.ny);
+  bx0_ = comm_ ? b.x0 : 0;
+  by0_ = comm_ ? b.y0 : 0;
+  bnx_ = comm_ ? b.nx : fields.nx;
+  bny_ = comm_ ? b.ny : fields.ny;
+  if (bx0_ < 0 || by0_ < 0 || bnx_ < 0 || bny_ < 0 || bx0_ + bnx_ > nx_ || by0_ + bny_ > ny_)
+    throw std::invalid_argument("FieldsWriter: block outside the grid");
+  const std::size_t mine = static_cast<std::size_t>(bnx_) * static_cast<std::size_t>(bny_);
+  if (fields.phase.size() != mine || fields.grain.size() != mine)
+    throw std::invalid_argument(fmt::format("FieldsWriter: phase ({}) and grain ({}) must hold nx*ny = {} values",
+                                            fields.phase.size(), fields.grain.size(), mine));
+  first_row_ = static_cast<std::int64_t>(by0_) * nx_ + bx0_;
+  row_count_ = static_cast<std::int64_t>(mine);
+#ifdef H5_HAVE_PARALLEL
+  if (comm_) {
+    int r = 0;
+    MPI_Comm_rank(commOf(comm_), &r);
+    root_ = r == 0;
+  }
+#else
+  if (comm_) throw std::logic_error("FieldsWriter: this HDF5 has no parallel support (H5_HAVE_PARALLEL)");
+#endif
+
+  std::error_code ec;
+  if (root_) {
+    std::filesystem::create_directories(out_dir_, ec);
+    if (ec) throw std::runtime_error("cannot create directory '" + out_dir_ + "': " + ec.message());
+    std::filesystem::remove(std::filesystem::path(out_dir_) / kH5Name, ec);  // a stale complete file
+  }
+#ifdef H5_HAVE_PARALLEL
+  if (comm_) MPI_Barrier(commOf(comm_));
+#endif
+
+  const std::string partial = (std::filesystem::path(out_dir_) / kPartialName).string();
+  {
+    // Default library version bounds keep the superblock without "file is open" flags, so
+    // a .partial left by a crashed run opens normally in h5py/ParaView. The default close
+    // degree is kept too: HDF5 refuses a second open in the same process whose close degree
+    // (or locking flag) differs, and every object id here is closed by H5Id anyway.
+    H5Id fapl(H5Pcreate(H5P_FILE_ACCESS), H5Pclose, "H5Pcreate");
+#if H5_VERSION_GE(1, 10, 7)
+    // HDF5 >= 1.10 holds an exclusive lock on a file open for writing, which would stop
+    // ParaView/h5py from looking at the .partial while the run goes on. The writer flushes a
+    // whole snapshot before the .xmf names it, so a concurrent reader sees complete data.
+    check(H5Pset_file_locking(fapl, false, true), "H5Pset_file_locking");
+#endif
+#ifdef H5_HAVE_PARALLEL
+    if (comm_) check(H5Pset_fapl_mpio(fapl, commOf(comm_), MPI_INFO_NULL), "H5Pset_fapl_mpio");
+#endif
+    file_id_ = H5Fcreate(partial.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, fapl);
+  }
+  if (file_id_ < 0) throw std::runtime_error("HDF5: cannot create '" + partial + "'");
+
+  try {
+    const hid_t file = file_id_;
+    H5Id xfer(H5Pcreate(H5P_DATASET_XFER), H5Pclose, "H5Pcreate xfer");
+#ifdef H5_HAVE_PARALLEL
+    if (comm_) check(H5Pset_dxpl_mpio(xfer, H5FD_MPIO_COLLECTIVE), "H5Pset_dxpl_mpio");
+#endif
+    RowBlock block{static_cast<hsize_t>(first_row_), static_cast<hsize_t>(row_count_)};
+    if (comm_) block = RowBlock{static_cast<hsize_t>(first_row_), static_cast<hsize_t>(bny_),
+                                static_cast<hsize_t>(bnx_), static_cast<hsize_t>(nx_)};
+    writeScalarAttribute<std::int32_t>(file, "nx", H5T_STD_I32LE, H5T_NATIVE_INT32, nx_);
+    writeScalarAttribute<std::int32_t>(file, "ny", H5T_STD_I32LE, H5T_NATIVE_INT32, ny_);
+    writeScalarAttribute<double>(file, "dx", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, dx_);
+
+    // This process's nodes of each static field, in block row-major order.
+    std::vector<double> coordinates(mine * 3);
+    std::size_t r = 0;
+    for (int ly = 0; ly < bny_; ++ly)
+      for (int lx = 0; lx < bnx_; ++lx, ++r) {
+        coordinates[3 * r] = (static_cast<double>(bx0_ + lx) + 0.5) * dx_;
+        coordinates[3 * r + 1] = (static_cast<double>(by0_ + ly) + 0.5) * dx_;
+        coordinates[3 * r + 2] = 0.0;
+      }
+    H5Id coords(createRows(file, "coordinates", H5T_IEEE_F64LE, n, 3), H5Dclose, "coordinates");
+    writeRows(coords, H5T_NATIVE_DOUBLE, 3, block, coordinates.data(), xfer, "coordinates");
+    H5Id phase(createRows(file, "phase", H5T_STD_U8LE, n, 0), H5Dclose, "phase");
+    writeRows(phase, H5T_NATIVE_UINT8, 0, block, fields.phase.data(), xfer, "phase");
+    H5Id grain(createRows(file, "grain_id", H5T_STD_I32LE, n, 0), H5Dclose, "grain_id");
+    writeRows(grain, H5T_NATIVE_INT32, 0, block, fields.grain.data(), xfer, "grain_id");
+    check(H5Fflush(file, H5F_SCOPE_GLOBAL), "H5Fflush");
+    if (root_) writeXmf(kPartialName);
+  } catch (...) {
+    closeFile();
+    throw;
+  }
+}
+
+FieldsWriter::~FieldsWriter() { closeFile(); }
+
+void FieldsWriter::closeFile() noexcept {
+  if (file_id_ >= 0) H5Fclose(file_id_);
+  file_id_ = -1;
+}
+
+void FieldsWriter::writeSnapshot(std::int64_t step, double time, double strain,
+                                 std::span<const std::uint16_t> damage, std::span<const double> ux,
+                                 std::span<const double> uy) {
+  if (finished_ || file_id_ < 0) throw std::logic_error("FieldsWriter::writeSnapshot after finish()");
+  const auto rows = static_cast<std::size_t>(row_count_);
+  if (damage.size() != rows || ux.size() != rows || uy.size() != rows)
+    throw std::invalid_argument(fmt::format("FieldsWriter::writeSnapshot: damage ({}), ux ({}), uy ({}) must hold {} values",
+                                            damage.size(), ux.size(), uy.size(), rows));
+  const hsize_t n = static_cast<hsize_t>(nx_) * static_cast<hsize_t>(ny_);
+  RowBlock block{static_cast<hsize_t>(first_row_), static_cast<hsize_t>(row_count_)};
+  if (comm_) block = RowBlock{static_cast<hsize_t>(first_row_), static_cast<hsize_t>(bny_),
+                              static_cast<hsize_t>(bnx_), static_cast<hsize_t>(nx_)};
+  const std::string name = snapshotName(snapshots_.size());
+  H5Id xfer(H5Pcreate(H5P_DATASET_XFER), H5Pclose, "H5Pcreate xfer");
+#ifdef H5_HAVE_PARALLEL
+  if (comm_) check(H5Pset_dxpl_mpio(xfer, H5FD_MPIO_COLLECTIVE), "H5Pset_dxpl_mpio");
+#endif
+
+  std::vector<double> displacement(rows * 3);
+  for (std::size_t r = 0; r < rows; ++r) {
+    displacement[3 * r] = ux[r];
+    displacement[3 * r + 1] = uy[r];
+    displacement[3 * r + 2] = 0.0;
+  }
+  {
+    H5Id gcpl(H5Pcreate(H5P_GROUP_CREATE), H5Pclose, "H5Pcreate gcpl");
+    check(H5Pset_obj_track_times(gcpl, 0), "H5Pset_obj_track_times");
+    H5Id group(H5Gcreate2(file_id_, name.c_str(), H5P_DEFAULT, gcpl, H5P_DEFAULT), H5Gclose, "H5Gcreate2 " + name);
+    writeScalarAttribute<std::int64_t>(group, "step", H5T_STD_I64LE, H5T_NATIVE_INT64, step);
+    writeScalarAttribute<double>(group, "time", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, time);
+    writeScalarAttribute<double>(group, "strain", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, strain);
+    H5Id dmg(createRows(group, "damage", H5T_STD_U16LE, n, 0), H5Dclose, name + "/damage");
+    writeRows(dmg, H5T_NATIVE_UINT16, 0, block, damage.data(), xfer, name + "/damage");
+    H5Id disp(createRows(group, "displacement", H5T_IEEE_F64LE, n, 3), H5Dclose, name + "/displacement");
+    writeRows(disp, H5T_NATIVE_DOUBLE, 3, block, displacement.data(), xfer, name + "/displacement");
+  }
+  // H5Fflush hands everything (data and metadata) to the OS, which is what makes the file
+  // readable after a killed process; the fsync also survives a power loss. Only then may
+  // the index name the snapshot. (With MPI-IO, H5Fflush is collective and syncs the file.)
+  check(H5Fflush(file_id_, H5F_SCOPE_GLOBAL), "H5Fflush");
+  {
+    H5Id fapl(H5Fget_access_plist(file_id_), H5Pclose, "H5Fget_access_plist");
+    if (H5Pget_driver(fapl) == H5FD_SEC2) {  // an MPI-IO file would need MPI_File_sync instead
+      void* handle = nullptr;
+      if (H5Fget_vfd_handle(file_id_, fapl, &handle) >= 0 && handle != nullptr) ::fsync(*static_cast<int*>(handle));
+    }
+  }
+  snapshots_.push_back({step, time, strain});
+  if (root_) writeXmf(kPartialName);
+}
+
+void FieldsWriter::finish() {
+  if (finished_) return;
+  if (file_id_ < 0) throw std::logic_error("FieldsWriter::finish: file is not open");
+  const hid_t file = file_id_;
+  file_id_ = -1;
+  check(H5Fclose(file), "H5Fclose");  // collective under MPI: every rank's data is in the file after it
+  const std::filesystem::path dir(out_dir_);
+  const std::string partial = (dir / kPartialName).string(), complete = (dir / kH5Name).string();
+  if (root_) {
+    // H5Fclose does not fsync: do it so the renamed file is complete on disk.
+    if (int fd = ::open(partial.c_str(), O_RDONLY | O_CLOEXEC); fd >= 0) {
+      ::fsync(fd);
+      ::close(fd);
+    }
+  }
+  finished_ = true;
+  if (root_) {
+    // The XDMF names fields.h5.partial until it is rewritten: give the file its final
+    // name as a second hard link first, rewrite the XDMF (atomically), and only then
+    // drop the .partial name, so the XDMF never names a file that does not exist
+    // (the SIGKILL test's reported window). Without hard links: a plain rename.
+    std::error_code ec;
+    std::filesystem::remove(complete, ec);  // a previous run's file: no XDMF names it now
+    if (::link(partial.c_str(), complete.c_str()) == 0) {
+      fsyncDirectoryOf(complete);
+      writeXmf(kH5Name);
+      std::filesystem::remove(partial, ec);
+      fsyncDirectoryOf(complete);
+    } else {
+      renameDurably(partial, complete);
+      writeXmf(kH5Name);
+    }
+  }
+#ifdef H5_HAVE_PARALLEL
+  if (comm_) MPI_Barrier(commOf(comm_));  // nobody reads fields.h5 before rank 0 renamed it
+#endif
+}
+
+// XDMF 3 written by hand. One uniform 2DSMesh grid per snapshot (explicit XYZ geometry
+// from /coordinates, node-centred attributes), gathered in a temporal collection with the
+// physical time as <Time>; step and strain go into <Information> elements. Paths in the
+// DataItems are relative to the .xmf, which sits next to the .h5.
+void FieldsWriter::writeXmf(const std::string& h5_name) const {
+  const long long n = static_cast<long long>(nx_) * ny_;
+  std::string xml;
+  auto out = std::back_inserter(xml);
+  fmt::format_to(out,
+                 "<?xml version=\"1.0\" ?>\n"
+                 "<!DOCTYPE Xdmf SYSTEM \"Xdmf.dtd\" []>\n"
+                 "<Xdmf Version=\"3.0\">\n"
+                 "  <Domain>\n"
+                 "    <Grid Name=\"fields\" GridType=\"Collection\" CollectionType=\"Temporal\">\n");
+  auto item = [&](const std::string& dims, const char* type, int precision, const std::string& path) {
+    fmt::format_to(out,
+                   "          <DataItem Dimensions=\"{}\" NumberType=\"{}\" Precision=\"{}\" Format=\"HDF\">{}:{}</DataItem>\n",
+                   dims, type, precision, h5_name, path);
+  };
+  auto attribute = [&](const char* name, const char* kind, const std::string& dims, const char* type, int precision,
+                       const std::string& path) {
+    fmt::format_to(out, "        <Attribute Name=\"{}\" AttributeType=\"{}\" Center=\"Node\">\n", name, kind);
+    item(dims, type, precision, path);
+    fmt::format_to(out, "        </Attribute>\n");
+  };
+  const std::string scalar_dims = fmt::format("{}", n), vector_dims = fmt::format("{} 3", n);
+  for (std::size_t i = 0; i < snapshots_.size(); ++i) {
+    const SnapshotInfo& s = snapshots_[i];
+    const std::string name = snapshotName(i);
+    // {} prints the shortest decimal that reads back as the same double.
+    fmt::format_to(out, "      <Grid Name=\"{}\" GridType=\"Uniform\">\n", name);
+    fmt::format_to(out, "        <Time Value=\"{}\"/>\n", s.time);
+    fmt::format_to(out, "        <Information Name=\"step\" Value=\"{}\"/>\n", s.step);
+    fmt::format_to(out, "        <Information Name=\"strain\" Value=\"{}\"/>\n", s.strain);
+    // 2DSMesh dimensions are slowest-varying first: ny rows of nx nodes.
+    fmt::format_to(out, "        <Topology TopologyType=\"2DSMesh\" Dimensions=\"{} {}\"/>\n", ny_, nx_);
+    fmt::format_to(out, "        <Geometry GeometryType=\"XYZ\">\n");
+    item(vector_dims, "Float", 8, "/coordinates");
+    fmt::format_to(out, "        </Geometry>\n");
+    attribute("phase", "Scalar", scalar_dims, "UChar", 1, "/phase");
+    attribute("grain_id", "Scalar", scalar_dims, "Int", 4, "/grain_id");
+    attribute("damage", "Scalar", scalar_dims, "UShort", 2, "/" + name + "/damage");
+    attribute("displacement", "Vector", vector_dims, "Float", 8, "/" + name + "/displacement");
+    fmt::format_to(out, "      </Grid>\n");
+  }
+  fmt::format_to(out, "    </Grid>\n  </Domain>\n</Xdmf>\n");
+  writeFileAtomic((std::filesystem::path(out_dir_) / kXmfName).string(), xml);
+}
+
+bool readFieldsSnapshot(const std::string& path, int index, int nx, int ny, FieldsSnapshot& out) {
+  // HDF5 prints its error stack for a missing group or a damaged file; here that is
+  // an answer (false), not an error.
+  H5E_auto2_t old_func = nullptr;
+  void* old_data = nullptr;
+  H5Eget_auto2(H5E_DEFAULT, &old_func, &old_data);
+  H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
+  struct Restore {
+    H5E_auto2_t f;
+    void* d;
+    ~Restore() { H5Eset_auto2(H5E_DEFAULT, f, d); }
+  } restore{old_func, old_data};
+  try {
+    const hid_t raw = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+    if (raw < 0) return false;
+    H5Id file(raw, H5Fclose, "H5Fopen " + path);
+    const std::string name = snapshotName(static_cast<std::size_t>(index));
+    if (H5Lexists(file, name.c_str(), H5P_DEFAULT) <= 0) return false;
+    H5Id group(H5Gopen2(file, name.c_str(), H5P_DEFAULT), H5Gclose, "H5Gopen2 " + name);
+    auto attribute = [&](const char* key, hid_t type, void* value) {
+      H5Id attr(H5Aopen(group, key, H5P_DEFAULT), H5Aclose, std::string("H5Aopen ") + key);
+      check(H5Aread(attr, type, value), std::string("H5Aread ") + key);
+    };
+    attribute("step", H5T_NATIVE_INT64, &out.step);
+    attribute("time", H5T_NATIVE_DOUBLE, &out.time);
+    attribute("strain", H5T_NATIVE_DOUBLE, &out.strain);
+    const hsize_t n = static_cast<hsize_t>(nx) * static_cast<hsize_t>(ny);
+    auto dataset = [&](const char* key, hid_t type, hsize_t cols, void* data) {
+      H5Id dset(H5Dopen2(group, key, H5P_DEFAULT), H5Dclose, std::string("H5Dopen2 ") + key);
+      H5Id space(H5Dget_space(dset), H5Sclose, "H5Dget_space");
+      std::array<hsize_t, 2> dims{0, 0};
+      const int rank = H5Sget_simple_extent_dims(space, dims.data(), nullptr);
+      if (rank != (cols == 0 ? 1 : 2) || dims[0] != n || (cols != 0 && dims[1] != cols))
+        throw std::runtime_error("shape");
+      check(H5Dread(dset, type, H5S_ALL, H5S_ALL, H5P_DEFAULT, data), std::string("H5Dread ") + key);
+    };
+    out.damage.assign(n, 0);
+    dataset("damage", H5T_NATIVE_UINT16, 0, out.damage.data());
+    std::vector<double> displacement(n * 3);
+    dataset("displacement", H5T_NATIVE_DOUBLE, 3, displacement.data());
+    out.ux.resize(n);
+    out.uy.resize(n);
+    for (hsize_t r = 0; r < n; ++r) {
+      out.ux[r] = displacement[3 * r];
+      out.uy[r] = displacement[3 * r + 1];
+    }
+    return true;
+  } catch (const std::exception&) {
+    return false;
+  }
+}
+
+}  // namespace perigrain

@@ -1,0 +1,132 @@
+// Result files of a PeriGrain run: crash-safe small files, and the node fields
+// (phase, grain id, damage n(x), displacement) as HDF5 + an XDMF index for ParaView.
+//
+// Crash safety: every output is written under path + ".tmp", flushed (fsync), then
+// renamed over path, so a reader (or a restarted run) sees either the old or the new
+// file, never half of one. The HDF5 file is the exception (it grows snapshot by
+// snapshot): it lives as fields.h5.partial until finish() renames it, and the .xmf
+// index only ever names snapshots that have already been flushed to disk.
+#pragma once
+#include <cstdint>
+#include <span>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "harness/io/image.hpp"
+#include "kernel/materials.hpp"
+
+namespace perigrain {
+
+// Writes `contents` to path + ".tmp", fsyncs it, renames it over `path` and fsyncs the
+// directory. Throws std::runtime_error naming the path and the errno text.
+void writeFileAtomic(const std::string& path, std::string_view contents);
+
+// Global node arrays are row-major, index = iy * nx + ix, node (ix, iy) at
+// ((ix + 0.5) dx, (iy + 0.5) dx); y grows upward.
+struct StaticFields {
+  int nx = 0, ny = 0;
+  double dx = 0;
+  std::vector<std::uint8_t> phase;  // 0 matrix, 1 grain, 255 void
+  std::vector<std::int32_t> grain;  // grain index, -1 matrix (and void)
+};
+
+
+// This process's block of the global grid for a parallel (MPI) writer: owned nodes
+// [x0, x0 + nx) x [y0, y0 + ny); `mpi_comm` points at the MPI_Comm of the ranks that
+// write together (every rank of it constructs the writer and calls every method).
+// The default (mpi_comm == nullptr) is the serial writer of the whole grid.
+struct FieldsBlock {
+  int x0 = 0, y0 = 0, nx = -1, ny = -1;
+  const void* mpi_comm = nullptr;
+};
+
+// Layout of out_dir/fields.h5 (all datasets contiguous, first dimension = node index):
+//   /                attributes nx, ny (int32), dx (double)
+//   /coordinates     N x 3 float64, (x, y, 0)
+//   /phase           N uint8
+//   /grain_id        N int32
+//   /snapshot_NNNN   (NNNN = 0000, 0001, ... in writing order) attributes step (int64),
+//                    time, strain (double); datasets damage (N uint16) and
+//                    displacement (N x 3 float64, z = 0)
+// out_dir/fields.xmf (XDMF 3): a temporal collection with one 2DSMesh grid per snapshot.
+//
+// Every dataset is created with its global shape and then written as a hyperslab of
+// rows (this process's block, today all rows), so that an MPI version only has to give
+// each rank its block of rows and make the transfers collective.
+// One snapshot read back from a fields.h5 (or fields.h5.partial) file: what
+// writeSnapshot wrote. Used by `perigrain run --restart` to carry the snapshots of the
+// interrupted run into the new file.
+struct FieldsSnapshot {
+  std::int64_t step = 0;
+  double time = 0, strain = 0;
+  std::vector<std::uint16_t> damage;  // N
+  std::vector<double> ux, uy;         // N each
+};
+
+// Reads /snapshot_NNNN (index) of `path`, expecting an nx x ny grid. Returns false if
+// the file cannot be opened, lacks that snapshot or has another shape (a file left
+// by a killed writer may be damaged); never throws for a bad file.
+bool readFieldsSnapshot(const std::string& path, int index, int nx, int ny, FieldsSnapshot& out);
+
+class FieldsWriter {
+ public:
+  // Creates out_dir (if needed) and out_dir/fields.h5.partial with /coordinates, /phase
+  // and /grain_id, and writes an .xmf with no snapshots yet. A fields.h5 left in out_dir
+  // by an earlier run is deleted, so the directory never pairs a complete-looking file
+  // with another run's index. Throws std::invalid_argument on inconsistent sizes and
+  // std::runtime_error on I/O errors.
+  //
+  // With a FieldsBlock that names a communicator, the file is opened with the MPI-IO
+  // driver (parallel HDF5), every dataset is written collectively, each rank writing
+  // its block as a strided hyperslab; fields.phase / grain and the snapshot spans then
+  // hold the block's nx·ny values in block row-major order. Rank 0 alone deletes,
+  // renames and writes the .xmf. Needs HDF5 built with H5_HAVE_PARALLEL
+  // (parallelSupported()); std::logic_error otherwise.
+  FieldsWriter(const std::string& out_dir, const StaticFields& fields, const FieldsBlock& block = {});
+  static bool parallelSupported();
+  FieldsWriter(const FieldsWriter&) = delete;
+  FieldsWriter& operator=(const FieldsWriter&) = delete;
+  ~FieldsWriter();  // closes the file WITHOUT renaming if finish() was not called
+
+  // Appends group /snapshot_NNNN, flushes (H5Fflush + fsync), then atomically rewrites
+  // fields.xmf to list the snapshots written so far (pointing at fields.h5.partial).
+  // All spans hold N = nx * ny global node values.
+  void writeSnapshot(std::int64_t step, double time, double strain, std::span<const std::uint16_t> damage,
+                     std::span<const double> ux, std::span<const double> uy);
+
+  // Closes the file, renames fields.h5.partial -> fields.h5 and rewrites fields.xmf to
+  // point at fields.h5. Calling it again does nothing; writeSnapshot afterwards throws.
+  void finish();
+
+  int snapshotCount() const { return static_cast<int>(snapshots_.size()); }
+
+  // File names inside out_dir.
+  static constexpr const char* kH5Name = "fields.h5";
+  static constexpr const char* kPartialName = "fields.h5.partial";
+  static constexpr const char* kXmfName = "fields.xmf";
+
+ private:
+  struct SnapshotInfo {
+    std::int64_t step;
+    double time, strain;
+  };
+  void writeXmf(const std::string& h5_name) const;
+  void closeFile() noexcept;
+
+  std::string out_dir_;
+  int nx_ = 0, ny_ = 0;
+  double dx_ = 0;
+  std::int64_t file_id_ = -1;  // hid_t (a 64-bit integer since HDF5 1.10); -1 = closed
+  // Rows of every dataset this process writes: [first_row_, first_row_ + row_count_).
+  // Serial: all N rows. The spans passed to writeSnapshot hold exactly these rows.
+  std::int64_t first_row_ = 0, row_count_ = 0;
+  std::vector<SnapshotInfo> snapshots_;
+  bool finished_ = false;
+  // The block written by this process (the whole grid when serial) and the MPI state.
+  int bx0_ = 0, by0_ = 0, bnx_ = 0, bny_ = 0;
+  const void* comm_ = nullptr;
+  bool root_ = true;
+};
+
+}  // namespace perigrain

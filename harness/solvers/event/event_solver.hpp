@@ -1,0 +1,624 @@
+// Exact quasi-static reference solver, solver.method = "event": static
+// equilibrium of the geometrically linear bond model with event-driven bond
+// breaking (sequentially linear analysis, as in lattice fracture models).
+//
+// Model (kernel/linear_bond_operator.hpp): every intact bond has the stiffness
+// k·(n⊗n)/|xi| of the reference direction n, so between two breaks the response
+// is exactly linear in the grip displacement. The grips are those of the
+// snap-back solver (harness/solvers/snapback/snapback_solver.hpp, imposeGrips): on the top and
+// bottom grip rows u_y = lambda·strain_m·(y - H/2) is prescribed, u_x is free.
+// With u1 the equilibrium for lambda = 1 and the current bond set, every bond's
+// stretch is s_b(lambda) = lambda·s_b(1), so the load factor at which the next
+// bond reaches s0 is the closed form lambda_c = 1 / max_b (s_b(1)/s0_b).
+//
+// Event loop:
+//  1. solve K·u1 = f1: with solver.event_preconditioner = "cholesky" (default)
+//     exactly, by a sparse Cholesky factor of K0 (unknowns in nested-dissection
+//     order) and a Woodbury low-rank update for the bonds broken since K0 (one
+//     triangular solve per break), accepted when its true residual meets
+//     solver.cg_tolerance, else polished by PCG; with "ic"/"jacobi" by PCG warm
+//     started from the previous u1;
+//  2. q_b = s_b(1)/s0_b for every intact bond; the most critical bond has the
+//     largest q (exact ties: the smallest (global owner node, canonical offset),
+//     i.e. the first in canonical bond order); lambda_c = 1/q_max;
+//  3. the envelope point (lambda_c·strain_m, lambda_c·sigma(1)) is recorded;
+//  4. that one bond breaks, K is updated, and the loop re-solves.
+// One bond per solve: if after a break the next lambda_c is not above the
+// load already applied (the running maximum of lambda_c), the next bond breaks
+// at fixed load: an avalanche (history event "snapback": the envelope turns
+// back, which strain control cannot follow and the paper's snap-back control
+// approximates); otherwise the load is raised to lambda_c (event "break").
+// Breaking only the single most critical bond and re-solving is exact for
+// avalanches: the bonds that a simultaneous break would have taken are
+// re-examined in the redistributed field, most critical first.
+// Full failure as the snap-back driver defines it: the grips are no longer
+// connected through intact bonds (union-find), or the load capacity of the
+// current state, lambda_c·sigma(1), is below 1% of the peak (a residual ligament).
+//
+// Singular stiffness: the grips are frictionless, so x-translations are zero
+// modes, and breaks create floating fragments and mechanisms. K + delta·I is
+// solved instead, delta = 1e-10 × the mean diagonal of K: rigid-body modes
+// carry no stretch, and the perturbation of the loaded modes is of order
+// delta/lambda_min(K) (measured in docs/accuracy.md).
+#pragma once
+#include <fmt/format.h>
+#include <omp.h>
+
+#include <chrono>
+#include <csignal>
+#include <cstdio>
+#include <cmath>
+#include <cstdint>
+#include <functional>
+#include <limits>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "harness/io/stop_signal.hpp"
+#include "harness/sample/sample.hpp"
+#include "harness/scene/scene.hpp"
+#include "harness/solvers/grips.hpp"
+#include "harness/solvers/run_types.hpp"
+#include "kernel/exact_sum.hpp"
+#include "kernel/force_kernel.hpp"
+#include "kernel/linear_bond_operator.hpp"
+
+namespace perigrain {
+
+// One bond of the linear system: its four displacement unknowns (dof index or -1
+// for a prescribed or absent component), its two end nodes (compact node ids) and
+// its stiffness block B = (k/|xi|^3)·xi⊗xi = (k/|xi|)·n⊗n.
+struct LinearBond {
+  std::int32_t dof[4] = {-1, -1, -1, -1};  // i.x, i.y, j.x, j.y
+  std::int32_t node_i = -1, node_j = -1;
+  double bxx = 0, bxy = 0, byy = 0;
+  double nx = 0, ny = 0, d = 0;  // reference direction n and k/|xi| (B = d·n⊗n)
+};
+
+struct NodeDofs {
+  std::int32_t x = -1, y = -1;
+};
+
+struct EventLinearOptions {
+  std::string preconditioner = "cholesky";  // "cholesky" (stale exact factor) | "ic" | "jacobi"
+  bool matrix_free = false;                 // operator: layout traversal instead of the assembled matrix
+  double tolerance = 1e-10;                 // ||K u - f|| / ||f||
+  double regularization = 1e-10;            // delta·(mean diagonal) added to every diagonal entry
+  int refresh_iterations = 12;              // rebuild the preconditioner after a solve that took more
+  // "cholesky": between refactorisations the exact solution for the bonds broken
+  // since is a low-rank (Woodbury) update of the factorised one; refactorise after
+  // this many breaks.
+  int max_update_rank = 300;
+  int max_iterations = 20000;
+};
+
+struct CgStats {
+  int iterations = 0;
+  double relative_residual = 0;  // true residual ||f - A x|| / ||f|| at exit
+  bool converged = false;
+  bool preconditioner_rebuilt = false;
+};
+
+struct EventLinearTotals {
+  std::int64_t solves = 0, iterations = 0, operator_applications = 0, preconditioner_builds = 0;
+  std::int64_t low_rank_solves = 0, cg_fallbacks = 0;
+  int max_iterations = 0;
+  double seconds_build = 0, seconds_solve = 0;
+};
+
+class EventLinearSystem {
+ public:
+  // bonds: every bond that may ever carry load, in canonical order; node_bonds:
+  // per node, `per_node` entries (canonical offsets k = 0..2F-1), bond id or -1.
+  EventLinearSystem(std::vector<LinearBond> bonds, std::vector<NodeDofs> nodes, std::vector<std::int32_t> node_bonds,
+                    int per_node, const EventLinearOptions& options);
+  ~EventLinearSystem();
+  EventLinearSystem(const EventLinearSystem&) = delete;
+  EventLinearSystem& operator=(const EventLinearSystem&) = delete;
+
+  int dofCount() const;
+  double regularization() const;  // the absolute delta added to the diagonal
+  // Remove bond b from the matrix (its off-diagonal blocks become 0, the two
+  // diagonal blocks are re-summed in canonical order).
+  // prescribed_elongation: n·(u_p,j - u_p,i) of the bond in the prescribed
+  // (unit) field, needed by the low-rank update when the bond touches a grip.
+  void breakBond(int b, double prescribed_elongation = 0.0);
+  // y = (K + delta·I)·x on the assembled matrix.
+  void applyAssembled(const double* x, double* y) const;
+  // Solves (K + delta·I)·x = rhs from the initial guess x. If matrix_free is
+  // non-null it is the operator y = K·x (delta·x is added here).
+  CgStats solve(const std::vector<double>& rhs, std::vector<double>& x,
+                const std::function<void(const double*, double*)>* matrix_free);
+  const EventLinearTotals& totals() const { return totals_; }
+  std::int64_t nonZeros() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+  EventLinearTotals totals_;
+};
+
+// Fixed-order dot product (blocks of kDotBlock, partial sums in block order).
+double deterministicDot(const double* a, const double* b, std::size_t n);
+
+}  // namespace perigrain
+
+namespace perigrain {
+
+struct EventOptions {
+  EventLinearOptions linear;
+};
+
+inline EventOptions eventOptionsOf(const Scene& scene) {
+  EventOptions o;
+  o.linear.preconditioner = scene.solver.event_preconditioner;
+  o.linear.matrix_free = scene.solver.event_operator == "matrix_free";
+  o.linear.tolerance = scene.solver.cg_tolerance;
+  return o;
+}
+
+// One broken bond of the event sequence.
+struct EventRecord {
+  double lambda = 0;                // critical load factor of the state before the break
+  double strain = 0, stress = 0;    // envelope point (stress / sigma_m)
+  std::uint64_t owner = 0;          // global index of the bond's owner (backward end)
+  int k = 0;                        // canonical offset from the owner
+  bool avalanche = false;           // broke at fixed (already applied) load
+  int cg_iterations = 0;
+  double residual = 0;              // ||K u - f|| / ||f|| of the solve before the break
+};
+
+template <BondLayout L>
+class EventSolver {
+ public:
+  EventSolver(const L& layout, const BondPhysics& physics, const Scene& scene, const Sample& sample,
+              const DerivedConstants& dc, NodeFields& nodes, BondState& state, RunObserver& observer,
+              const EventOptions* options = nullptr)
+      : layout_(layout), physics_(physics), scene_(scene), sample_(sample), dc_(dc), nodes_(nodes), state_(state),
+        obs_(observer), sd_(layout.subdomain()), opt_(options ? *options : eventOptionsOf(scene)) {
+    // The static solves are linear algebra on the exact stiffness: the fast force
+    // pass would be ignored here. parseScene refuses the combination with the
+    // key's location; this catches a Scene built in code.
+    if (scene.solver.precision != "exact")
+      throw SceneError(scene.source, 0, 0, "solver.precision",
+                       fmt::format("solver.precision = \"{}\" applies to the snap-back solver only (solver.method = "
+                                   "\"snapback\"); allowed with solver.method = \"event\": \"exact\"",
+                                   scene.solver.precision));
+    const HorizonStencil& h = layout_.horizon();
+    const int nf = h.forwardCount(), nk = h.size();
+    unit_strain_ = dc_.strain_m;
+    // Nodes and degrees of freedom in global order: x always (frictionless
+    // grips), y unless prescribed.
+    node_of_.assign(sd_.paddedSize(), -1);
+    for (int ly = 0; ly < sd_.ny; ++ly)
+      for (int lx = 0; lx < sd_.nx; ++lx) {
+        const std::size_t i = sd_.index(lx, ly);
+        if (nodes_.phase[i] == kPhaseVoid) continue;
+        node_of_[i] = static_cast<std::int32_t>(padded_.size());
+        padded_.push_back(i);
+      }
+    // Unknowns numbered in a nested-dissection order of the grid (separators of
+    // ceil(m) rows or columns, which no bond crosses, numbered after the two
+    // halves they separate): the sparse Cholesky factor then fills in like
+    // O(N log N) instead of a band. A fixed function of the grid, so the same
+    // for every layout and thread count.
+    std::vector<NodeDofs> dofs(padded_.size());
+    {
+      std::int32_t next = 0;
+      const int g = std::max(1, h.ghostWidth());
+      auto number = [&](int lx, int ly) {
+        const std::size_t i = sd_.index(lx, ly);
+        const std::int32_t n = node_of_[i];
+        if (n < 0) return;
+        dofs[n].x = next++;
+        if (nodes_.constraint[i] == kFree) dofs[n].y = next++;
+      };
+      std::function<void(int, int, int, int)> dissect = [&](int x0, int x1, int y0, int y1) {
+        const int w = x1 - x0, hgt = y1 - y0;
+        if (w <= 0 || hgt <= 0) return;
+        if (w * hgt <= 8 * g * g || (w <= 2 * g + 1 && hgt <= 2 * g + 1)) {
+          for (int ly = y0; ly < y1; ++ly)
+            for (int lx = x0; lx < x1; ++lx) number(lx, ly);
+          return;
+        }
+        if (w >= hgt) {
+          const int mid = x0 + (w - g) / 2;
+          dissect(x0, mid, y0, y1);
+          dissect(mid + g, x1, y0, y1);
+          for (int ly = y0; ly < y1; ++ly)
+            for (int lx = mid; lx < mid + g; ++lx) number(lx, ly);
+        } else {
+          const int mid = y0 + (hgt - g) / 2;
+          dissect(x0, x1, y0, mid);
+          dissect(x0, x1, mid + g, y1);
+          for (int ly = mid; ly < mid + g; ++ly)
+            for (int lx = x0; lx < x1; ++lx) number(lx, ly);
+        }
+      };
+      dissect(0, sd_.nx, 0, sd_.ny);
+    }
+    // Bonds in canonical order: owner in global order, then forward offset.
+    const double yc = 0.5 * sample_.height;
+    std::vector<LinearBond> lin;
+    std::vector<std::int32_t> node_bonds(padded_.size() * nk, -1);
+    for (std::size_t n = 0; n < padded_.size(); ++n) {
+      const std::size_t i = padded_[n];
+      for (int f = 0; f < nf; ++f) {
+        const std::size_t slot = layout_.slotOf(i, f);
+        if (slot == kNoSlot || !state_.intact(slot)) continue;
+        const int k = h.canonicalOfForward(f);
+        const std::size_t j = static_cast<std::size_t>(static_cast<std::ptrdiff_t>(i) + sd_.delta(h.offset(k)));
+        if (!sd_.isOwned(j) || node_of_[j] < 0)
+          throw std::invalid_argument("event solver: a bond leaves the subdomain (one subdomain only)");
+        Bond b;
+        b.i = i;
+        b.j = j;
+        b.slot = slot;
+        b.k = k;
+        b.cls = static_cast<std::uint8_t>(
+            BondPhysics::classify(nodes_.phase[i], nodes_.grain[i], nodes_.phase[j], nodes_.grain[j]));
+        b.s0 = physics_.constants(static_cast<BondClass>(b.cls)).s0;
+        b.owner = sd_.globalIndex(i);
+        const std::int32_t id = static_cast<std::int32_t>(bonds_.size());
+        bonds_.push_back(b);
+        LinearBond lb;
+        const NodeDofs& di = dofs[node_of_[i]];
+        const NodeDofs& dj = dofs[node_of_[j]];
+        lb.dof[0] = di.x;
+        lb.dof[1] = di.y;
+        lb.dof[2] = dj.x;
+        lb.dof[3] = dj.y;
+        lb.node_i = node_of_[i];
+        lb.node_j = node_of_[j];
+        const double kb = physics_.constants(static_cast<BondClass>(b.cls)).k;
+        const double inv = h.invLength(k), c = kb * inv * inv * inv;
+        lb.nx = h.xiX(k) * inv;
+        lb.ny = h.xiY(k) * inv;
+        lb.d = kb * inv;
+        lb.bxx = c * h.xiX(k) * h.xiX(k);
+        lb.bxy = c * h.xiX(k) * h.xiY(k);
+        lb.byy = c * h.xiY(k) * h.xiY(k);
+        lin.push_back(lb);
+        node_bonds[static_cast<std::size_t>(node_of_[i]) * nk + k] = id;
+        node_bonds[static_cast<std::size_t>(node_of_[j]) * nk + h.opposite(k)] = id;
+      }
+    }
+    dofs_ = dofs;
+    system_ = std::make_unique<EventLinearSystem>(std::move(lin), std::move(dofs), std::move(node_bonds), nk,
+                                                  opt_.linear);
+    // The prescribed field for lambda = 1 (grip y only).
+    up_x_.assign(sd_.paddedSize(), 0.0);
+    up_y_.assign(sd_.paddedSize(), 0.0);
+    for (std::size_t n = 0; n < padded_.size(); ++n) {
+      const std::size_t i = padded_[n];
+      if (nodes_.constraint[i] != kFree) up_y_[i] = unit_strain_ * (sd_.positionY(sd_.localY(i)) - yc);
+    }
+    u1_x_ = up_x_;
+    u1_y_ = up_y_;
+    sx_.assign(sd_.paddedSize(), 0.0);
+    sy_.assign(sd_.paddedSize(), 0.0);
+    fx_.assign(sd_.paddedSize(), 0.0);
+    fy_.assign(sd_.paddedSize(), 0.0);
+    x_.assign(system_->dofCount(), 0.0);
+    matrix_free_ = [this](const double* x, double* y) { applyMatrixFree(x, y); };
+  }
+
+  RunOutcome run() {
+    start_ = std::chrono::steady_clock::now();
+    applied_lambda_ = 0.0;
+    record(0.0, 0.0, "start");
+    bool in_avalanche = false;
+    while (true) {
+      solveUnit();
+      const Critical c = mostCritical();
+      const double sigma1 = unitReaction();
+      const double lambda = c.q > 0.0 ? 1.0 / c.q : std::numeric_limits<double>::infinity();
+      const double capacity = std::isfinite(lambda) ? lambda * sigma1 : 0.0;
+      last_lambda_ = lambda;
+      if (out_.peak_stress > 0.0 && capacity <= 0.01 * out_.peak_stress) {
+        // Load-carrying capacity lost (a residual ligament, or nothing in tension):
+        // the final state is shown at its own critical point (the most it carries).
+        const double lf = std::isfinite(lambda) ? lambda : 0.0;
+        setDisplacement(lf);
+        stress_ = capacity;
+        out_.full_failure = true;
+        out_.stop_reason = "full failure: the load capacity fell below 1% of the peak (a residual ligament remains)";
+        record(lf * unit_strain_, stress_, "final");
+        break;
+      }
+      if (c.bond < 0) {
+        out_.stop_reason = "no intact bond is stretched";
+        break;
+      }
+      if (out_.steps >= scene_.solver.max_steps) {
+        out_.stop_reason = "solver.max_steps (events) reached before full failure";
+        break;
+      }
+      if (lambda * unit_strain_ > scene_.loading.max_strain) {
+        out_.stop_reason = "loading.max_strain reached before full failure";
+        break;
+      }
+      const bool avalanche = lambda <= applied_lambda_;
+      if (!avalanche) applied_lambda_ = lambda;
+      if (avalanche && !in_avalanche) ++out_.snapbacks;
+      in_avalanche = avalanche;
+      const double strain = lambda * unit_strain_, stress = lambda * sigma1;
+      if (stress > out_.peak_stress) {
+        out_.peak_stress = stress;
+        out_.strain_at_peak = strain;
+      }
+      setDisplacement(lambda);
+      stress_ = stress;
+      EventRecord e;
+      e.lambda = lambda;
+      e.strain = strain;
+      e.stress = stress;
+      e.owner = bonds_[c.bond].owner;
+      e.k = bonds_[c.bond].k;
+      e.avalanche = avalanche;
+      e.cg_iterations = last_cg_.iterations;
+      e.residual = last_cg_.relative_residual;
+      events_.push_back(e);
+      breakBond(c.bond);
+      ++out_.steps;
+      record(strain, stress, avalanche ? "snapback" : "break");
+      maybeSnapshot();
+      progress(strain);
+      // SIGINT / SIGTERM (harness/io/stop_signal.hpp), polled once per event (one
+      // rank only: no collective needed). No checkpoint: --restart is snap-back only.
+      if (stopRequested()) {
+        out_.stop_signal = stopSignal();
+        out_.stop_reason = fmt::format("stopped by signal {} ({}) before full failure", out_.stop_signal,
+                                       out_.stop_signal == SIGINT ? "SIGINT" : "SIGTERM");
+        record(strain, stress, "stopped");
+        break;
+      }
+      if (!gripsConnected(layout_, nodes_, state_)) {
+        record(strain, stress, "disconnected");
+        solveUnit();
+        const double sigma_final = unitReaction();
+        setDisplacement(applied_lambda_);
+        stress_ = applied_lambda_ * sigma_final;
+        out_.full_failure = true;
+        out_.stop_reason = "full failure: grips disconnected";
+        record(applied_lambda_ * unit_strain_, stress_, "final");
+        break;
+      }
+    }
+    out_.strain = applied_lambda_ * unit_strain_;
+    out_.time = out_.strain / scene_.loading.strain_rate;
+    out_.final_stress = stress_;
+    out_.released_energy = out_.broken.releasedEnergy(physics_, layout_.horizon());
+    out_.kernel_passes = system_->totals().operator_applications + kernel_passes_;
+    progress(out_.strain);
+    const auto& t = system_->totals();
+    std::fprintf(stderr,
+                 "event solver: %lld solves (%lld by low-rank update, %lld CG fallbacks), %lld CG iterations (max %d), "
+                 "%lld preconditioner builds (%.2f s), solves %.2f s, %s, %s operator, %d dofs, %lld nonzeros\n",
+                 static_cast<long long>(t.solves), static_cast<long long>(t.low_rank_solves),
+                 static_cast<long long>(t.cg_fallbacks), static_cast<long long>(t.iterations), t.max_iterations,
+                 static_cast<long long>(t.preconditioner_builds), t.seconds_build, t.seconds_solve,
+                 opt_.linear.preconditioner.c_str(), opt_.linear.matrix_free ? "matrix-free" : "assembled",
+                 system_->dofCount(), static_cast<long long>(system_->nonZeros()));
+    return out_;
+  }
+
+  const std::vector<EventRecord>& events() const { return events_; }
+  const EventLinearTotals& linearTotals() const { return system_->totals(); }
+  const EventLinearSystem& system() const { return *system_; }
+  double unitStrain() const { return unit_strain_; }
+  // The current unit solution (lambda = 1), padded arrays.
+  const std::vector<double>& unitUx() const { return u1_x_; }
+  const std::vector<double>& unitUy() const { return u1_y_; }
+  // Solve for the current bond set and return (q_max, reaction at lambda = 1).
+  std::pair<double, double> solveAndProbe() {
+    solveUnit();
+    return {mostCritical().q, unitReaction()};
+  }
+  const CgStats& lastSolve() const { return last_cg_; }
+  std::size_t bondCount() const { return bonds_.size(); }
+
+  // The matrix-free operator y = K·x over the free dofs (the layouts' traversal).
+  void applyMatrixFree(const double* x, double* y) {
+    scatter(x, sx_, sy_, nullptr, nullptr);
+    linearBondForces(layout_, physics_, nodes_, state_, sx_.data(), sy_.data(), fx_.data(), fy_.data(),
+                     NodeBox::owned(sd_));
+    gather(fx_, fy_, y, -1.0);
+  }
+  void applyAssembled(const double* x, double* y) const { system_->applyAssembled(x, y); }
+  int dofCount() const { return system_->dofCount(); }
+
+ private:
+  struct Bond {
+    std::size_t i = 0, j = 0, slot = 0;
+    std::uint64_t owner = 0;
+    double s0 = 0;
+    int k = 0;
+    std::uint8_t cls = 0;
+    bool broken = false;
+  };
+  struct Critical {
+    double q = -std::numeric_limits<double>::infinity();
+    std::int32_t bond = -1;
+  };
+
+  void scatter(const double* x, std::vector<double>& ux, std::vector<double>& uy, const std::vector<double>* px,
+               const std::vector<double>* py) {
+    const std::size_t nn = padded_.size();
+#pragma omp parallel for schedule(static)
+    for (std::size_t n = 0; n < nn; ++n) {
+      const std::size_t i = padded_[n];
+      const NodeDofs& d = dofs_[n];
+      ux[i] = d.x >= 0 ? x[d.x] : (px ? (*px)[i] : 0.0);
+      uy[i] = d.y >= 0 ? x[d.y] : (py ? (*py)[i] : 0.0);
+    }
+  }
+  void gather(const std::vector<double>& fx, const std::vector<double>& fy, double* y, double sign) const {
+    const std::size_t nn = padded_.size();
+#pragma omp parallel for schedule(static)
+    for (std::size_t n = 0; n < nn; ++n) {
+      const std::size_t i = padded_[n];
+      const NodeDofs& d = dofs_[n];
+      if (d.x >= 0) y[d.x] = sign * fx[i];
+      if (d.y >= 0) y[d.y] = sign * fy[i];
+    }
+  }
+
+  void solveUnit() {
+    // f1 = F(u_p): the linear bond forces of the prescribed field at the free dofs.
+    linearBondForces(layout_, physics_, nodes_, state_, up_x_.data(), up_y_.data(), fx_.data(), fy_.data(),
+                     NodeBox::owned(sd_));
+    ++kernel_passes_;
+    rhs_.resize(x_.size());
+    gather(fx_, fy_, rhs_.data(), 1.0);
+    last_cg_ = system_->solve(rhs_, x_, opt_.linear.matrix_free ? &matrix_free_ : nullptr);
+    if (!last_cg_.converged)
+      throw InstabilityError("event solver: conjugate gradients did not converge at event " +
+                             std::to_string(out_.steps) + " (relative residual " +
+                             std::to_string(last_cg_.relative_residual) + ", tolerance " +
+                             std::to_string(opt_.linear.tolerance) + "); try solver.event_preconditioner = \"cholesky\"",
+                             InstabilityError::Where{"solver", out_.steps});
+    scatter(x_.data(), u1_x_, u1_y_, &up_x_, &up_y_);
+  }
+
+  // Largest s/s0 over the intact bonds, ties to the first in canonical order.
+  Critical mostCritical() const {
+    const HorizonStencil& h = layout_.horizon();
+    const int threads = omp_get_max_threads();
+    const std::size_t nb = bonds_.size();
+    constexpr std::size_t kChunk = 8192;
+    const std::size_t chunks = (nb + kChunk - 1) / kChunk;
+    std::vector<Critical> best(chunks);
+#pragma omp parallel for schedule(static) num_threads(threads)
+    for (std::size_t c = 0; c < chunks; ++c) {
+      Critical b;
+      const std::size_t e = std::min(nb, (c + 1) * kChunk);
+      for (std::size_t n = c * kChunk; n < e; ++n) {
+        const Bond& bd = bonds_[n];
+        if (bd.broken) continue;
+        const double s = linearStretch(h.xiX(bd.k), h.xiY(bd.k), u1_x_[bd.j] - u1_x_[bd.i], u1_y_[bd.j] - u1_y_[bd.i],
+                                       h.invLength(bd.k));
+        const double q = s / bd.s0;
+        if (q > b.q) {
+          b.q = q;
+          b.bond = static_cast<std::int32_t>(n);
+        }
+      }
+      best[c] = b;
+    }
+    Critical r;
+    for (const Critical& b : best)
+      if (b.q > r.q) r = b;
+    return r;
+  }
+
+  // Reaction stress of the unit solution, (F_bottom - F_top)/(2W)/sigma_m, exact sum.
+  double unitReaction() {
+    const int g = sample_.grip_rows;
+    const NodeBox bottom{0, sd_.nx, 0, std::min(g, sd_.ny)}, top{0, sd_.nx, std::max(0, sd_.ny - g), sd_.ny};
+    linearBondForces(layout_, physics_, nodes_, state_, u1_x_.data(), u1_y_.data(), fx_.data(), fy_.data(), bottom);
+    linearBondForces(layout_, physics_, nodes_, state_, u1_x_.data(), u1_y_.data(), fx_.data(), fy_.data(), top);
+    kernel_passes_ += 2;
+    ExactSum f;
+    for (const NodeBox& b : {bottom, top})
+      for (int ly = b.ly0; ly < b.ly1; ++ly)
+        for (int lx = 0; lx < sd_.nx; ++lx) {
+          const std::size_t i = sd_.index(lx, ly);
+          if (nodes_.constraint[i] == kGripBottom) f.add(fy_[i]);
+          if (nodes_.constraint[i] == kGripTop) f.add(-fy_[i]);
+        }
+    return f.value() / (2.0 * sample_.width) / dc_.sigma_m;
+  }
+
+  void breakBond(std::int32_t b) {
+    Bond& bd = bonds_[b];
+    bd.broken = true;
+    state_.breakBond(bd.slot);
+    ++nodes_.damage[bd.i];
+    ++nodes_.damage[bd.j];
+    ++out_.broken.by_class_shell[bd.cls][layout_.horizon().shell(bd.k)];
+    const HorizonStencil& h = layout_.horizon();
+    const double inv = h.invLength(bd.k);
+    const double a = (h.xiX(bd.k) * inv) * (up_x_[bd.j] - up_x_[bd.i]) + (h.xiY(bd.k) * inv) * (up_y_[bd.j] - up_y_[bd.i]);
+    system_->breakBond(b, a);
+  }
+
+  void setDisplacement(double lambda) {
+    for (std::size_t n = 0; n < padded_.size(); ++n) {
+      const std::size_t i = padded_[n];
+      nodes_.ux[i] = lambda * u1_x_[i];
+      nodes_.uy[i] = lambda * u1_y_[i];
+      nodes_.vx[i] = 0.0;
+      nodes_.vy[i] = 0.0;
+    }
+  }
+
+  void maybeSnapshot() {
+    const int n = scene_.output.snapshots;
+    if (snapshots_taken_ >= n) return;
+    if (crackExtent() >= static_cast<double>(snapshots_taken_ + 1) / (n + 1)) {
+      ++snapshots_taken_;
+      obs_.onSnapshot(out_.steps, out_.time, applied_lambda_ * unit_strain_, nodes_);
+    }
+  }
+
+  double crackExtent() const {  // one rank: the subdomain is the whole grid
+    return (static_cast<double>(rightmostDamagedColumn(nodes_, sd_)) + 1.0) / sd_.nx_global;
+  }
+
+  void record(double strain, double stress, const char* event) {
+    HistoryRow r;
+    r.step = out_.steps;
+    r.time = applied_lambda_ * unit_strain_ / scene_.loading.strain_rate;
+    r.strain = strain;
+    r.stress = stress;
+    for (int c = 0; c < kBondClassCount; ++c) r.broken[c] = out_.broken.ofClass(static_cast<BondClass>(c));
+    r.released_energy = out_.broken.releasedEnergy(physics_, layout_.horizon());
+    r.snapbacks = out_.snapbacks;
+    r.event = event;
+    obs_.onHistory(r);
+  }
+
+  void progress(double strain) {
+    ProgressInfo p;
+    p.step = out_.steps;
+    p.strain = strain;
+    p.stress = stress_;
+    p.broken = out_.broken.total();
+    p.snapbacks = out_.snapbacks;
+    p.elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+    p.crack_extent = crackExtent();
+    obs_.onProgress(p);
+  }
+
+  const L& layout_;
+  const BondPhysics& physics_;
+  const Scene& scene_;
+  const Sample& sample_;
+  const DerivedConstants& dc_;
+  NodeFields& nodes_;
+  BondState& state_;
+  RunObserver& obs_;
+  const Subdomain& sd_;
+  EventOptions opt_;
+  double unit_strain_ = 0;
+  std::vector<std::int32_t> node_of_;
+  std::vector<std::size_t> padded_;
+  std::vector<NodeDofs> dofs_;
+  std::vector<Bond> bonds_;
+  std::unique_ptr<EventLinearSystem> system_;
+  std::vector<double> up_x_, up_y_, u1_x_, u1_y_, sx_, sy_, fx_, fy_, x_, rhs_;
+  std::function<void(const double*, double*)> matrix_free_;
+  CgStats last_cg_;
+  RunOutcome out_;
+  std::vector<EventRecord> events_;
+  double applied_lambda_ = 0, last_lambda_ = 0, stress_ = 0;
+  std::int64_t kernel_passes_ = 0;
+  int snapshots_taken_ = 0;
+  std::chrono::steady_clock::time_point start_;
+};
+
+}  // namespace perigrain

@@ -1,0 +1,84 @@
+// What every solver reports to the driver, whatever its method: the history rows,
+// progress, snapshots and checkpoints (through a RunObserver), the outcome of a
+// run, and the instability it may stop on.
+#pragma once
+#include <array>
+#include <cstdint>
+#include <stdexcept>
+#include <string>
+
+#include "harness/io/checkpoint.hpp"
+#include "kernel/grid.hpp"
+#include "kernel/force_kernel.hpp"
+#include "kernel/materials.hpp"
+
+namespace perigrain {
+
+// Rightmost damaged column of this subdomain, as a global column index (-1 if no
+// node is damaged). Both solvers report crack extent = (max over ranks + 1) / nx_global.
+inline std::int64_t rightmostDamagedColumn(const NodeFields& nodes, const Subdomain& sd) {
+  int max_x = -1;
+  for (int ly = 0; ly < sd.ny; ++ly)
+    for (int lx = sd.nx - 1; lx > max_x; --lx)
+      if (nodes.damage[sd.index(lx, ly)] > 0) {
+        max_x = lx;
+        break;
+      }
+  return max_x < 0 ? -1 : sd.x0 + max_x;
+}
+
+struct HistoryRow {
+  std::int64_t step = 0;
+  double time = 0, strain = 0, stress = 0;  // stress / sigma_m
+  std::array<std::int64_t, kBondClassCount> broken{};
+  double released_energy = 0;
+  int snapbacks = 0;
+  std::string event;  // "", "start", "elastic_jump", "snapback", "equilibrium", "disconnected", "no_stiffness", "stopped", "final"
+};
+
+struct ProgressInfo {
+  std::int64_t step = 0;
+  double strain = 0, stress = 0, crack_extent = 0;  // crack extent: rightmost damaged x / width
+  std::int64_t broken = 0;
+  int snapbacks = 0;
+  double elapsed = 0;
+};
+
+class RunObserver {
+ public:
+  virtual ~RunObserver() = default;
+  virtual void onHistory(const HistoryRow&) {}
+  virtual void onSnapshot(std::int64_t /*step*/, double /*time*/, double /*strain*/, const NodeFields&) {}
+  virtual void onProgress(const ProgressInfo&) {}
+  // Called on every rank (collective); `data` is complete on rank 0 only. The
+  // observer adds its own entries (history so far, snapshot count) and writes it.
+  virtual void onCheckpoint(CheckpointData& /*data*/) {}
+};
+
+// A run that went numerically unstable (exit code 3 in the driver): what, where
+// (the first bad node in global order, identical on every rank) and the node's state.
+struct InstabilityError : std::runtime_error {
+  struct Where {
+    std::string kind;  // "non-finite" or "energy"
+    std::int64_t step = 0, node = -1;
+    double x = 0, y = 0;
+    std::array<double, 6> state{};  // ux, uy, vx, vy, fx, fy of the node
+    double kinetic_energy = 0, grip_work = 0;
+  } where;
+  InstabilityError(const std::string& what, Where w) : std::runtime_error(what), where(std::move(w)) {}
+};
+
+struct RunOutcome {
+  bool full_failure = false;
+  std::string stop_reason;
+  int stop_signal = 0;  // SIGINT / SIGTERM that stopped the run, 0 if none
+  std::int64_t steps = 0, kernel_passes = 0;
+  double time = 0, strain = 0;
+  double peak_stress = 0, strain_at_peak = 0, final_stress = 0;  // normalised by sigma_m
+  int snapbacks = 0;
+  BreakCounts broken;
+  double released_energy = 0;
+  double dt = 0, dt_crit = 0;
+};
+
+}  // namespace perigrain

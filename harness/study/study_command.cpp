@@ -1,0 +1,973 @@
+#include "harness/study/study_command.hpp"
+
+#include <fcntl.h>
+#include <hdf5.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <csignal>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <memory>
+#include <set>
+#include <sstream>
+#include <stdexcept>
+#include <thread>
+
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+#include <toml++/toml.h>
+
+#include "harness/io/output.hpp"
+#include "harness/scene/scene.hpp"
+
+#ifndef PERIGRAIN_SOURCE_DIR
+#define PERIGRAIN_SOURCE_DIR ""
+#endif
+
+namespace fs = std::filesystem;
+
+namespace perigrain {
+
+namespace {
+
+// ---------------------------------------------------------------------------------------
+// Presets (the same text as examples/studies/<name>.toml; a test checks they agree).
+
+constexpr std::string_view kSmoke = R"(# smoke: a 2 x 2 x 1 study on tiny samples (24 x 24 nodes), for the test suite.
+[study]
+name = "smoke"
+scene = ""
+set = ["sample.width=3.0", "sample.height=3.0", "sample.nodes_per_diameter=8", "sample.notch_length=0.5",
+       "output.snapshots=0"]
+
+[[grid]]
+phi = [0.3, 0.5]
+psi = [0.25, 4.0]
+seeds = [1]
+)";
+
+constexpr std::string_view kQuick = R"(# quick: the paper's whole grid (Sec. 4-5: phi 0.3, 0.5, 0.7 x psi 0.25 ... 4 x six
+# packings = 108 runs) at reduced resolution: 8 x 8 mean diameters, 14 nodes per
+# diameter (112 x 112 = 12,544 nodes per run instead of the paper's ~500,000), plus
+# phi = 0.4 at psi = 0.5 and 2 (the fraction of the paper's Fig. 5 caption) and psi = 1
+# (no toughness contrast: the line-fraction check d ~ phi). 126 runs.
+[study]
+name = "quick"
+scene = ""
+set = ["sample.width=8.0", "sample.height=8.0", "sample.nodes_per_diameter=14", "output.snapshots=0"]
+
+[[grid]]
+phi = [0.3, 0.5, 0.7]
+psi = [0.25, 0.375, 0.5, 2.0, 3.0, 4.0]
+seeds = [1, 2, 3, 4, 5, 6]
+
+[[grid]]
+phi = [0.4]
+psi = [0.5, 2.0]
+seeds = [1, 2, 3, 4, 5, 6]
+
+[[grid]]
+phi = [0.3, 0.5, 0.7]
+psi = [1.0]
+seeds = [1, 2]
+)";
+
+constexpr std::string_view kMedium = R"(# medium: the paper's grid at 10 x 10 mean diameters and 24 nodes per diameter
+# (240 x 240 = 57,600 nodes per run), plus phi = 0.4 at psi = 0.5 and 2 (Fig. 5).
+[study]
+name = "medium"
+scene = ""
+set = ["sample.width=10.0", "sample.height=10.0", "sample.nodes_per_diameter=24", "output.snapshots=0",
+       "solver.max_steps=20000000"]
+
+[[grid]]
+phi = [0.3, 0.5, 0.7]
+psi = [0.25, 0.375, 0.5, 2.0, 3.0, 4.0]
+seeds = [1, 2, 3, 4, 5, 6]
+
+[[grid]]
+phi = [0.4]
+psi = [0.5, 2.0]
+seeds = [1, 2, 3, 4, 5, 6]
+)";
+
+constexpr std::string_view kPaper = R"(# paper: the paper's resolution (Sec. 4): 14 x 14 mean diameters at 50 nodes per
+# diameter = 700 x 700 = 490,000 nodes and about 6.9 million bonds per run, the
+# 108-run grid plus phi = 0.4 at psi = 0.5 and 2 (Fig. 5). A cluster job: see
+# `perigrain study --preset paper --emit-slurm`.
+[study]
+name = "paper"
+scene = ""
+set = ["sample.width=14.0", "sample.height=14.0", "sample.nodes_per_diameter=50", "output.snapshots=4",
+       "output.history_every=200", "solver.max_steps=50000000"]
+
+[[grid]]
+phi = [0.3, 0.5, 0.7]
+psi = [0.25, 0.375, 0.5, 2.0, 3.0, 4.0]
+seeds = [1, 2, 3, 4, 5, 6]
+
+[[grid]]
+phi = [0.4]
+psi = [0.5, 2.0]
+seeds = [1, 2, 3, 4, 5, 6]
+)";
+
+[[noreturn]] void studyError(const std::string& source, const toml::source_region& where, const std::string& key,
+                             const std::string& detail) {
+  throw SceneError(source, static_cast<int>(where.begin.line), static_cast<int>(where.begin.column), key, detail);
+}
+
+std::string g17(double v) { return fmt::format("{:.17g}", v); }
+std::string gShort(double v) { return fmt::format("{:g}", v); }
+
+std::vector<std::string> stringList(const toml::node& n, const std::string& source, const std::string& key) {
+  const auto* a = n.as_array();
+  if (!a) studyError(source, n.source(), key, fmt::format("{} must be an array of strings \"section.key=value\"", key));
+  std::vector<std::string> out;
+  for (const auto& e : *a) {
+    const auto* s = e.as_string();
+    if (!s || s->get().find('=') == std::string::npos)
+      studyError(source, e.source(), key, fmt::format("{}: every entry must be a string \"section.key=value\"", key));
+    out.push_back(s->get());
+  }
+  return out;
+}
+
+std::vector<double> numberList(const toml::node& n, const std::string& source, const std::string& key,
+                               const std::string& allowed, bool (*ok)(double)) {
+  const auto* a = n.as_array();
+  if (!a || a->empty())
+    studyError(source, n.source(), key, fmt::format("{} must be a non-empty array of numbers ({})", key, allowed));
+  std::vector<double> out;
+  for (const auto& e : *a) {
+    double v;
+    if (const auto* f = e.as_floating_point())
+      v = f->get();
+    else if (const auto* i = e.as_integer())
+      v = static_cast<double>(i->get());
+    else
+      studyError(source, e.source(), key, fmt::format("{}: every entry must be a number ({})", key, allowed));
+    if (!ok(v)) studyError(source, e.source(), key, fmt::format("{} = {} is out of range: allowed {}", key, v, allowed));
+    out.push_back(v);
+  }
+  return out;
+}
+
+// ---------------------------------------------------------------------------------------
+// Running: one child process per run.
+
+std::atomic<int> g_stop_signal{0};
+extern "C" void onStudyStopSignal(int sig) { g_stop_signal.store(sig); }
+
+std::string selfExe() {
+  std::error_code ec;
+  const fs::path p = fs::read_symlink("/proc/self/exe", ec);
+  if (ec) throw std::runtime_error("cannot resolve /proc/self/exe: " + ec.message());
+  return p.string();
+}
+
+struct StudyOptions {
+  std::string study_file, preset, out_dir, aggregate_dir, mpi_launcher = "mpiexec";
+  int jobs = 1, threads = 0, mpi = 0, slurm_parallel = 0;
+  bool emit_slurm = false, no_figures = false, retry_failed = false, print_preset = false, quiet = false;
+};
+
+struct Paths {
+  fs::path root;
+  fs::path runDir(const std::string& id) const { return root / "runs" / id; }
+  fs::path summary(const std::string& id) const { return runDir(id) / "summary.json"; }
+  // A run is finished when its summary exists and does not say it was stopped by
+  // SIGINT/SIGTERM (a stopped run writes complete outputs but is not a result).
+  bool finished(const std::string& id) const {
+    std::ifstream f(summary(id));
+    if (!f) return false;
+    const nlohmann::json j = nlohmann::json::parse(f, nullptr, false);
+    return j.is_object() && j.value("stop_signal", 0) == 0;
+  }
+  fs::path failedMark(const std::string& id) const { return root / "runs" / (id + ".failed"); }
+  fs::path log(const std::string& id) const { return root / "logs" / (id + ".log"); }
+  fs::path post(const std::string& id) const { return root / "post" / id; }
+};
+
+std::vector<std::string> runArgs(const Study& s, const StudyRun& r, const std::string& out) {
+  std::vector<std::string> a{"run"};
+  if (!s.scene.empty()) a.push_back(s.scene);
+  for (const auto& x : r.sets) {
+    a.push_back("--set");
+    a.push_back(x);
+  }
+  a.push_back("--out");
+  a.push_back(out);
+  a.push_back("--quiet");
+  return a;
+}
+
+std::string shellQuote(const std::string& s) {
+  std::string o = "'";
+  for (char c : s) o += c == '\'' ? std::string("'\\''") : std::string(1, c);
+  return o + "'";
+}
+
+// The manifest names every run and its arguments; a directory that holds another study's
+// manifest is refused (mixing two studies' runs would corrupt the aggregation).
+std::string manifestText(const Study& s, const std::vector<StudyRun>& runs) {
+  std::string t = "id,phi,psi,seed,scene,sets\n";
+  for (const auto& r : runs) {
+    std::string sets;
+    for (const auto& x : r.sets) sets += (sets.empty() ? "" : ";") + x;
+    t += fmt::format("{},{},{},{},{},\"{}\"\n", r.id, g17(r.phi), g17(r.psi), r.seed, s.scene.empty() ? "<default>" : s.scene, sets);
+  }
+  return t;
+}
+
+std::string readText(const fs::path& p) {
+  std::ifstream f(p, std::ios::binary);
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
+}
+
+std::string hms(double s) {
+  if (s < 0) return "?";
+  const long t = std::lround(s);
+  if (t >= 3600) return fmt::format("{}h{:02d}m{:02d}s", t / 3600, (t / 60) % 60, t % 60);
+  if (t >= 60) return fmt::format("{}m{:02d}s", t / 60, t % 60);
+  return fmt::format("{}s", t);
+}
+
+struct Child {
+  pid_t pid;
+  std::size_t run;
+};
+
+pid_t spawnRun(const StudyOptions& o, const std::vector<std::string>& args, int threads, const fs::path& log) {
+  std::vector<std::string> argv;
+  if (o.mpi > 0) {
+    argv = {o.mpi_launcher, "-n", std::to_string(o.mpi)};
+  }
+  argv.push_back(selfExe());
+  argv.insert(argv.end(), args.begin(), args.end());
+  std::vector<char*> cargv;
+  for (auto& a : argv) cargv.push_back(a.data());
+  cargv.push_back(nullptr);
+  const std::string log_s = log.string();
+  const std::string thr = std::to_string(threads);
+  const pid_t pid = fork();
+  if (pid < 0) throw std::runtime_error("fork failed");
+  if (pid == 0) {
+    // Child: same process group (a terminal Ctrl-C reaches the runs too); output to the log.
+    signal(SIGINT, SIG_DFL);
+    signal(SIGTERM, SIG_DFL);
+    const int fd = open(log_s.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    if (fd >= 0) {
+      dup2(fd, 1);
+      dup2(fd, 2);
+      close(fd);
+    }
+    setenv("OMP_NUM_THREADS", thr.c_str(), 1);
+    if (o.mpi > 0)
+      execvp(cargv[0], cargv.data());
+    else
+      execv(cargv[0], cargv.data());
+    std::fprintf(stderr, "perigrain study: cannot execute %s\n", cargv[0]);
+    _exit(127);
+  }
+  return pid;
+}
+
+// Runs every unfinished run of the study; returns the number of failed runs (no summary).
+int executeRuns(const StudyOptions& o, const Study& s, const std::vector<StudyRun>& runs, const Paths& P,
+                bool& interrupted) {
+  const int cores = std::max(1u, std::thread::hardware_concurrency());
+  const int jobs = std::max(1, o.jobs);
+  const int ranks = std::max(1, o.mpi);
+  const int threads = o.threads > 0 ? o.threads : std::max(1, cores / (jobs * ranks));
+  std::vector<std::size_t> todo;
+  int skipped = 0, failed_before = 0;
+  for (std::size_t i = 0; i < runs.size(); ++i) {
+    const auto& id = runs[i].id;
+    if (P.finished(id)) {
+      ++skipped;
+      continue;
+    }
+    if (fs::exists(P.failedMark(id))) {
+      if (!o.retry_failed) {
+        ++failed_before;
+        continue;
+      }
+      fs::remove(P.failedMark(id));
+    }
+    todo.push_back(i);
+  }
+  if (!o.quiet)
+    fmt::print(stderr,
+               "perigrain study '{}': {} runs, {} already finished (skipped), {} failed before (not retried{}), {} to "
+               "run; {} at a time x {} threads{} -> {}\n",
+               s.name, runs.size(), skipped, failed_before, o.retry_failed ? "" : "; --retry-failed reruns them",
+               todo.size(), jobs, threads, o.mpi > 0 ? fmt::format(" x {} MPI ranks", o.mpi) : "", P.root.string());
+
+  struct sigaction sa {};
+  sa.sa_handler = onStudyStopSignal;
+  sigemptyset(&sa.sa_mask);
+  struct sigaction old_int {}, old_term {};
+  sigaction(SIGINT, &sa, &old_int);
+  sigaction(SIGTERM, &sa, &old_term);
+
+  const bool tty = isatty(2);
+  const auto t0 = std::chrono::steady_clock::now();
+  auto last_print = t0 - std::chrono::hours(1);
+  std::vector<Child> running;
+  std::size_t next = 0;
+  int done = 0, failed = 0;
+  auto elapsed = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
+  auto progress = [&](bool force) {
+    if (o.quiet) return;
+    const auto now = std::chrono::steady_clock::now();
+    if (!force && now - last_print < std::chrono::seconds(tty ? 1 : 30)) return;
+    last_print = now;
+    const int finished = done + failed;
+    const double el = elapsed();
+    const double eta = finished > 0 ? el / finished * (todo.size() - finished) : -1;
+    const std::string line =
+        fmt::format("study: {}/{} runs done ({} skipped, {} failed), {} running, elapsed {}, ETA {}",
+                    skipped + done, runs.size(), skipped, failed, running.size(), hms(el), hms(eta));
+    if (tty)
+      std::fprintf(stderr, "\r%s\033[K", line.c_str());
+    else
+      std::fprintf(stderr, "%s\n", line.c_str());
+  };
+  while ((next < todo.size() || !running.empty())) {
+    if (g_stop_signal.load() != 0) break;
+    while (next < todo.size() && static_cast<int>(running.size()) < jobs) {
+      const auto& r = runs[todo[next]];
+      // A run stopped or killed half-way continues from its checkpoint (bitwise the
+      // same result as an uninterrupted run); without one it is started afresh.
+      std::vector<std::string> args;
+      if (fs::exists(P.runDir(r.id) / "ckpt.bin") || fs::exists(P.runDir(r.id) / "ckpt.prev.bin")) {
+        args = {"run", "--restart", P.runDir(r.id).string(), "--quiet"};
+      } else {
+        std::error_code ec;
+        fs::remove_all(P.runDir(r.id), ec);
+        args = runArgs(s, r, P.runDir(r.id).string());
+      }
+      running.push_back({spawnRun(o, args, threads, P.log(r.id)), todo[next]});
+      ++next;
+    }
+    progress(false);
+    int status = 0;
+    const pid_t pid = waitpid(-1, &status, WNOHANG);
+    if (pid <= 0) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+      continue;
+    }
+    const auto it = std::find_if(running.begin(), running.end(), [&](const Child& c) { return c.pid == pid; });
+    if (it == running.end()) continue;
+    const auto& r = runs[it->run];
+    const int code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+    running.erase(it);
+    if (g_stop_signal.load() != 0) break;
+    if (P.finished(r.id)) {
+      ++done;  // exit 0 (full failure) or 3/4 with a summary: the aggregation reads which
+      if (code != 0 && !o.quiet)
+        fmt::print(stderr, "{}study: run {} exited with code {} (summary written; see {})\n", tty ? "\n" : "", r.id,
+                   code, P.log(r.id).string());
+    } else {
+      ++failed;
+      writeFileAtomic(P.failedMark(r.id).string(),
+                      fmt::format("exit_code = {}\nlog = \"{}\"\n", code, P.log(r.id).string()));
+      if (!o.quiet)
+        fmt::print(stderr, "{}study: run {} FAILED with exit code {} (no finished summary.json); log: {}\n", tty ? "\n" : "",
+                   r.id, code, P.log(r.id).string());
+    }
+    progress(true);
+  }
+  if (g_stop_signal.load() != 0) {
+    interrupted = true;
+    for (const auto& c : running) kill(c.pid, SIGTERM);
+    // A run stopped by us is not finished (its summary says stop_signal); it has
+    // written a checkpoint on the way out, and the next call continues it from there.
+    for (const auto& c : running) waitpid(c.pid, nullptr, 0);
+    if (!o.quiet)
+      fmt::print(stderr, "\nstudy: interrupted; {} runs stopped half-way will continue from their checkpoints on the "
+                         "next call\n",
+                 running.size());
+  } else {
+    progress(true);
+    if (!o.quiet && tty) std::fprintf(stderr, "\n");
+  }
+  sigaction(SIGINT, &old_int, nullptr);
+  sigaction(SIGTERM, &old_term, nullptr);
+  if (!o.quiet && !interrupted)
+    fmt::print(stderr, "study: {} runs in {} ({} failed)\n", done, hms(elapsed()), failed);
+  return failed + failed_before;
+}
+
+// ---------------------------------------------------------------------------------------
+// Post-processing of one run: the final damage field as a sparse CSV plus a grain table,
+// read from fields.h5 (so that the figure scripts need no HDF5 module).
+
+struct H5Handle {
+  hid_t id;
+  herr_t (*close)(hid_t);
+  H5Handle(hid_t i, herr_t (*c)(hid_t), const std::string& what) : id(i), close(c) {
+    if (id < 0) throw std::runtime_error("HDF5: cannot open " + what);
+  }
+  ~H5Handle() { close(id); }
+};
+
+template <class T>
+std::vector<T> readDataset(hid_t loc, const std::string& name, hid_t mem_type, std::size_t per_row) {
+  H5Handle d(H5Dopen2(loc, name.c_str(), H5P_DEFAULT), H5Dclose, name);
+  H5Handle sp(H5Dget_space(d.id), H5Sclose, name + " dataspace");
+  hsize_t dims[2] = {0, 0};
+  H5Sget_simple_extent_dims(sp.id, dims, nullptr);
+  std::vector<T> v(dims[0] * per_row);
+  if (H5Dread(d.id, mem_type, H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data()) < 0)
+    throw std::runtime_error("HDF5: cannot read " + name);
+  return v;
+}
+
+int neighbourCount(double m) {
+  // Offsets (i, j) != 0 with |xi| <= m dx (README: 28 at m = 3).
+  int n = 0;
+  const int r = static_cast<int>(std::floor(m));
+  for (int i = -r; i <= r; ++i)
+    for (int j = -r; j <= r; ++j)
+      if ((i || j) && i * i + j * j <= m * m * (1 + 1e-12)) ++n;
+  return n;
+}
+
+void postProcessRun(const Paths& P, const std::string& id) {
+  const fs::path out = P.post(id);
+  if (fs::exists(out / "grains.csv") && fs::exists(out / "damage.csv") &&
+      fs::last_write_time(out / "grains.csv") >= fs::last_write_time(P.summary(id)))
+    return;
+  const fs::path h5 = P.runDir(id) / "fields.h5";
+  H5Handle f(H5Fopen(h5.string().c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose, h5.string());
+  const auto coords = readDataset<double>(f.id, "coordinates", H5T_NATIVE_DOUBLE, 3);
+  const auto phase = readDataset<std::uint8_t>(f.id, "phase", H5T_NATIVE_UINT8, 1);
+  const auto grain = readDataset<std::int32_t>(f.id, "grain_id", H5T_NATIVE_INT32, 1);
+  int last = -1;
+  while (H5Lexists(f.id, fmt::format("snapshot_{:04d}", last + 1).c_str(), H5P_DEFAULT) > 0) ++last;
+  if (last < 0) throw std::runtime_error(h5.string() + ": no snapshot");
+  const auto damage = readDataset<std::uint16_t>(f.id, fmt::format("snapshot_{:04d}/damage", last),
+                                                 H5T_NATIVE_UINT16, 1);
+  const std::size_t n = phase.size();
+  if (coords.size() != 3 * n || grain.size() != n || damage.size() != n)
+    throw std::runtime_error(h5.string() + ": datasets of different lengths");
+  double dx = 0;
+  {
+    H5Handle a(H5Aopen(f.id, "dx", H5P_DEFAULT), H5Aclose, "attribute dx");
+    H5Aread(a.id, H5T_NATIVE_DOUBLE, &dx);
+  }
+  double xmin = 1e300, xmax = -1e300, ymin = 1e300, ymax = -1e300;
+  for (std::size_t i = 0; i < n; ++i) {
+    xmin = std::min(xmin, coords[3 * i]);
+    xmax = std::max(xmax, coords[3 * i]);
+    ymin = std::min(ymin, coords[3 * i + 1]);
+    ymax = std::max(ymax, coords[3 * i + 1]);
+  }
+  struct G {
+    double sx = 0, sy = 0;
+    long nodes = 0, damaged = 0, nsum = 0;
+    bool edge = false;
+  };
+  std::map<int, G> grains;
+  std::string dcsv = "x,y,n,phase,grain\n";
+  for (std::size_t i = 0; i < n; ++i) {
+    const double x = coords[3 * i], y = coords[3 * i + 1];
+    if (grain[i] >= 0) {
+      auto& g = grains[grain[i]];
+      g.sx += x;
+      g.sy += y;
+      ++g.nodes;
+      g.damaged += damage[i] > 0;
+      g.nsum += damage[i];
+      g.edge |= x < xmin + 0.5 * dx || x > xmax - 0.5 * dx || y < ymin + 0.5 * dx || y > ymax - 0.5 * dx;
+    }
+    if (damage[i] > 0) dcsv += fmt::format("{},{},{},{},{}\n", g17(x), g17(y), damage[i], phase[i], grain[i]);
+  }
+  std::string gcsv = "grain,xc,yc,r,nodes,damaged_nodes,n_sum,touches_edge\n";
+  for (const auto& [gid, g] : grains)
+    gcsv += fmt::format("{},{},{},{},{},{},{},{}\n", gid, g17(g.sx / g.nodes), g17(g.sy / g.nodes),
+                        g17(std::sqrt(g.nodes * dx * dx / M_PI)), g.nodes, g.damaged, g.nsum, g.edge ? 1 : 0);
+  double horizon = 3;
+  try {
+    const auto t = toml::parse_file((P.runDir(id) / "scene.resolved.toml").string());
+    horizon = t["sample"]["horizon"].value_or(3.0);
+  } catch (const std::exception&) {
+  }
+  nlohmann::ordered_json meta;
+  meta["dx"] = dx;
+  meta["xmin"] = xmin;
+  meta["xmax"] = xmax;
+  meta["ymin"] = ymin;
+  meta["ymax"] = ymax;
+  meta["horizon"] = horizon;
+  meta["neighbours"] = neighbourCount(horizon);
+  meta["snapshot"] = fmt::format("snapshot_{:04d}", last);
+  fs::create_directories(out);
+  writeFileAtomic((out / "damage.csv").string(), dcsv);
+  writeFileAtomic((out / "meta.json").string(), meta.dump(2) + "\n");
+  writeFileAtomic((out / "grains.csv").string(), gcsv);  // last: marks the post-processing complete
+}
+
+// ---------------------------------------------------------------------------------------
+// Aggregation (paper Sec. 5): broken bonds per phase cumulated over the samples of each
+// (phi, psi); d = N_g / N_tot (Eq. 8) from the cumulated node damage; d_std = standard
+// deviation (n - 1) of the per-sample d.
+
+struct ManifestRow {
+  std::string id;
+  double phi, psi;
+  std::int64_t seed;
+};
+
+std::vector<ManifestRow> readManifest(const fs::path& root) {
+  std::ifstream f(root / "manifest.csv");
+  if (!f) throw std::runtime_error((root / "manifest.csv").string() + ": no study manifest (not a study directory)");
+  std::vector<ManifestRow> rows;
+  std::string line;
+  std::getline(f, line);
+  while (std::getline(f, line)) {
+    if (line.empty()) continue;
+    std::stringstream ss(line);
+    ManifestRow r;
+    std::string phi, psi, seed;
+    std::getline(ss, r.id, ',');
+    std::getline(ss, phi, ',');
+    std::getline(ss, psi, ',');
+    std::getline(ss, seed, ',');
+    r.phi = std::stod(phi);
+    r.psi = std::stod(psi);
+    r.seed = std::stoll(seed);
+    rows.push_back(r);
+  }
+  return rows;
+}
+
+constexpr const char* kClasses[] = {"matrix", "grain", "interface", "inter_grain"};
+
+int aggregate(const fs::path& root, bool quiet) {
+  const auto rows = readManifest(root);
+  struct Acc {
+    std::int64_t broken[4] = {0, 0, 0, 0}, ng = 0, ntot = 0;
+    std::vector<double> d, peak;
+    int excluded = 0, missing = 0;
+  };
+  std::map<std::pair<double, double>, Acc> acc;
+  std::string runs_csv =
+      "id,phi,psi,seed,status,full_failure,d,broken_matrix,broken_grain,broken_interface,broken_inter_grain,N_g,N_tot,"
+      "peak_stress,strain_at_peak,snapbacks,steps,nodes,bonds,grains,phi_meshed,wall_seconds,threads,ranks\n";
+  Paths P{root};
+  int missing = 0, post_errors = 0;
+  for (const auto& r : rows) {
+    auto& a = acc[{r.phi, r.psi}];
+    if (!P.finished(r.id)) {
+      ++a.missing;
+      ++missing;
+      runs_csv += fmt::format("{},{},{},{},{},,,,,,,,,,,,,,,,,,,\n", r.id, gShort(r.phi), gShort(r.psi), r.seed,
+                              fs::exists(P.failedMark(r.id)) ? "failed" : "missing");
+      continue;
+    }
+    nlohmann::json j;
+    try {
+      std::ifstream f(P.summary(r.id));
+      j = nlohmann::json::parse(f);
+    } catch (const std::exception& e) {
+      throw std::runtime_error(P.summary(r.id).string() + ": " + e.what());
+    }
+    const bool full = j.value("full_failure", false);
+    std::int64_t b[4];
+    for (int c = 0; c < 4; ++c) b[c] = j["broken_bonds"].value(kClasses[c], std::int64_t{0});
+    const std::int64_t ng = j.value("damage_grain_N_g", std::int64_t{0}), nt = j.value("damage_total_N_tot", std::int64_t{0});
+    const double d = nt > 0 ? static_cast<double>(ng) / nt : 0.0;
+    runs_csv += fmt::format("{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n", r.id,
+                            gShort(r.phi), gShort(r.psi), r.seed, full ? "ok" : "not_full_failure", full ? 1 : 0,
+                            g17(d), b[0], b[1], b[2], b[3], ng, nt, g17(j.value("peak_stress", 0.0)),
+                            g17(j.value("strain_at_peak", 0.0)), j.value("snapbacks", 0), j.value("steps", 0),
+                            j.value("nodes", 0), j.value("bonds", 0), j.value("grains", 0),
+                            g17(j.value("phi_meshed", 0.0)), g17(j.value("wall_seconds", 0.0)), j.value("threads", 0),
+                            j.value("ranks", 0));
+    if (!full) {
+      ++a.excluded;  // the paper takes the damage after full failure only
+      continue;
+    }
+    for (int c = 0; c < 4; ++c) a.broken[c] += b[c];
+    a.ng += ng;
+    a.ntot += nt;
+    a.d.push_back(d);
+    a.peak.push_back(j.value("peak_stress", 0.0));
+    try {
+      postProcessRun(P, r.id);
+    } catch (const std::exception& e) {
+      ++post_errors;
+      fmt::print(stderr, "study: post-processing {} failed: {}\n", r.id, e.what());
+    }
+  }
+  auto meanStd = [](const std::vector<double>& v) {
+    if (v.empty()) return std::pair<double, double>(NAN, NAN);
+    double m = 0;
+    for (double x : v) m += x;
+    m /= v.size();
+    double s = 0;
+    for (double x : v) s += (x - m) * (x - m);
+    return std::pair<double, double>(m, v.size() > 1 ? std::sqrt(s / (v.size() - 1)) : 0.0);
+  };
+  std::string csv =
+      "phi,psi,d,d_std,broken_matrix,broken_grain,broken_interface,broken_inter_grain,samples,N_g,N_tot,d_mean,"
+      "peak_stress_mean,peak_stress_std,excluded,missing,d_bulk\n";
+  for (const auto& [k, a] : acc) {
+    const auto [dm, ds] = meanStd(a.d);
+    const auto [pm, ps] = meanStd(a.peak);
+    const double d = a.ntot > 0 ? static_cast<double>(a.ng) / a.ntot : NAN;
+    // d_bulk: the share of broken bonds that lie wholly inside grains (grain-grain and
+    // inter-grain bonds), i.e. Eq. 8 without the half of each broken interface bond that
+    // n(x) puts on the grain node: it separates cracks through grains from cracks that
+    // only graze them within one horizon.
+    const std::int64_t btot = a.broken[0] + a.broken[1] + a.broken[2] + a.broken[3];
+    const double d_bulk = btot > 0 ? static_cast<double>(a.broken[1] + a.broken[3]) / btot : NAN;
+    csv += fmt::format("{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n", gShort(k.first), gShort(k.second), g17(d),
+                       g17(ds), a.broken[0], a.broken[1], a.broken[2], a.broken[3], a.d.size(), a.ng, a.ntot, g17(dm),
+                       g17(pm), g17(ps), a.excluded, a.missing, g17(d_bulk));
+  }
+  writeFileAtomic((root / "runs.csv").string(), runs_csv);
+  writeFileAtomic((root / "aggregate.csv").string(), csv);
+  if (!quiet) {
+    fmt::print(stderr, "study: aggregated {} runs ({} missing or failed) -> {}\n", rows.size() - missing, missing,
+               (root / "aggregate.csv").string());
+    fmt::print("{:>5} {:>6} {:>8} {:>8} {:>8}\n", "phi", "psi", "d", "d_std", "samples");
+    for (const auto& [k, a] : acc) {
+      const auto [dm, ds] = meanStd(a.d);
+      (void)dm;
+      fmt::print("{:>5} {:>6} {:>8.4f} {:>8.4f} {:>8}\n", gShort(k.first), gShort(k.second),
+                 a.ntot > 0 ? static_cast<double>(a.ng) / a.ntot : NAN, ds, a.d.size());
+    }
+  }
+  return post_errors;
+}
+
+fs::path figuresScript() {
+  if (const char* e = std::getenv("PERIGRAIN_FIGURES_SCRIPT")) return e;
+  return fs::path(PERIGRAIN_SOURCE_DIR) / "harness" / "study" / "figures.py";
+}
+
+void makeFigures(const fs::path& root, bool quiet) {
+  const fs::path script = figuresScript();
+  const std::string cmd = fmt::format("/usr/bin/python3 {} {}", shellQuote(script.string()), shellQuote(root.string()));
+  if (!fs::exists(script)) {
+    fmt::print(stderr, "study: figure script not found ({}); run harness/study/figures.py {} by hand\n",
+               script.string(), root.string());
+    return;
+  }
+  if (!quiet) fmt::print(stderr, "study: figures: {}\n", cmd);
+  const int rc = std::system(cmd.c_str());
+  if (rc != 0) fmt::print(stderr, "study: the figure script failed (status {})\n", rc);
+}
+
+// ---------------------------------------------------------------------------------------
+// Slurm: a job array, one task per run (an MPI job under srun), and a manifest.
+
+void emitSlurm(const StudyOptions& o, const Study& s, const std::vector<StudyRun>& runs, const Paths& P) {
+  const fs::path dir = P.root / "slurm";
+  fs::create_directories(dir / "tasks");
+  const std::string exe = selfExe();
+  std::string manifest = "task\tid\tphi\tpsi\tseed\tout\n";
+  for (std::size_t i = 0; i < runs.size(); ++i) {
+    const auto& r = runs[i];
+    std::string args;
+    for (const auto& a : runArgs(s, r, fs::absolute(P.runDir(r.id)).string())) args += a + "\n";
+    writeFileAtomic((dir / "tasks" / fmt::format("{}.args", i)).string(), args);
+    manifest += fmt::format("{}\t{}\t{}\t{}\t{}\t{}\n", i, r.id, gShort(r.phi), gShort(r.psi), r.seed,
+                            fs::absolute(P.runDir(r.id)).string());
+  }
+  writeFileAtomic((dir / "manifest.tsv").string(), manifest);
+  const int ranks = std::max(1, o.mpi);
+  const int threads = std::max(1, o.threads);
+  const std::string root = fs::absolute(P.root).string();
+  std::string script = fmt::format(
+      "#!/bin/bash\n"
+      "# PeriGrain study '{name}': {n} runs, one Slurm array task each (an MPI job of {ranks} ranks x {threads}\n"
+      "# OpenMP threads under srun). Submit:  sbatch {dir}/study.sbatch\n"
+      "# Then collect:  {exe} study --aggregate {root}\n"
+      "# A task whose run already has a summary.json exits at once, so resubmitting is a resume.\n"
+      "#SBATCH --job-name=perigrain-{name}\n"
+      "#SBATCH --array=0-{last}{par}\n"
+      "#SBATCH --ntasks={ranks}\n"
+      "#SBATCH --cpus-per-task={threads}\n"
+      "#SBATCH --output={root}/logs/slurm-%A_%a.log\n"
+      "set -euo pipefail\n"
+      "mapfile -t ARGS < {dir}/tasks/${{SLURM_ARRAY_TASK_ID}}.args\n"
+      "OUT=\"${{ARGS[-2]}}\"\n"
+      "if [ -f \"$OUT/summary.json\" ] && ! grep -q '\"stop_signal\": [1-9]' \"$OUT/summary.json\"; then\n"
+      "  echo \"$OUT finished before; skipping\"; exit 0\n"
+      "fi\n"
+      "export OMP_NUM_THREADS=${{SLURM_CPUS_PER_TASK:-{threads}}}\n"
+      "# A run stopped (scancel, time limit: SIGTERM) or killed half-way continues from its checkpoint.\n"
+      "if [ -f \"$OUT/ckpt.bin\" ] || [ -f \"$OUT/ckpt.prev.bin\" ]; then\n"
+      "  srun {exe} run --restart \"$OUT\" --quiet\n"
+      "else\n"
+      "  rm -rf \"$OUT\"\n"
+      "  srun {exe} \"${{ARGS[@]}}\"\n"
+      "fi\n",
+      fmt::arg("name", s.name), fmt::arg("n", runs.size()), fmt::arg("ranks", ranks), fmt::arg("threads", threads),
+      fmt::arg("dir", fs::absolute(dir).string()), fmt::arg("exe", exe), fmt::arg("root", root),
+      fmt::arg("last", runs.size() - 1),
+      fmt::arg("par", o.slurm_parallel > 0 ? fmt::format("%{}", o.slurm_parallel) : std::string()));
+  writeFileAtomic((dir / "study.sbatch").string(), script);
+  fs::permissions(dir / "study.sbatch", fs::perms::owner_exec | fs::perms::group_exec | fs::perms::others_exec,
+                  fs::perm_options::add);
+  if (!o.quiet)
+    fmt::print(stderr, "study: wrote {} ({} array tasks) and {}; after the jobs: {} study --aggregate {}\n",
+               (dir / "study.sbatch").string(), runs.size(), (dir / "manifest.tsv").string(), exe, root);
+}
+
+[[noreturn]] void badCli(const std::string& what) {
+  fmt::print(stderr, "perigrain study: error: {}\n", what);
+  throw CLI::RuntimeError(2);
+}
+
+int runStudy(const StudyOptions& o) {
+  if (!o.aggregate_dir.empty()) {
+    if (!o.study_file.empty() || !o.preset.empty() || o.emit_slurm)
+      badCli("--aggregate DIR takes no study file, --preset or --emit-slurm");
+    if (!fs::is_directory(o.aggregate_dir)) badCli("--aggregate " + o.aggregate_dir + ": not a directory");
+    const fs::path root(o.aggregate_dir);
+    int rc = aggregate(root, o.quiet);
+    if (!o.no_figures) makeFigures(root, o.quiet);
+    return rc == 0 ? 0 : 1;
+  }
+  if (!o.study_file.empty() && !o.preset.empty()) badCli("give a study file or --preset, not both");
+  if (o.jobs < 1 || o.jobs > 1024) badCli(fmt::format("--jobs must be in [1, 1024] (got {})", o.jobs));
+  if (o.threads < 0 || o.threads > 1024) badCli(fmt::format("--threads must be in [0, 1024] (got {})", o.threads));
+  if (o.mpi < 0 || o.mpi > 100000) badCli(fmt::format("--mpi must be >= 1 ranks (got {})", o.mpi));
+  Study s;
+  if (!o.study_file.empty()) {
+    std::ifstream f(o.study_file, std::ios::binary);
+    if (!f) throw SceneError(o.study_file, 0, 0, "", "cannot read the study file");
+    std::stringstream ss;
+    ss << f.rdbuf();
+    s = parseStudy(ss.str(), o.study_file);
+  } else {
+    const std::string name = o.preset.empty() ? "quick" : o.preset;
+    std::string_view text;
+    try {
+      text = studyPresetText(name);
+    } catch (const std::out_of_range&) {
+      badCli(fmt::format("--preset {}: unknown; allowed: smoke, quick, medium, paper", name));
+    }
+    if (o.print_preset) {
+      fmt::print("{}", text);
+      return 0;
+    }
+    s = parseStudy(text, "<preset " + name + ">");
+  }
+  const auto runs = expandStudy(s);
+  Paths P{o.out_dir.empty() ? fs::path("out") / ("study_" + s.name) : fs::path(o.out_dir)};
+  if (fs::exists(P.root) && !fs::is_directory(P.root)) badCli("--out " + P.root.string() + ": exists and is not a directory");
+  const std::string manifest = manifestText(s, runs);
+  auto sortedLines = [](const std::string& text) {
+    std::vector<std::string> v;
+    std::stringstream ss(text);
+    for (std::string l; std::getline(ss, l);) v.push_back(l);
+    std::sort(v.begin(), v.end());
+    return v;
+  };
+  if (fs::exists(P.root / "manifest.csv") && sortedLines(readText(P.root / "manifest.csv")) != sortedLines(manifest))
+    badCli(fmt::format("{} holds another study (its manifest.csv lists other runs or settings); choose another "
+                       "--out or delete that directory",
+                       P.root.string()));
+  fs::create_directories(P.root / "runs");
+  fs::create_directories(P.root / "logs");
+  writeFileAtomic((P.root / "manifest.csv").string(), manifest);
+  if (!o.study_file.empty())
+    writeFileAtomic((P.root / "study.toml").string(), readText(o.study_file));
+  else
+    writeFileAtomic((P.root / "study.toml").string(), std::string(studyPresetText(o.preset.empty() ? "quick" : o.preset)));
+  if (o.emit_slurm) {
+    emitSlurm(o, s, runs, P);
+    return 0;
+  }
+  bool interrupted = false;
+  const int failed = executeRuns(o, s, runs, P, interrupted);
+  if (interrupted) return 5;  // not 130: main maps codes above 100 to 2 (bad input)
+  const int post_errors = aggregate(P.root, o.quiet);
+  if (!o.no_figures) makeFigures(P.root, o.quiet);
+  if (failed > 0) fmt::print(stderr, "study: {} runs failed (see {}/runs/*.failed)\n", failed, P.root.string());
+  return failed > 0 || post_errors > 0 ? 1 : 0;
+}
+
+}  // namespace
+
+std::vector<std::string> studyPresetNames() { return {"smoke", "quick", "medium", "paper"}; }
+
+std::string_view studyPresetText(const std::string& name) {
+  if (name == "smoke") return kSmoke;
+  if (name == "quick") return kQuick;
+  if (name == "medium") return kMedium;
+  if (name == "paper") return kPaper;
+  throw std::out_of_range("unknown study preset " + name);
+}
+
+Study parseStudy(std::string_view text, const std::string& source) {
+  toml::table root;
+  try {
+    root = toml::parse(text, source);
+  } catch (const toml::parse_error& e) {
+    throw SceneError(source, static_cast<int>(e.source().begin.line), static_cast<int>(e.source().begin.column), "",
+                     fmt::format("TOML syntax error: {}", e.description()));
+  }
+  Study s;
+  s.source = source;
+  for (const auto& [k, v] : root) {
+    const std::string key(k.str());
+    if (key != "study" && key != "grid")
+      studyError(source, v.source(), key, fmt::format("unknown key '{}'; allowed: [study], [[grid]]", key));
+  }
+  if (const auto* st = root["study"].as_table()) {
+    for (const auto& [k, v] : *st) {
+      const std::string key(k.str());
+      if (key == "name") {
+        const auto* n = v.as_string();
+        if (!n || n->get().empty() || n->get().find_first_of("/\\ ") != std::string::npos)
+          studyError(source, v.source(), "study.name", "study.name must be a non-empty string without '/' or spaces");
+        s.name = n->get();
+      } else if (key == "scene") {
+        const auto* n = v.as_string();
+        if (!n) studyError(source, v.source(), "study.scene", "study.scene must be a string (\"\" = the default scene)");
+        if (!n->get().empty()) {
+          fs::path p(n->get());
+          if (p.is_relative() && source.front() != '<') p = fs::path(source).parent_path() / p;
+          if (!fs::exists(p))
+            studyError(source, v.source(), "study.scene",
+                       fmt::format("study.scene = \"{}\": no such file (relative paths are relative to the study file)",
+                                   n->get()));
+          s.scene = fs::absolute(p).lexically_normal().string();
+        }
+      } else if (key == "set") {
+        s.sets = stringList(v, source, "study.set");
+      } else {
+        studyError(source, v.source(), "study." + key,
+                   fmt::format("unknown key 'study.{}'; allowed keys in [study]: name, scene, set", key));
+      }
+    }
+  } else if (root.contains("study")) {
+    studyError(source, root["study"].node()->source(), "study", "study must be a table [study]");
+  }
+  if (s.name.empty()) {
+    s.name = source.front() == '<' ? "study" : fs::path(source).stem().string();
+  }
+  const auto* grids = root["grid"].as_array();
+  if (!grids || grids->empty())
+    studyError(source, root.source(), "grid", "a study needs at least one [[grid]] with phi, psi and seeds");
+  for (const auto& gn : *grids) {
+    const auto* gt = gn.as_table();
+    if (!gt) studyError(source, gn.source(), "grid", "grid must be an array of tables [[grid]]");
+    StudyGrid g;
+    bool has_phi = false, has_psi = false, has_seeds = false;
+    for (const auto& [k, v] : *gt) {
+      const std::string key(k.str());
+      if (key == "phi") {
+        g.phi = numberList(v, source, "grid.phi", "0 < phi < 0.9", [](double x) { return x > 0 && x < 0.9; });
+        has_phi = true;
+      } else if (key == "psi") {
+        g.psi = numberList(v, source, "grid.psi", "0 < psi <= 1000", [](double x) { return x > 0 && x <= 1000; });
+        has_psi = true;
+      } else if (key == "seeds") {
+        for (double x : numberList(v, source, "grid.seeds", "integers >= 0",
+                                   [](double x) { return x >= 0 && x == std::floor(x) && x < 9e15; }))
+          g.seeds.push_back(static_cast<std::int64_t>(x));
+        has_seeds = true;
+      } else if (key == "set") {
+        g.sets = stringList(v, source, "grid.set");
+      } else {
+        studyError(source, v.source(), "grid." + key,
+                   fmt::format("unknown key 'grid.{}'; allowed keys in [[grid]]: phi, psi, seeds, set", key));
+      }
+    }
+    if (!has_phi || !has_psi || !has_seeds)
+      studyError(source, gn.source(), "grid", "every [[grid]] needs phi, psi and seeds (arrays)");
+    s.grids.push_back(std::move(g));
+  }
+  return s;
+}
+
+std::vector<StudyRun> expandStudy(const Study& s) {
+  std::vector<StudyRun> runs;
+  std::set<std::string> seen;
+  // Seed-major order: a study stopped half-way (or still running) already has samples
+  // of every (phi, psi) cell, so its partial aggregate covers the whole grid.
+  std::size_t max_seeds = 0;
+  for (const auto& g : s.grids) max_seeds = std::max(max_seeds, g.seeds.size());
+  for (std::size_t k = 0; k < max_seeds; ++k)
+  for (const auto& g : s.grids)
+    for (double phi : g.phi)
+      for (double psi : g.psi)
+        if (k < g.seeds.size()) {
+          const auto seed = g.seeds[k];
+          StudyRun r;
+          r.id = fmt::format("phi{}_psi{}_s{}", gShort(phi), gShort(psi), seed);
+          if (!seen.insert(r.id).second) continue;
+          r.phi = phi;
+          r.psi = psi;
+          r.seed = seed;
+          r.sets = s.sets;
+          r.sets.insert(r.sets.end(), g.sets.begin(), g.sets.end());
+          r.sets.push_back("sample.grains.phi=" + g17(phi));
+          r.sets.push_back("materials.psi=" + g17(psi));
+          r.sets.push_back(fmt::format("sample.grains.seed={}", seed));
+          // Validate now: a bad key or range stops the study before anything runs.
+          if (s.scene.empty())
+            (void)defaultScene(r.sets);
+          else
+            (void)loadScene(s.scene, r.sets);
+          runs.push_back(std::move(r));
+        }
+  return runs;
+}
+
+void addStudyCommand(CLI::App& app) {
+  auto o = std::make_shared<StudyOptions>();
+  CLI::App* sub = app.add_subcommand(
+      "study", "Run a parametric study (phi x psi x packing seeds), resumable, then aggregate d (Eq. 8) and plot");
+  sub->add_option("study", o->study_file, "Study file (TOML); without one, --preset (default quick)");
+  sub->add_option("--preset", o->preset, "Embedded study: smoke, quick, medium or paper");
+  sub->add_option("--jobs,-j", o->jobs, "Runs at the same time")->capture_default_str();
+  sub->add_option("--threads", o->threads, "OpenMP threads per run (default: cores / (jobs x ranks))");
+  sub->add_option("--out", o->out_dir, "Study directory (default out/study_<name>)");
+  sub->add_option("--mpi", o->mpi, "Run each sample as `mpiexec -n R perigrain run ...`");
+  sub->add_option("--mpi-launcher", o->mpi_launcher, "MPI launcher for --mpi")->capture_default_str();
+  sub->add_flag("--emit-slurm", o->emit_slurm, "Write a Slurm job-array script and manifest instead of running");
+  sub->add_option("--slurm-max-parallel", o->slurm_parallel, "Array tasks at once in the Slurm script (%N)");
+  sub->add_option("--aggregate", o->aggregate_dir, "Only aggregate (and plot) the finished runs of study DIR");
+  sub->add_flag("--no-figures", o->no_figures, "Do not run harness/study/figures.py after aggregating");
+  sub->add_flag("--retry-failed", o->retry_failed, "Rerun runs that failed before (default: reported, skipped)");
+  sub->add_flag("--print-preset", o->print_preset, "Print the --preset study file and exit");
+  sub->add_flag("--quiet", o->quiet, "No progress on stderr");
+  sub->callback([o] {
+    int code;
+    try {
+      code = runStudy(*o);
+    } catch (const CLI::RuntimeError&) {
+      throw;
+    } catch (const SceneError& e) {
+      fmt::print(stderr, "perigrain study: error: {}\n", e.what());
+      code = 2;
+    } catch (const std::exception& e) {
+      fmt::print(stderr, "perigrain study: error: {}\n", e.what());
+      code = 1;
+    }
+    if (code != 0) throw CLI::RuntimeError(code);
+  });
+}
+
+}  // namespace perigrain

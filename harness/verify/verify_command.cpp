@@ -1,0 +1,1279 @@
+#include "harness/verify/verify_command.hpp"
+
+#include <fmt/format.h>
+#include <hdf5.h>
+#include <sys/wait.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <limits>
+#include <map>
+#include <mutex>
+#include <nlohmann/json.hpp>
+#include <numbers>
+#include <sstream>
+#include <thread>
+
+#include "harness/sample/meshing.hpp"
+#include "harness/io/output.hpp"
+#include "harness/sample/packing.hpp"
+#include "harness/io/plot.hpp"
+#include "harness/verify/crack_path.hpp"
+#include "harness/verify/verify_elastic.hpp"
+#include "harness/sample/sample.hpp"
+#include "harness/scene/scene.hpp"
+#include "kernel/bond_physics.hpp"
+
+namespace perigrain {
+
+namespace fs = std::filesystem;
+using nlohmann::ordered_json;
+using namespace perigrain::verify;
+
+namespace {
+
+// ---------------------------------------------------------------- checks
+struct Check {
+  std::string name;
+  double measured = 0, reference = 0, tolerance = 0;
+  std::string kind;  // "relative": |m-r| <= tol·|r|; "absolute": |m-r| <= tol;
+                     // "within": ref <= m <= reference_hi, widened by tol (relative);
+                     // "at_least": m >= r - tol; "at_most": m <= r + tol
+  double reference_hi = std::numeric_limits<double>::quiet_NaN();
+  std::string reference_is, tolerance_why;
+  bool pass = false;
+};
+
+bool evaluate(Check& c) {
+  const double m = c.measured, r = c.reference, t = c.tolerance;
+  if (!std::isfinite(m)) return c.pass = false;
+  if (c.kind == "relative") c.pass = std::abs(m - r) <= t * std::abs(r);
+  else if (c.kind == "absolute") c.pass = std::abs(m - r) <= t;
+  else if (c.kind == "within") c.pass = m >= r * (1 - t) && m <= c.reference_hi * (1 + t);
+  else if (c.kind == "at_least") c.pass = m >= r - t;
+  else if (c.kind == "at_most") c.pass = m <= r + t;
+  return c.pass;
+}
+
+struct Ctx {
+  bool full = false;
+  bool reuse = false;  // verify --reuse
+  fs::path out;
+  fs::path exe;
+  std::vector<Check> checks;
+  ordered_json series = ordered_json::object();
+  ordered_json runs = ordered_json::array();
+  std::mutex runs_mutex;  // runDriver may be called from two threads (verify --pareto)
+  std::vector<std::string> figures;
+
+  void add(Check c) {
+    evaluate(c);
+    std::fprintf(stderr, "  %-44s %s  measured %.6g  reference %.6g%s  (%s %.3g)\n", c.name.c_str(),
+                 c.pass ? "PASS" : "FAIL", c.measured, c.reference,
+                 std::isfinite(c.reference_hi) ? fmt::format("..{:.6g}", c.reference_hi).c_str() : "",
+                 c.kind.c_str(), c.tolerance);
+    checks.push_back(std::move(c));
+  }
+  std::string fig(const std::string& name) {
+    figures.push_back(name);
+    return (out / name).string();
+  }
+};
+
+double seconds(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+Rgb palette(int i) {
+  static const Rgb c[] = {{31, 119, 180}, {214, 39, 40}, {44, 160, 44}, {148, 103, 189},
+                          {255, 127, 14}, {23, 190, 207}, {140, 86, 75}, {80, 80, 80}};
+  return c[i % 8];
+}
+
+// ---------------------------------------------------------------- driver runs
+struct RunResult {
+  int exit_code = -1;
+  bool full_failure = false;
+  double peak = 0, d = 0, released = 0, wall = 0, strain_at_peak = 0, sigma_m = 0, kappa = 0;
+  std::int64_t steps = 0, passes = 0, nodes = 0, snapbacks = 0;
+  fs::path dir;  // the run's --out directory (fields.h5 for the crack path)
+};
+
+std::string shellQuote(const std::string& s) {
+  std::string q = "'";
+  for (char c : s) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
+  return q + "'";
+}
+
+// `perigrain run` as a subprocess (the driver as users run it), one thread so that
+// wall times compare; reads its summary.json.
+RunResult runDriver(Ctx& ctx, const std::string& name, const std::vector<std::string>& sets,
+                    const std::string& layout = "") {
+  const fs::path dir = ctx.out / "runs" / name;
+  // --reuse: a finished run of the same resolved scene is the same physics
+  // (bit-identical, deterministic): read its summary instead of running it again.
+  bool reused = false;
+  if (ctx.reuse) {
+    std::ifstream in(dir / "scene.resolved.toml");
+    std::ostringstream have;
+    have << in.rdbuf();
+    Scene want = defaultScene(sets);
+    if (!layout.empty()) want.solver.layout = layout;
+    std::error_code e2;
+    // The same scene, compared as parsed (not as text): a resolved file written
+    // before a key existed (e.g. solver.precision) parses to that key's default.
+    bool same = false;
+    if (in) {
+      try {
+        Scene had = parseScene(have.str(), (dir / "scene.resolved.toml").string());
+        had.source = want.source;
+        same = had == want;
+      } catch (const SceneError&) {
+        same = false;
+      }
+    }
+    reused = same && fs::exists(dir / "summary.json", e2);
+  }
+  RunResult r;
+  r.dir = dir;
+  const auto t0 = std::chrono::steady_clock::now();
+  if (reused) {
+    r.exit_code = 0;
+  } else {
+    std::error_code ec;
+    fs::remove_all(dir, ec);
+    std::string cmd =
+        "OMP_NUM_THREADS=1 " + shellQuote(ctx.exe.string()) + " run --quiet --out " + shellQuote(dir.string());
+    if (!layout.empty()) cmd += " --layout " + layout;
+    for (const auto& s : sets) cmd += " --set " + shellQuote(s);
+    cmd += " > " + shellQuote((ctx.out / "runs" / (name + ".log")).string()) + " 2>&1";
+    fs::create_directories(ctx.out / "runs");
+    const int status = std::system(cmd.c_str());
+    r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  }
+  r.wall = seconds(t0);
+  std::ifstream in(dir / "summary.json");
+  if (in) {
+    const auto j = nlohmann::json::parse(in, nullptr, false);
+    if (!j.is_discarded()) {
+      r.full_failure = j.value("full_failure", false);
+      r.peak = j.value("peak_stress", 0.0);
+      r.d = j.value("grain_damage_d", 0.0);
+      r.released = j.value("released_energy", 0.0);
+      r.strain_at_peak = j.value("strain_at_peak", 0.0);
+      r.sigma_m = j.value("sigma_m", 0.0);
+      r.kappa = j.value("kappa", 0.0);
+      r.steps = j.value("steps", std::int64_t{0});
+      r.passes = j.value("kernel_passes", std::int64_t{0});
+      r.nodes = j.value("nodes", std::int64_t{0});
+      r.snapbacks = j.value("snapbacks", std::int64_t{0});
+      r.wall = j.value("wall_seconds", r.wall);
+      if (reused) r.exit_code = r.full_failure ? 0 : 4;  // the driver exits 4 when it stopped unfinished
+    }
+  }
+  ordered_json jr;
+  jr["name"] = name;
+  jr["sets"] = sets;
+  jr["layout"] = layout.empty() ? "stencil" : layout;
+  jr["exit_code"] = r.exit_code;
+  jr["reused"] = reused;
+  jr["peak_stress"] = r.peak;
+  jr["grain_damage_d"] = r.d;
+  jr["released_energy"] = r.released;
+  jr["steps"] = r.steps;
+  jr["kernel_passes"] = r.passes;
+  jr["nodes"] = r.nodes;
+  jr["snapbacks"] = r.snapbacks;
+  jr["wall_seconds"] = r.wall;
+  const std::lock_guard<std::mutex> lock(ctx.runs_mutex);
+  ctx.runs.push_back(jr);
+  std::fprintf(stderr, "    run %-28s exit %d  peak %.4f  d %.4f  steps %lld  %.1f s\n", name.c_str(), r.exit_code,
+               r.peak, r.d, static_cast<long long>(r.steps), r.wall);
+  return r;
+}
+
+// The solver settings of sections 2-6, pinned: they were measured at the
+// defaults before the solver.accuracy presets (rate 2e-5, kappa_fraction 0.01,
+// damping 1), and a later --set (a sweep's own value) still wins over these.
+const std::vector<std::string> kSettingsBeforePresets = {"loading.strain_rate=2e-5", "solver.kappa_fraction=0.01",
+                                                         "solver.damping=1"};
+
+// The Pareto front of (cost, err): the points no cheaper point beats, by increasing cost.
+void paretoFront(const std::vector<double>& cost, const std::vector<double>& err, std::vector<double>& fx,
+                 std::vector<double>& fy) {
+  std::vector<std::size_t> order(cost.size());
+  for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::sort(order.begin(), order.end(), [&](auto a, auto b) { return cost[a] < cost[b]; });
+  double best = 1e9;
+  for (auto i : order)
+    if (err[i] < best) {
+      best = err[i];
+      fx.push_back(cost[i]);
+      fy.push_back(err[i]);
+    }
+}
+
+// A homogeneous sample through the driver: grains identical to the matrix
+// (Eg = Em, psi = 1 gives Gg = Gm, the interface rule then gives the same E and K).
+std::vector<std::string> homogeneousSets(double w, double h, int npd, double m, double a) {
+  return {kSettingsBeforePresets[0], kSettingsBeforePresets[1], kSettingsBeforePresets[2],
+          fmt::format("sample.width={}", w),         fmt::format("sample.height={}", h),
+          fmt::format("sample.nodes_per_diameter={}", npd), fmt::format("sample.horizon={}", m),
+          fmt::format("sample.notch_length={}", a),  "materials.psi=1",
+          "materials.grain.E=1",                      "sample.grains.phi=0.05",
+          "output.snapshots=0"};
+}
+
+// ---------------------------------------------------------------- 1. elasticity
+// Uniaxial stress along x in a plate periodic in x (no grips: the load is the
+// macroscopic strain carried by the periodic images) with free surfaces at y = 0, H.
+struct PlateResult {
+  double e_eff, nu_eff;
+  int iterations;
+};
+PlateResult plate(int nx, int ny, double m) {
+  CellSpec s;
+  s.nx = nx;
+  s.ny = ny;
+  s.dx = 1.0 / 16;
+  s.m = m;
+  s.periodic_x = true;
+  s.materials.matrix = {1.0, 1.0, 1.0};
+  s.materials.grain = s.materials.matrix;
+  const double e = 1e-6;
+  const ElasticResult r = solveElastic(s, e, 0.0);
+  return {r.sxx / e, -r.eyy_measured / e, r.cg_iterations};
+}
+
+void checkElasticity(Ctx& ctx) {
+  std::fprintf(stderr, "1. elasticity\n");
+  const double E = 1.0;
+  const CubicModuli lat = squareLatticeModuli(3.0, E), con = continuumModuli(E);
+  // Bulk (periodic in x and y): sigma/strain = the lattice sums exactly.
+  {
+    CellSpec s;
+    s.nx = s.ny = 16;
+    s.dx = 1.0 / 16;
+    s.periodic_x = s.periodic_y = true;
+    s.materials.matrix = {E, 1.0, 1.0};
+    s.materials.grain = s.materials.matrix;
+    const double e = 1e-6;
+    const ElasticResult r = solveElastic(s, e, 0.0);
+    const std::string why =
+        "affine strain 1e-6 is the exact equilibrium of the periodic lattice; the virial uses deformed bond "
+        "vectors, so the stress carries O(strain) = 1e-6 geometric terms: 1e-5 leaves room for them only";
+    ctx.add({"elastic.bulk_C11_m3", r.sxx / e, lat.c11, 1e-5, "relative", NAN,
+             "C11 = (c/2) sum V |xi| nx^4 over the m = 3 family (exact lattice sum)", why});
+    ctx.add({"elastic.bulk_C12_m3", r.syy / e, lat.c12, 1e-5, "relative", NAN,
+             "C12 = (c/2) sum V |xi| nx^2 ny^2 (exact lattice sum)", why});
+  }
+  // Plates of growing width: the free surfaces lose bonds within h of the edge,
+  // so E_eff(H) = E_x (1 - 2 delta / H) once H >> h; two widths extrapolate to 1/H -> 0.
+  std::vector<int> widths = ctx.full ? std::vector<int>{8, 12, 16, 24, 32, 48, 64, 96, 128}
+                                     : std::vector<int>{8, 12, 16, 24, 32, 48, 64};
+  const int nx = 8;  // periodic direction: any length >= 2h+1 gives the same answer
+  std::vector<double> inv_h, e_rel, nu_rel;
+  std::vector<PlateResult> pr;
+  for (int ny : widths) {
+    pr.push_back(plate(nx, ny, 3.0));
+    inv_h.push_back(3.0 / ny);  // h / H
+    e_rel.push_back(pr.back().e_eff / lat.youngAxial());
+    nu_rel.push_back(pr.back().nu_eff / lat.poissonAxial());
+  }
+  const std::size_t n = widths.size();
+  auto extrapolate = [&](const std::vector<double>& v) {
+    const double x1 = inv_h[n - 2], x2 = inv_h[n - 1];
+    return v[n - 1] - (v[n - 2] - v[n - 1]) / (x1 - x2) * x2;
+  };
+  const double e_inf = extrapolate(e_rel) * lat.youngAxial(), nu_inf = extrapolate(nu_rel) * lat.poissonAxial();
+  ctx.add({"elastic.plate_Ex_extrapolated_m3", e_inf, lat.youngAxial(), 2e-3, "relative", NAN,
+           "E_x = C11 - C12^2/C11 of the m = 3 lattice (uniaxial stress along a grid axis, sigma_yy = 0)",
+           "linear extrapolation in 1/H from the two widest plates; the surface layers stop interacting once H >> "
+           "h, so what is left is O(1/H^2) ~ (h/H)^2 x the surface loss: < 0.1% here; 0.2% allows for it"});
+  ctx.add({"elastic.plate_nu_extrapolated_m3", nu_inf, lat.poissonAxial(), 5e-3, "relative", NAN,
+           "nu_x = C12/C11 of the m = 3 lattice",
+           "same extrapolation; the lateral strain is read from the mean top/bottom row displacements over "
+           "(ny-1)dx, an O(dx/H) definition error that the extrapolation removes to O((h/H)^2)"});
+  // Surface effect: the stiffness lost, as a depth delta = (1 - E_eff/E_x)·H/2 per free edge.
+  const double delta_a = (1 - e_rel[n - 1]) / inv_h[n - 1] / 2, delta_b = (1 - e_rel[n - 3]) / inv_h[n - 3] / 2;
+  ctx.add({"elastic.surface_loss_depth_consistency", delta_a, delta_b, 0.05, "relative", NAN,
+           fmt::format("the depth (in h) of stiffness lost at each free surface, from H = {} rows vs H = {} rows",
+                       widths[n - 1], widths[n - 3]),
+           "a surface effect is a fixed loss per edge: the two widths must give the same depth; 5% allows the "
+           "O(h/H) interaction of the two surface layers at the narrower width"});
+  // Lattice against continuum (Eq. 4 calibrates c to the continuum integral).
+  ctx.add({"elastic.lattice_vs_continuum_Ex_m3", lat.youngAxial(), con.youngAxial(), 0.10, "relative", NAN,
+           "continuum bond-based PD, plane stress: E (Eq. 4 calibration), nu = 1/3",
+           "the discrete m = 3 sum differs from the integral by a few % (the cubic grid, the |xi| <= m cut); > 10% "
+           "would mean c (Eq. 4) or the horizon family is wrong"});
+  ctx.add({"elastic.lattice_vs_continuum_nu_m3", lat.poissonAxial(), 1.0 / 3.0, 0.10, "relative", NAN,
+           "continuum bond-based PD in 2D: nu = 1/3", "as above"});
+  ordered_json s;
+  s["h_over_H"] = inv_h;
+  s["E_eff_over_Ex"] = e_rel;
+  s["nu_eff_over_nux"] = nu_rel;
+  s["rows"] = widths;
+  s["lattice_m3"] = {{"C11", lat.c11}, {"C12", lat.c12}, {"C66", lat.c66}, {"E_x", lat.youngAxial()},
+                     {"nu_x", lat.poissonAxial()}, {"anisotropy_2C66_over_C11_minus_C12", lat.anisotropy()}};
+  s["continuum"] = {{"C11", con.c11}, {"C12", con.c12}, {"C66", con.c66}, {"E", E}, {"nu", 1.0 / 3.0}};
+  s["surface_loss_depth_over_h"] = delta_a;
+  // Against m (the discrete family approaches the continuum) and against dx at
+  // fixed physical width (the surface effect shrinks with h/H).
+  std::vector<double> ms = ctx.full ? std::vector<double>{2, 2.5, 3, 3.5, 4, 5, 6} : std::vector<double>{2, 3, 4};
+  std::vector<double> ex_m, nu_m, an_m, meas_m;
+  for (double m : ms) {
+    const CubicModuli L = squareLatticeModuli(m, E);
+    ex_m.push_back(L.youngAxial() / E);
+    nu_m.push_back(L.poissonAxial() * 3.0);
+    an_m.push_back(L.anisotropy());
+    // measured: plate 16h wide, extrapolation skipped (ratio to the lattice value reported)
+    const int rows = static_cast<int>(std::lround(16 * m)), cols = 2 * static_cast<int>(std::ceil(m)) + 2;
+    meas_m.push_back(plate(cols, rows, m).e_eff / E);
+  }
+  s["m"] = ms;
+  s["lattice_Ex_over_E"] = ex_m;
+  s["lattice_nu_over_third"] = nu_m;
+  s["lattice_anisotropy"] = an_m;
+  s["plate_16h_E_eff_over_E"] = meas_m;
+  ctx.series["elasticity"] = s;
+  renderLinePlot(ctx.fig("accuracy_elastic_width.png"),
+                 {{inv_h, e_rel, palette(0), "E_eff / E_x (lattice)", true},
+                  {inv_h, nu_rel, palette(1), "nu_eff / nu_x (lattice)", true}},
+                 "Plate under uniaxial stress (periodic in x, free edges), m = 3", "h / H (horizon over plate width)",
+                 "measured / exact lattice value");
+  renderLinePlot(ctx.fig("accuracy_elastic_m.png"),
+                 {{ms, ex_m, palette(0), "lattice E_x / E", true},
+                  {ms, nu_m, palette(1), "lattice nu_x / (1/3)", true},
+                  {ms, an_m, palette(2), "anisotropy 2 C66/(C11-C12)", true},
+                  {ms, meas_m, palette(3), "plate 16h wide: E_eff / E", true}},
+                 "Square-lattice moduli against the horizon m (continuum = 1)", "m = h/dx", "ratio");
+}
+
+// ---------------------------------------------------------------- 2. fracture energy
+void checkFractureEnergy(Ctx& ctx, double& g_row_out) {
+  std::fprintf(stderr, "2. fracture energy\n");
+  const double row = lineFractureEnergyFactor(3.0, 0, 1), diag = lineFractureEnergyFactor(3.0, 1, 1);
+  g_row_out = row;
+  const std::string why =
+      "integer break counts times (1/2)k s0^2|xi| against the same count done analytically: only rounding of "
+      "the released-energy sum (1e-12) separates them";
+  ctx.add({"fracture.separation_row_m3", separationEnergyFactor(32, 3.0, false), row, 1e-9, "relative", NAN,
+           "G_line/G = (1/m^4) sum_o |o| |o.n|, n = (0,1): the bonds crossing a grid row (lattice count)", why});
+  ctx.add({"fracture.separation_45deg_m3", separationEnergyFactor(32, 3.0, true), diag, 1e-9, "relative", NAN,
+           "G_line/G with n = (1,-1)/sqrt2: the bonds crossing a 45-degree line (lattice count)", why});
+  ctx.add({"fracture.row_line_vs_G_m3", row, 1.0, 0.10, "relative", NAN,
+           "continuum: the Eq. 6 integral gives exactly G per unit crack length",
+           "the discrete count differs from the integral by the same few % as the moduli; > 10% would mean s0 "
+           "(Eq. 6) is inconsistent with the horizon family"});
+  std::vector<double> ms = {2, 2.5, 3, 3.5, 4, 5, 6}, fr, fd;
+  for (double m : ms) {
+    fr.push_back(lineFractureEnergyFactor(m, 0, 1));
+    fd.push_back(lineFractureEnergyFactor(m, 1, 1));
+  }
+  ctx.series["fracture_energy"] = {{"m", ms}, {"row_over_G", fr}, {"diag45_over_G", fd}};
+  renderLinePlot(ctx.fig("accuracy_fracture_energy_m.png"),
+                 {{ms, fr, palette(0), "crack along a grid row", true},
+                  {ms, fd, palette(1), "crack at 45 degrees", true},
+                  {ms, std::vector<double>(ms.size(), 1.0), palette(7), "continuum G", false}},
+                 "Energy per unit crack length of a straight cut / G", "m = h/dx", "G_line / G");
+}
+
+// ---------------------------------------------------------------- 3. LEFM
+// Tada's F for SENT with free end rotation (reference-notes).
+double tadaF(double x) { return 1.12 - 0.231 * x + 10.55 * x * x - 21.72 * x * x * x + 30.39 * x * x * x * x; }
+
+struct LefmPrediction {
+  double sigma_c_over_sigma_m;  // from the compliance of this very lattice and grips
+  double f_clamped;             // equivalent geometry factor of the clamped grips
+};
+// Irwin–Kies on the lattice itself: U(a) at fixed grip strain e from static
+// solves with the driver's boundary conditions (u_y = e(y - H/2) on ceil(m) rows
+// at each end, u_x free), G(a) = -dU/da by a central difference over +-2dx,
+// then sigma_c = sigma(a)·sqrt(G_c/G(a)) with G_c = G_line (the energy that the
+// lattice actually needs per unit length of a row crack).
+LefmPrediction lefmPrediction(double w, double h, int npd, double m, double a, double g_line_factor) {
+  const double dx = 1.0 / npd;
+  CellSpec s;
+  s.nx = static_cast<int>(std::lround(w / dx));
+  s.ny = static_cast<int>(std::lround(h / dx));
+  s.dx = dx;
+  s.m = m;
+  s.grip_rows = static_cast<int>(std::ceil(m));
+  s.materials.matrix = {1.0, 1.0, 1.0};
+  s.materials.grain = s.materials.matrix;
+  const double e = 1e-6, notch_y = std::round(0.5 * s.ny) * dx;
+  auto energyAt = [&](double len, double* stress) {
+    CellSpec c = s;
+    c.notch = Notch{len, notch_y};
+    const ElasticResult r = solveElastic(c, 0.0, e, 1e-9);
+    if (stress) *stress = r.grip_force / (s.nx * dx);
+    // U = work of the grips = (1/2) sum F·u over grip nodes; for the linear
+    // system equal to (1/2) sigma W x (mean grip displacement difference).
+    return r.energy;
+  };
+  double sigma = 0;
+  energyAt(a, &sigma);
+  const double da = 2 * dx;
+  const double up = energyAt(a + da, nullptr), um = energyAt(a - da, nullptr);
+  const double g = -(up - um) / (2 * da);
+  if (std::getenv("PERIGRAIN_VERIFY_DEBUG"))
+    std::fprintf(stderr, "lefm a=%g sigma=%.6g U+=%.10g U-=%.10g G=%.6g\n", a, sigma, up, um, g);
+  const double gm = 1.0, em = 1.0;
+  const double s0 = criticalStretch(em, 1.0, m * dx);  // G = 1 here; only ratios enter
+  const double gc = g_line_factor * gm;
+  const double sigma_c = sigma * std::sqrt(gc / g);
+  const CubicModuli L = squareLatticeModuli(m, em);
+  const double sigma_m = L.youngAxial() * s0;
+  // Equivalent F: K = sqrt(E_x G_c) = F sigma_c sqrt(pi a).
+  const double f = std::sqrt(L.youngAxial() * gc) / (sigma_c * std::sqrt(std::numbers::pi * a));
+  return {sigma_c / sigma_m, f};
+}
+
+void checkLefm(Ctx& ctx, double g_row) {
+  std::fprintf(stderr, "3. LEFM (single-edge-notched tension)\n");
+  const double w = 4, h = 4, m = 3;
+  const int npd = ctx.full ? 16 : 12;
+  const double gm = 1e-6;
+  std::vector<double> ratios = {0.1, 0.2, 0.3, 0.4, 0.5}, meas, pred, tada, fcl;
+  const CubicModuli L = squareLatticeModuli(m, 1.0);
+  const double sigma_m = L.youngAxial() * criticalStretch(1.0, gm, m / npd);
+  for (double x : ratios) {
+    const double a = x * w;
+    auto sets = homogeneousSets(w, h, npd, m, a);
+    if (ctx.full) sets.push_back("loading.strain_rate=5e-6");  // converged loading (see snapback_sent)
+    const RunResult r = runDriver(ctx, fmt::format("sent_aW{:.1f}_npd{}", x, npd), sets);
+    const LefmPrediction p = lefmPrediction(w, h, npd, m, a, g_row);
+    const double k_c = std::sqrt(L.youngAxial() * g_row * gm);
+    meas.push_back(r.peak);
+    pred.push_back(p.sigma_c_over_sigma_m);
+    fcl.push_back(p.f_clamped);
+    tada.push_back(k_c / (tadaF(x) * std::sqrt(std::numbers::pi * a)) / sigma_m);
+    // Energy balance: the first increment of crack must be paid at least G_line
+    // per unit length, so the measured peak cannot lie below the LEFM stress with
+    // G_c = G_line (3%: the snap-back's discrete load steps and the +-2dx
+    // difference of U(a)).
+    ctx.add({fmt::format("lefm.sent_energy_balance_aW{:.1f}", x), r.peak / p.sigma_c_over_sigma_m, 1.0, 0.03,
+             "at_least", NAN,
+             "LEFM: sigma_c = sigma(a) sqrt(G_line/G(a)), G(a) = -dU/da at fixed grips from static solves of the same "
+             "lattice with the driver's frictionless clamped grips (Irwin-Kies); measured / LEFM >= 1",
+             "Griffith's energy balance is a necessary condition for growth; 3% for the discrete load steps and "
+             "the finite difference of U(a)"});
+    if (r.exit_code != 0)
+      ctx.add({fmt::format("lefm.sent_run_aW{:.1f}_full_failure", x), static_cast<double>(r.exit_code), 0, 0,
+               "absolute", NAN, "exit code 0 (full failure)", "the run must finish"});
+    // Fracture energy of the propagating crack (item 2): released energy per length of ligament.
+    if (std::abs(x - 0.3) < 1e-9) {
+      const double per_length = r.released / (w - a) / gm;
+      ctx.add({"fracture.propagating_row_crack_sent_aW0.3", per_length, g_row, 0.30, "at_most", NAN,
+               "G_line of a grid row (the least a straight crack can dissipate); measured: the driver's released "
+               "energy (broken bonds x (1/2)k s0^2|xi|) over the ligament W - a",
+               "a real crack is rough and breaks extra bonds, so it dissipates more than the straight-cut minimum; "
+               "more than 30% above means diffuse damage rather than one crack (at_most: G_line + 0.30 G)"});
+      ctx.add({"fracture.propagating_row_crack_at_least_line", per_length, g_row, 0.02, "at_least", NAN,
+               "a crack that separates the sample must cut at least the bonds of one straight line",
+               "the ligament is W - a only to within the notch-tip geometry: 2%"});
+    }
+  }
+  // LEFM's dependence on a (with the clamped-grip F): PD initiates at
+  // K_init = C sqrt(E G_line) with C independent of a once a >> h (the tip field
+  // is K-dominated outside a zone of size ~h): measured/LEFM must be the same
+  // constant for every a/W >= 0.2 (a >= 8 dx).
+  {
+    double mean = 0;
+    int cnt = 0;
+    for (std::size_t i = 0; i < ratios.size(); ++i)
+      if (ratios[i] >= 0.2 - 1e-9) mean += meas[i] / pred[i], ++cnt;
+    mean /= cnt;
+    for (std::size_t i = 0; i < ratios.size(); ++i)
+      if (ratios[i] >= 0.2 - 1e-9)
+        ctx.add({fmt::format("lefm.sent_shape_aW{:.1f}", ratios[i]), meas[i] / pred[i], mean, 0.06, "relative", NAN,
+                 "the mean of measured/LEFM over a/W = 0.2..0.5 (the initiation constant C; ~1.3 measured)",
+                 "LEFM fixes how sigma_c falls with a; a and the ligament are 8-30 dx here, so the K-field covers the "
+                 "tip only to O(h/a) ~ 5%: 6%"});
+    ctx.series["lefm_initiation_constant_C"] = mean;
+  }
+  ctx.series["lefm"] = {{"a_over_W", ratios},        {"measured_peak", meas}, {"compliance_prediction", pred},
+                        {"tada_pin_loaded", tada},     {"F_clamped_equivalent", fcl},
+                        {"F_tada", [&] { std::vector<double> v; for (double x : ratios) v.push_back(tadaF(x)); return v; }()},
+                        {"npd", npd}, {"W", w}, {"H", h}, {"m", m}};
+  renderLinePlot(ctx.fig("accuracy_lefm.png"),
+                 {{ratios, meas, palette(0), "PD peak stress (perigrain run)", true},
+                  {ratios, pred, palette(1), "LEFM, compliance of the clamped lattice", true},
+                  {ratios, tada, palette(2), "LEFM, Tada F (pin-loaded)", true}},
+                 fmt::format("SENT, W = H = {}, {} nodes/D, m = 3", w, npd), "a / W", "sigma_c / sigma_m");
+  // Convergence in dx at fixed m and in m at fixed h (a/W = 0.3).
+  std::vector<int> npds = ctx.full ? std::vector<int>{8, 12, 16, 24} : std::vector<int>{8, 12};
+  std::vector<double> dxs, err_dx;
+  for (int p : npds) {
+    auto sets = homogeneousSets(w, h, p, m, 0.3 * w);
+    if (ctx.full) sets.push_back("loading.strain_rate=5e-6");
+    const RunResult r = runDriver(ctx, fmt::format("sent_conv_dx_npd{}", p), sets);
+    const LefmPrediction lp = lefmPrediction(w, h, p, m, 0.3 * w, g_row);
+    dxs.push_back(1.0 / p);
+    err_dx.push_back(r.peak / lp.sigma_c_over_sigma_m - 1);
+  }
+  ordered_json conv = {{"dx", dxs}, {"rel_error_dx", err_dx}};
+  std::vector<Series> cs = {{dxs, err_dx, palette(0), "dx at m = 3", true}};
+  if (ctx.full) {
+    // m at fixed h = 3/16: npd = 16 m / 3
+    std::vector<double> mm = {2, 3, 4}, hs, err_m;
+    for (double mv : mm) {
+      const int p = static_cast<int>(std::lround(16 * mv / 3));
+      auto sets = homogeneousSets(w, h, p, mv, 0.3 * w);
+      sets.push_back("loading.strain_rate=5e-6");
+      const RunResult r = runDriver(ctx, fmt::format("sent_conv_m{}_npd{}", mv, p), sets);
+      const double gl = lineFractureEnergyFactor(mv, 0, 1);
+      const LefmPrediction lp = lefmPrediction(w, h, p, mv, 0.3 * w, gl);
+      hs.push_back(1.0 / p);
+      err_m.push_back(r.peak / lp.sigma_c_over_sigma_m - 1);
+    }
+    conv["m_at_fixed_h"] = mm;
+    conv["dx_at_fixed_h"] = hs;
+    conv["rel_error_m"] = err_m;
+    cs.push_back({hs, err_m, palette(1), "m = 2..5 at h = 3/16 (x = dx)", true});
+  }
+  ctx.series["lefm_convergence"] = conv;
+  renderLinePlot(ctx.fig("accuracy_lefm_convergence.png"), cs, "SENT a/W = 0.3: PD peak / LEFM - 1", "dx (mean diameters)",
+                 "relative error");
+  ctx.add({"lefm.convergence_dx_constant_C", 1 + err_dx.back(), 1 + err_dx.front(), 0.05, "relative", NAN,
+           fmt::format("measured/LEFM at the coarsest grid (nodes/D = {}); measured at the finest ({})", npds.front(),
+                       npds.back()),
+           "at fixed m, C = K_init/sqrt(E G_line) depends on m only (dimensional analysis: h is the only length at "
+           "the tip): it must not move with dx by more than the 5% of the discrete crack advance"});
+}
+
+// ---------------------------------------------------------------- 4. composites
+struct HsBounds {
+  double k_lo, k_hi, e_lo, e_hi;
+};
+// 2D Hashin–Shtrikman (reference-notes), phases isotropic with the lattice's
+// bulk kappa = (C11 + C12)/2 and shear mu = (C11 - C12)/2 (the E_x, nu_x pair).
+HsBounds hashinShtrikman(double k1, double mu1, double k2, double mu2, double f2) {
+  auto bound = [](double kr, double mr, double ko, double mo, double fo) {
+    const double fr = 1 - fo;
+    const double hr = kr * mr / (kr + 2 * mr);
+    const double k = kr + fo / (1 / (ko - kr) + fr / (kr + mr));
+    const double mu = mr + fo / (1 / (mo - mr) + fr / (mr + hr));
+    return std::pair{k, mu};
+  };
+  const bool two_stiffer = k2 > k1;
+  auto [ku, mu_u] = two_stiffer ? bound(k2, mu2, k1, mu1, 1 - f2) : bound(k1, mu1, k2, mu2, f2);
+  auto [kl, mu_l] = two_stiffer ? bound(k1, mu1, k2, mu2, f2) : bound(k2, mu2, k1, mu1, 1 - f2);
+  auto young = [](double k, double mu) { return 4 * k * mu / (k + mu); };
+  return {kl, ku, young(kl, mu_l), young(ku, mu_u)};
+}
+
+void checkComposites(Ctx& ctx) {
+  std::fprintf(stderr, "4. composite stiffness\n");
+  const double L = ctx.full ? 6.0 : 4.0;
+  const int npd = 16;
+  const CubicModuli lat = squareLatticeModuli(3.0, 1.0);
+  ordered_json s = ordered_json::array();
+  std::map<double, std::vector<double>> meas, lo, hi, phis;
+  for (double ratio : {0.25, 4.0})
+    for (double phi : {0.3, 0.5, 0.7}) {
+      PackingOptions o;
+      o.box_width = o.box_height = L + 2;
+      o.seed = 5;
+      const Packing pk = generatePacking(o);
+      const double ox = 1.0, oy = 1.0;
+      auto window = [&](double f) {
+        std::vector<Disk> out;
+        for (const Disk& k : pk.disks) out.push_back({k.x - ox, k.y - oy, k.r * f});
+        return out;
+      };
+      MeshedSample mesh = meshDisks(window(1.0), L, L, npd);
+      double fac = std::sqrt(phi / mesh.meshed_phi);
+      mesh = meshDisks(window(fac), L, L, npd);
+      fac *= std::sqrt(phi / mesh.meshed_phi);
+      mesh = meshDisks(window(fac), L, L, npd);
+      CellSpec c;
+      c.nx = mesh.nx;
+      c.ny = mesh.ny;
+      c.dx = 1.0 / npd;
+      c.periodic_x = c.periodic_y = true;
+      c.materials.matrix = {1.0, 1.0, 1.0};
+      c.materials.grain = {ratio, 1.0, 1.0};
+      c.phase_of = [&mesh](int ix, int iy) {
+        const std::size_t g = static_cast<std::size_t>(iy) * mesh.nx + ix;
+        return std::pair<std::uint8_t, std::int32_t>{mesh.phase[g], mesh.grain[g]};
+      };
+      const double e = 1e-6;
+      const ElasticResult rx = solveElastic(c, e, 0.0, 1e-8), ry = solveElastic(c, 0.0, e, 1e-8);
+      const double c11 = rx.sxx / e, c21 = rx.syy / e, c12 = ry.sxx / e, c22 = ry.syy / e;
+      const double cs = 0.5 * (c12 + c21);
+      const double ex = c11 - cs * cs / c22, kappa = 0.25 * (c11 + c22 + 2 * cs);
+      // The kernel's phase fraction: interface (and inter-grain) bonds take the
+      // softer phase's E, so by bonds the stiff phase is smaller than by nodes.
+      const auto wts = bondClassWeights(c);
+      const double wsum = wts[0] + wts[1] + wts[2] + wts[3];
+      const double phi_bond = ratio > 1 ? wts[1] / wsum : (wts[1] + wts[2] + wts[3]) / wsum;
+      const HsBounds b = hashinShtrikman(lat.bulk(), lat.shear45(), ratio * lat.bulk(), ratio * lat.shear45(),
+                                         phi_bond);
+      const HsBounds bn = hashinShtrikman(lat.bulk(), lat.shear45(), ratio * lat.bulk(), ratio * lat.shear45(),
+                                          mesh.meshed_phi);
+      const std::string nm = fmt::format("composite.Eg{}_phi{}", ratio, phi);
+      const std::string why =
+          "HS bounds assume isotropic phases; the lattice phases are cubic (anisotropy 2C66/(C11-C12) = " +
+          fmt::format("{:.3f}", lat.anisotropy()) +
+          "), the cell holds a few dozen disks (a finite, slightly anisotropic sample) and interface bonds take "
+          "E = min(Eg, Em) (handled by the phi envelope): 2% beyond the bounds";
+      // The model's phase fraction lies between the node count and the bond
+      // count (interface bonds: a shell ~h wide of the softer E): the check takes
+      // the envelope of the HS bounds over both.
+      ctx.add({nm + "_Ex", ex, std::min(b.e_lo, bn.e_lo), 0.02, "within", std::max(b.e_hi, bn.e_hi),
+               fmt::format("2D Hashin-Shtrikman bounds on E, envelope over phi_node = {:.4f} and phi_bond = {:.4f} "
+                           "(fraction of bonds with the grain's E side: grain-grain bonds for stiff grains, all "
+                           "grain-touching bonds for soft ones)",
+                           mesh.meshed_phi, phi_bond),
+               why});
+      ctx.add({nm + "_bulk", kappa, std::min(b.k_lo, bn.k_lo), 0.02, "within", std::max(b.k_hi, bn.k_hi),
+               "2D Hashin-Shtrikman bounds on the bulk modulus, same envelope", why});
+      meas[ratio].push_back(ex);
+      lo[ratio].push_back(b.e_lo);
+      hi[ratio].push_back(b.e_hi);
+      phis[ratio].push_back(phi_bond);
+      s.push_back({{"Eg_over_Em", ratio}, {"phi", phi}, {"phi_meshed", mesh.meshed_phi}, {"phi_bond", phi_bond},
+                   {"E_x", ex}, {"bulk", kappa}, {"hs_E", {b.e_lo, b.e_hi}}, {"hs_bulk", {b.k_lo, b.k_hi}},
+                   {"hs_E_at_node_phi", {bn.e_lo, bn.e_hi}}, {"cg_iterations", rx.cg_iterations}});
+    }
+  ctx.series["composites"] = s;
+  std::vector<Series> ser;
+  int ci = 0;
+  for (double ratio : {0.25, 4.0}) {
+    ser.push_back({phis[ratio], meas[ratio], palette(ci), fmt::format("measured, Eg/Em = {}", ratio), true});
+    ser.push_back({phis[ratio], lo[ratio], palette(ci), "", false});
+    ser.push_back({phis[ratio], hi[ratio], palette(ci), "", false});
+    ++ci;
+  }
+  renderLinePlot(ctx.fig("accuracy_composite.png"), ser,
+                 fmt::format("Disk composites, periodic {}x{} D cell, {} nodes/D: E_x vs 2D HS bounds (thin lines)", L, L, npd),
+                 "fraction of bonds with the grain's E (phi_b)", "E_x (lattice units, Em = 1)");
+}
+
+// ---------------------------------------------------------------- 5. stability
+void checkStability(Ctx& ctx, ordered_json& pareto_runs) {
+  std::fprintf(stderr, "5. stability\n");
+  CellSpec s;
+  s.nx = s.ny = 24;
+  s.dx = 1.0 / 16;
+  s.periodic_x = s.periodic_y = true;
+  s.materials.matrix = {1.0, 1.0, 1.0};
+  s.materials.grain = s.materials.matrix;
+  // Exact Verlet limit: dt < 2/sqrt(lambda_max(M^-1 K)).
+  const double lambda = maxEigenvalue(s, ctx.full ? 800 : 300);
+  const VerletEnergyTrace probe = verletEnergy(s, 0.1, 1);
+  const double predicted = 2.0 / std::sqrt(lambda) / probe.dt_crit_sa;
+  // Measured threshold: bisection on dt/dt_SA, blow-up = energy x10 within N steps.
+  const int steps = 600;
+  double lo = 1.0, hi = 2.5;
+  if (verletEnergy(s, lo, steps).blew_up) lo = 0.0;
+  for (int it = 0; it < (ctx.full ? 9 : 7); ++it) {
+    const double mid = 0.5 * (lo + hi);
+    (verletEnergy(s, mid, steps).blew_up ? hi : lo) = mid;
+  }
+  const double measured = 0.5 * (lo + hi);
+  ctx.add({"stability.verlet_threshold_vs_eigenvalue", measured, predicted, 0.03, "relative", NAN,
+           "dt_max/dt_SA = 2/sqrt(lambda_max(M^-1 K)) / dt_SA, lambda_max by power iteration on the kernel",
+           "bisection resolves 1.5/2^7 ~ 1%; near the limit an unstable mode grows slowly, so 600 steps detect it "
+           "only ~1% above; the power iteration's Rayleigh quotient approaches lambda_max from below: 3%"});
+  ctx.add({"stability.silling_askari_bound_is_safe", measured, 1.0, 0.0, "at_least", NAN,
+           "the Silling-Askari dt is a sufficient (Gershgorin-type) bound: the measured limit must be >= 1",
+           "exact inequality"});
+  std::vector<Series> ser;
+  ordered_json traces = ordered_json::array();
+  int ci = 0;
+  for (double f : {0.5, 0.7, 0.9, 1.0, 1.1, 1.2}) {
+    const VerletEnergyTrace t = verletEnergy(s, f, 1000);
+    std::vector<double> le;
+    for (double e : t.energy) le.push_back(std::log10(std::max(e, 1e-3)));
+    ser.push_back({t.step, le, palette(ci++), fmt::format("dt/dt_SA = {}", f), false});
+    traces.push_back({{"dt_factor", f}, {"blew_up", t.blew_up}, {"final_energy_ratio", t.energy.back()}});
+    if (std::abs(f - 0.7) < 1e-9) {
+      double worst = 0;
+      for (double e : t.energy) worst = std::max(worst, std::abs(e - 1));
+      // One harmonic mode under velocity Verlet keeps the shadow energy
+      // E~ = E + (omega dt)^2/4 · (1/2) m v^2-type terms: |E/E~ - 1| <= q/(1 - q),
+      // q = (omega dt)^2/4; the worst mode has omega_max dt = 2 f/f*.
+      const double q = std::pow(f / predicted, 2);
+      ctx.add({"stability.verlet_energy_bounded_at_0.7", worst, q / (1 - q), 0.0, "at_most", NAN,
+               "undamped Verlet at the driver's default dt = 0.7 dt_SA: max |E(t)/E(0) - 1| over 1000 steps vs the "
+               "single-mode Verlet bound q/(1-q), q = (omega_max dt)^2/4 = (0.7/threshold)^2",
+               "exact bound of the shadow-energy oscillation of the stiffest mode; a drifting (non-symplectic) "
+               "integrator would exceed it"});
+    }
+  }
+  renderLinePlot(ctx.fig("accuracy_verlet.png"), ser,
+                 fmt::format("Undamped Verlet, periodic 24x24, m = 3 (measured limit {:.3f} dt_SA)", measured), "step",
+                 "log10 E(t)/E(0)");
+  // Damping: steps from the homogeneous strain guess to equilibrium (driver tolerance 1e-4).
+  CellSpec g;
+  g.nx = g.ny = 40;
+  g.dx = 1.0 / 16;
+  g.grip_rows = 3;
+  g.materials.matrix = {1.0, 1.0, 1.0};
+  g.materials.grain = g.materials.matrix;
+  std::vector<double> zetas = {0.05, 0.1, 0.3, 0.6, 1.0, 2.0, 4.0, 10.0}, st, lz;
+  for (double z : zetas) {
+    const std::int64_t n = stepsToEquilibrium(g, z, 1e-4, 100000);
+    st.push_back(n > 0 ? static_cast<double>(n) : NAN);
+    lz.push_back(std::log10(z));
+  }
+  const auto best = std::min_element(st.begin(), st.end(), [](double a, double b) {
+    return std::isfinite(a) && (!std::isfinite(b) || a < b);
+  });
+  const double z_best = zetas[best - st.begin()];
+  ctx.add({"stability.optimal_damping_fraction", z_best, 0.3, 0.0, "within", 3.0,
+           "the damping is a fraction of critical for the lowest mode: the fastest equilibrium must lie near 1",
+           "the sweep's grid is 0.05..10; an optimum outside [0.3, 3] would mean omega_1 is mis-estimated"});
+  ctx.series["stability"] = {{"lambda_max", lambda}, {"dt_sa", probe.dt_crit_sa}, {"threshold_predicted", predicted},
+                             {"threshold_measured", measured}, {"traces", traces}, {"damping_fraction", zetas},
+                             {"steps_to_equilibrium", st}};
+  renderLinePlot(ctx.fig("accuracy_damping.png"), {{lz, st, palette(0), "steps to KE < 1e-4 U", true}},
+                 "Damping sweep: 40x40 plate, grips, from the homogeneous-strain guess", "log10 damping / critical",
+                 "steps");
+  (void)pareto_runs;
+}
+
+// ---------------------------------------------------------------- 5b/6. snap-back sweeps, accuracy vs cost
+void checkSnapback(Ctx& ctx) {
+  std::fprintf(stderr, "5b/6. snap-back sweeps and accuracy against cost\n");
+  // (a) Homogeneous SENT (a/W = 0.3): the peak stress must converge as kappa and
+  // the loading rate go to 0, and the defaults must sit within 2% of the limit.
+  {
+    const double w = 4;
+    const int npd = 12;
+    auto sets = [&](double kappa, double rate) {
+      auto s = homogeneousSets(w, w, npd, 3.0, 0.3 * w);
+      s.push_back(fmt::format("solver.kappa_fraction={}", kappa));
+      s.push_back(fmt::format("loading.strain_rate={}", rate));
+      return s;
+    };
+    const RunResult ref = runDriver(ctx, "sent_ref_k0.0025_r5e-6", sets(0.0025, 5e-6));
+    const RunResult def = runDriver(ctx, "sent_default_k0.01_r2e-5", sets(0.01, 2e-5));
+    // The quasi-static error of a ramp: the sample lags the grips by about one
+    // wave transit H/c, so the peak overshoots by ~ rate·(H/c)/strain_at_peak.
+    const double c_wave = std::sqrt(squareLatticeModuli(3.0, 1.0).youngAxial());
+    const double predicted = 2e-5 * (w / c_wave) / ref.strain_at_peak;
+    ctx.add({"snapback.sent_default_rate_overshoot", def.peak / ref.peak - 1, predicted, 0.5, "relative", NAN,
+             "overshoot of the peak at the default strain_rate 2e-5 (kappa 0.01) over the converged run (rate 5e-6, "
+             "kappa 0.0025): predicted rate·(H/c)/strain_at_peak",
+             "the lag estimate is an order-of-magnitude law (one transit time; the damping adds to it): within a "
+             "factor [0.5, 1.5]"});
+    std::vector<double> kap = ctx.full ? std::vector<double>{0.0025, 0.005, 0.01, 0.02, 0.05, 0.1, 0.3}
+                                       : std::vector<double>{0.3};
+    std::vector<double> rat = ctx.full ? std::vector<double>{5e-6, 2e-5, 1e-4, 5e-4, 2e-3} : std::vector<double>{2e-3};
+    std::vector<double> lk, ek, lr, er;
+    for (double k : kap) {
+      const RunResult r = runDriver(ctx, fmt::format("sent_kappa{}", k), sets(k, 5e-6));
+      lk.push_back(std::log10(k));
+      ek.push_back(r.peak / ref.peak - 1);
+    }
+    for (double q : rat) {
+      const RunResult r = runDriver(ctx, fmt::format("sent_rate{}", q), sets(0.0025, q));
+      lr.push_back(std::log10(q));
+      er.push_back(r.peak / ref.peak - 1);
+    }
+    // A method that cannot fail to converge is not being tested: the fast-loading
+    // end must be seen to depart (overshoot by inertia), which is what the driver
+    // warning is for.
+    if (!kap.empty()) {
+      const double k_big = ek.back();
+      ctx.add({"snapback.sent_kappa_insensitive", k_big, 0.0, 0.02, "absolute", NAN,
+               fmt::format("peak at kappa_fraction = {} vs 0.0025 (both at rate 5e-6)", kap.back()),
+               "a notched homogeneous sample fails unstably at its peak: the snap-back acts after the peak, so kappa "
+               "must not move the peak beyond the 2% target"});
+    }
+    ctx.add({"snapback.sent_fast_rate_departs", er.back(), 0.05, 0.0, "at_least", NAN,
+             fmt::format("strain_rate = {} overshoots the converged peak by more than 5%", rat.back()),
+             "dynamic overshoot: the sample is loaded faster than it can equilibrate (the regime the driver must warn "
+             "about)"});
+    ctx.series["snapback_sent"] = {{"reference_peak", ref.peak}, {"default_peak", def.peak},
+                                   {"log10_kappa_fraction", lk}, {"kappa_peak_rel_err", ek},
+                                   {"log10_strain_rate", lr}, {"rate_peak_rel_err", er}};
+    renderLinePlot(ctx.fig("accuracy_kappa_rate.png"),
+                   {{lk, ek, palette(0), "vs log10 kappa_fraction (rate 5e-6)", true},
+                    {lr, er, palette(1), "vs log10 strain_rate (kappa 0.0025)", true}},
+                   "SENT a/W = 0.3, 48x48: peak stress / converged - 1", "log10 parameter", "relative error of the peak");
+  }
+  if (!ctx.full) return;
+  // (b) Composite (the default scene at 4 x 4 D): peak stress and d against a fine
+  // reference over kappa, rate, damping, resolution and layout; cost = kernel passes.
+  const double w = 4;
+  const int npd = 12;
+  auto base = [&](std::vector<std::string> extra) {
+    std::vector<std::string> s = kSettingsBeforePresets;
+    s.insert(s.end(), {fmt::format("sample.width={}", w), fmt::format("sample.height={}", w),
+                       fmt::format("sample.nodes_per_diameter={}", npd), "output.snapshots=0"});
+    s.insert(s.end(), extra.begin(), extra.end());
+    return s;
+  };
+  const RunResult ref = runDriver(ctx, "sb_ref", base({"solver.kappa_fraction=0.0025", "loading.strain_rate=5e-6"}));
+  struct Point {
+    std::string param;
+    double value;
+    RunResult r;
+  };
+  std::vector<Point> pts;
+  for (double k : {0.005, 0.01, 0.02, 0.05, 0.1, 0.3})
+    pts.push_back({"kappa_fraction", k,
+                   runDriver(ctx, fmt::format("sb_kappa{}", k), base({fmt::format("solver.kappa_fraction={}", k)}))});
+  for (double r : {5e-6, 1e-4, 5e-4, 2e-3})
+    pts.push_back({"strain_rate", r,
+                   runDriver(ctx, fmt::format("sb_rate{}", r), base({fmt::format("loading.strain_rate={}", r)}))});
+  for (double z : {0.1, 0.3, 3.0})
+    pts.push_back({"damping", z, runDriver(ctx, fmt::format("sb_damp{}", z), base({fmt::format("solver.damping={}", z)}))});
+  pts.push_back({"default", 0, runDriver(ctx, "sb_default", base({}))});
+  pts.push_back({"layout_mask", 0, runDriver(ctx, "sb_default_mask", base({}), "mask")});
+  pts.push_back({"layout_csr", 0, runDriver(ctx, "sb_default_csr", base({}), "csr")});
+  ordered_json sj = ordered_json::array();
+  std::vector<double> cost, err, wall;
+  for (const auto& p : pts) {
+    const double ep = ref.peak > 0 ? std::abs(p.r.peak / ref.peak - 1) : NAN;
+    const double ed = std::abs(p.r.d - ref.d);
+    sj.push_back({{"param", p.param}, {"value", p.value}, {"peak", p.r.peak}, {"d", p.r.d},
+                  {"peak_rel_err", ep}, {"d_abs_err", ed}, {"kernel_passes", p.r.passes}, {"wall", p.r.wall},
+                  {"exit_code", p.r.exit_code}});
+    cost.push_back(std::log10(std::max<double>(1, static_cast<double>(p.r.passes))));
+    err.push_back(std::log10(std::max(1e-4, std::max(ep, ed))));
+    wall.push_back(std::log10(std::max(1e-3, p.r.wall)));
+  }
+  ctx.series["snapback_composite"] = {
+      {"reference", {{"peak", ref.peak}, {"d", ref.d}, {"passes", ref.passes}, {"wall", ref.wall}}}, {"points", sj}};
+  // Pareto front over kernel passes (the noise-free cost).
+  std::vector<double> fx, fy;
+  paretoFront(cost, err, fx, fy);
+  renderLinePlot(ctx.fig("accuracy_composite_sweep.png"),
+                 {{cost, err, palette(0), "runs (kappa, rate, damping, layout)", true, false},
+                  {fx, fy, palette(1), "Pareto front", true}},
+                 "Default scene 4x4 D, 12 nodes/D: error vs cost", "log10 kernel passes",
+                 "log10 max(|peak/peak_ref - 1|, |d - d_ref|)");
+  renderLinePlot(ctx.fig("accuracy_composite_sweep_wall.png"), {{wall, err, palette(0), "runs", true, false}},
+                 "Same runs against wall time (1 thread, busy 2-vCPU VM: noisy)", "log10 wall seconds",
+                 "log10 max(|peak/peak_ref - 1|, |d - d_ref|)");
+}
+
+// `perigrain verify --pareto`: the data the solver.accuracy presets are chosen
+// from, in two parts that run at the same time (one OpenMP thread per run each):
+//  A. the front: the default scene at 4 x 4 D (its 16 nodes/D, notch W/8, phi 0.5,
+//     psi 0.25, seed 1: 64 x 64 nodes) over loading rate x kappa_fraction x
+//     damping, against a fine snap-back reference (rate 1e-6, kappa 0.0025) and
+//     the exact quasi-static event solver;
+//  B. the selection: the default scene itself (8 x 8 D, 128 x 128: the quick
+//     start) at the points along A's front, the three presets (run through
+//     --set solver.accuracy=..., so that the scene resolution is what is
+//     measured) and the settings before the presets, against a slow reference on it.
+// Errors: |peak/peak_ref - 1|, |d - d_ref| and the crack-path distance (mean
+// |y_c - y_c,ref| in dx); cost: kernel passes (noise-free), wall seconds (noisy).
+// Exact against fast arithmetic (solver.precision): A has two points and B the
+// "default" preset twice, once per precision; the fast ones are charted as their
+// own series and checked against their exact twins (they never pick a preset).
+void checkPareto(Ctx& ctx) {
+  std::fprintf(stderr, "7. accuracy presets: the accuracy-against-cost front\n");
+  const double m = 3;
+  const int skip = 2 * static_cast<int>(std::ceil(m));
+  auto rate = [](double r) { return fmt::format("loading.strain_rate={}", r); };
+  auto kap = [](double k) { return fmt::format("solver.kappa_fraction={}", k); };
+  auto damp = [](double z) { return fmt::format("solver.damping={}", z); };
+  struct Point {
+    std::string name, label, preset, method = "snapback", precision = "exact";
+    double rate = NAN, kappa = NAN, damping = NAN;
+    std::vector<std::string> sets;
+    RunResult r;
+    double e_peak = NAN, e_d = NAN, e_path = NAN, shared = NAN;
+    double e_path_event = NAN, shared_event = NAN;  // B: to the event solver's path
+  };
+  auto point = [&](const std::string& prefix, std::vector<std::string> base, double r, double k, double z,
+                   const std::string& preset = "", const std::string& method = "snapback") {
+    Point p;
+    p.rate = r, p.kappa = k, p.damping = z, p.preset = preset, p.method = method;
+    if (!preset.empty()) {
+      const AccuracyPreset* ap = findAccuracyPreset(preset);
+      p.rate = ap->strain_rate, p.kappa = ap->kappa_fraction, p.damping = ap->damping;
+      p.name = prefix + "_preset_" + preset;
+      p.label = fmt::format("preset {} (rate {} kappa {} damping {})", preset, p.rate, p.kappa, p.damping);
+      base.push_back("solver.accuracy=" + preset);
+    } else if (method == "event") {
+      p.name = prefix + "_event";
+      p.label = "event solver (exact quasi-static)";
+      base.push_back("solver.method=event");
+    } else {
+      p.name = fmt::format("{}_r{}_k{}_z{}", prefix, r, k, z);
+      p.label = fmt::format("rate {} kappa {} damping {}", r, k, z);
+      base.insert(base.end(), {rate(r), kap(k), damp(z)});
+    }
+    p.sets = std::move(base);
+    return p;
+  };
+  // The same point with solver.precision = "fast" (kernel/fast_bond_physics.hpp):
+  // the same kernel passes, a cheaper pass; its error against the same reference.
+  auto fastTwin = [](Point p) {
+    p.precision = "fast";
+    p.name += "_fast";
+    p.label += ", fast arithmetic";
+    p.sets.push_back("solver.precision=fast");
+    return p;
+  };
+  auto runAll = [&](std::vector<Point>& pts) {
+    for (auto& p : pts) p.r = runDriver(ctx, p.name, p.sets);
+  };
+  // The crack path of a run's last snapshot (empty if it wrote none).
+  auto pathOf = [&](const RunResult& r) {
+    const auto f = readFinalDamage(r.dir / "fields.h5");
+    return f ? crackPath(*f, m, skip) : std::vector<double>{};
+  };
+  // Errors against the reference `ref`; with `event_path`, also the crack-path
+  // distance to that path.
+  auto score = [&](std::vector<Point>& pts, const RunResult& ref, const std::vector<double>& event_path = {}) {
+    const std::vector<double> ref_path = pathOf(ref);
+    ordered_json out = ordered_json::array();
+    for (auto& p : pts) {
+      p.e_peak = ref.peak > 0 && p.r.exit_code == 0 ? std::abs(p.r.peak / ref.peak - 1) : NAN;
+      p.e_d = p.r.exit_code == 0 ? std::abs(p.r.d - ref.d) : NAN;
+      if (const std::vector<double> path = pathOf(p.r); !path.empty()) {
+        if (!ref_path.empty()) {
+          const PathDistance pd = pathDistance(path, ref_path);
+          p.e_path = pd.mean_dx;
+          p.shared = pd.shared;
+        }
+        if (!event_path.empty()) {
+          const PathDistance pd = pathDistance(path, event_path);
+          p.e_path_event = pd.mean_dx;
+          p.shared_event = pd.shared;
+        }
+      }
+      out.push_back({{"name", p.name}, {"label", p.label}, {"method", p.method}, {"preset", p.preset},
+                     {"precision", p.precision},
+                     {"strain_rate", p.rate}, {"kappa_fraction", p.kappa}, {"damping", p.damping},
+                     {"peak", p.r.peak}, {"d", p.r.d}, {"peak_rel_err", p.e_peak}, {"d_abs_err", p.e_d},
+                     {"path_dist_dx", p.e_path}, {"path_shared", p.shared}, {"kernel_passes", p.r.passes},
+                     {"wall", p.r.wall}, {"exit_code", p.r.exit_code}});
+    }
+    return out;
+  };
+
+  // ---- A. the front on the 4 x 4 D sample
+  const double w = 4;
+  const std::vector<std::string> small = {fmt::format("sample.width={}", w), fmt::format("sample.height={}", w),
+                                          fmt::format("sample.notch_length={}", w / 8), "output.snapshots=0"};
+  const double ref_rate = 1e-6, ref_kappa = 0.0025;
+  Point ref_a = point("pareto_small", small, ref_rate, ref_kappa, 1.0);
+  ref_a.name = "pareto_small_ref";
+  std::vector<Point> a;
+  for (double r : {2e-6, 5e-6, 1e-5, 2e-5, 5e-5, 1e-4, 2e-4}) a.push_back(point("pareto_small", small, r, 0.01, 1.0));
+  for (double r : {2e-6, 5e-6, 2e-5}) a.push_back(point("pareto_small", small, r, 0.0025, 1.0));
+  for (double r : {2e-6, 5e-6, 1e-5, 2e-5, 5e-5, 1e-4}) a.push_back(point("pareto_small", small, r, 0.05, 1.0));
+  for (double r : {5e-6, 2e-5}) a.push_back(point("pareto_small", small, r, 0.1, 1.0));
+  for (double z : {0.5, 0.3}) {
+    for (double r : {5e-6, 2e-5}) a.push_back(point("pareto_small", small, r, 0.01, z));
+    for (double r : {2e-6, 5e-6, 1e-5, 2e-5, 5e-5}) a.push_back(point("pareto_small", small, r, 0.05, z));
+  }
+  a.push_back(point("pareto_small", small, 1e-5, 0.01, 0.5));
+  a.push_back(point("pareto_small", small, 1e-4, 0.05, 0.3));
+  a.push_back(point("pareto_small", small, 1e-5, 0.1, 0.5));
+  a.push_back(point("pareto_small", small, 2e-5, 0.1, 0.3));
+  a.push_back(point("pareto_small", small, 5e-5, 0.1, 0.3));
+  a.push_back(point("pareto_small", small, 0, 0, 0, "", "event"));
+  // Fast arithmetic at the settings of the "default" and "fast" presets' neighbours.
+  a.push_back(fastTwin(point("pareto_small", small, 5e-6, 0.05, 0.5)));
+  a.push_back(fastTwin(point("pareto_small", small, 2e-5, 0.05, 0.3)));
+
+  // ---- B. the selection on the default scene (8 x 8 D)
+  const std::vector<std::string> full_scene = {"output.snapshots=0"};
+  const double ref_b_rate = 2e-6, ref_b_kappa = 0.05;
+  Point ref_b = point("pareto_default", full_scene, ref_b_rate, ref_b_kappa, 1.0);
+  ref_b.name = "pareto_default_ref";
+  std::vector<Point> b;
+  for (auto [r, k, z] : std::vector<std::tuple<double, double, double>>{
+           {2e-5, 0.01, 1.0}, {5e-5, 0.05, 0.3}, {2e-5, 0.05, 0.3}, {2e-5, 0.05, 0.5}, {1e-5, 0.05, 0.3},
+           {1e-5, 0.05, 0.5}, {1e-5, 0.05, 1.0}, {7e-6, 0.05, 0.5}, {5e-6, 0.05, 0.3}, {5e-6, 0.05, 0.5},
+           {5e-6, 0.05, 1.0}, {5e-6, 0.01, 0.5}, {3e-6, 0.05, 0.5}})
+    b.push_back(point("pareto_default", full_scene, r, k, z));
+  for (const auto& ap : accuracyPresets()) b.push_back(point("pareto_default", full_scene, 0, 0, 0, std::string(ap.name)));
+  // The default run (preset "default") in fast arithmetic: after the exact presets,
+  // so that the preset look-ups below find the exact ones.
+  b.push_back(fastTwin(point("pareto_default", full_scene, 0, 0, 0, "default")));
+
+  // The exact quasi-static event solver on the default scene: a second reference,
+  // for the crack path only. The slow snap-back reference is critically damped and
+  // the presets are not, and they take other paths (docs/accuracy.md Sec. 7): the
+  // event solver says which of the two is the quasi-static one. Not a candidate
+  // (its cost is solves, not kernel passes).
+  Point ev_b = point("pareto_default", full_scene, 0, 0, 0, "", "event");
+
+  std::thread part_b([&] {
+    ref_b.r = runDriver(ctx, ref_b.name, ref_b.sets);
+    runAll(b);
+    ev_b.r = runDriver(ctx, ev_b.name, ev_b.sets);
+  });
+  ref_a.r = runDriver(ctx, ref_a.name, ref_a.sets);
+  runAll(a);
+  part_b.join();
+  const std::vector<double> ev_path = pathOf(ev_b.r);
+  const ordered_json aj = score(a, ref_a.r), bj = score(b, ref_b.r, ev_path);
+
+  // The reference of A: converged in the rate (the same kappa at twice the rate),
+  // and the exact quasi-static event solver must agree with it.
+  const auto ref2 = std::find_if(a.begin(), a.end(), [&](const Point& p) {
+    return p.method == "snapback" && p.rate == 2 * ref_rate && p.kappa == ref_kappa && p.damping == 1.0;
+  });
+  if (ref2 != a.end()) {
+    ctx.add({"pareto.small_reference_converged_peak", ref2->e_peak, 0.0, 0.01, "absolute", NAN,
+             fmt::format("|peak(rate {}) / peak(rate {}) - 1| at kappa_fraction {}", 2 * ref_rate, ref_rate, ref_kappa),
+             "the reference must be converged in the rate well below the finest preset's 2%: halving the rate may "
+             "move the peak by 1% at most"});
+    ctx.add({"pareto.small_reference_converged_d", ref2->e_d, 0.0, 0.06, "absolute", NAN, "|d(2e-6) - d(1e-6)|",
+             "d of a ~20-grain sample changes by a few hundredths when the crack takes another grain: 0.06 is the "
+             "scatter of the converged runs here, and no preset can promise less"});
+  }
+  if (const auto ev = std::find_if(a.begin(), a.end(), [](const Point& p) { return p.method == "event"; });
+      ev != a.end()) {
+    ctx.add({"pareto.event_vs_slow_snapback_peak", ev->r.peak, ref_a.r.peak, 0.02, "relative", NAN,
+             "peak of the slow snap-back reference (rate 1e-6, kappa_fraction 0.0025) on the same sample",
+             "both approximate the quasi-static limit: the event solver exactly, up to its linearised bonds "
+             "(0.13%); the snap-back to its rate and kappa error (<= 1%, the check above): 2%"});
+  }
+  // solver.precision = "fast" against its exact twin (the same settings): what the
+  // cheaper arithmetic costs in accuracy on a full failure.
+  for (const std::vector<Point>* pts : {&a, &b})
+    for (const Point& p : *pts) {
+      if (p.precision != "fast") continue;
+      const std::string twin = p.name.substr(0, p.name.size() - std::string_view("_fast").size());
+      const auto it = std::find_if(pts->begin(), pts->end(), [&](const Point& q) { return q.name == twin; });
+      const bool ok = it != pts->end() && it->r.exit_code == 0 && p.r.exit_code == 0;
+      const std::string why =
+          "measured on full failures (docs/performance.md, Fast mode): the same steps, broken bonds and damage "
+          "field as exact mode, peak within 1e-11 relative; 1e-9 peak / 2e-3 d (a few bonds) leave room";
+      ctx.add({"pareto.fast_vs_exact_" + twin + "_peak", ok ? p.r.peak : NAN, ok ? it->r.peak : NAN, 1e-9, "relative",
+               NAN, "peak of the same point in exact arithmetic", why});
+      ctx.add({"pareto.fast_vs_exact_" + twin + "_d", ok ? p.r.d : NAN, ok ? it->r.d : NAN, 2e-3, "absolute", NAN,
+               "d of the same point in exact arithmetic", why});
+    }
+  // B: each preset within its tolerance of the default scene's reference, and the
+  // cheapest of the candidates that meet that tolerance (5% slack in passes).
+  ordered_json pj = ordered_json::array();
+  for (const auto& ap : accuracyPresets()) {
+    const auto it = std::find_if(b.begin(), b.end(),
+                                 [&](const Point& p) { return p.preset == ap.name && p.precision == "exact"; });
+    if (it == b.end()) continue;
+    const std::string n(ap.name);
+    ctx.add({"pareto.preset_" + n + "_peak", it->e_peak, 0.0, ap.peak_tolerance, "absolute", NAN,
+             fmt::format("|peak / peak_ref - 1| on the default scene; reference rate {} kappa_fraction {}", ref_b_rate,
+                         ref_b_kappa),
+             fmt::format("the tolerance the \"{}\" preset states (scene.cpp accuracyPresets)", n)});
+    ctx.add({"pareto.preset_" + n + "_d", it->e_d, 0.0, ap.d_tolerance, "absolute", NAN, "|d - d_ref| on the default scene",
+             fmt::format("the tolerance the \"{}\" preset states", n)});
+    std::int64_t cheapest = std::numeric_limits<std::int64_t>::max();
+    std::string cheapest_name;
+    for (const auto& p : b)
+      if (p.preset.empty() && p.precision == "exact" && p.e_peak <= ap.peak_tolerance && p.e_d <= ap.d_tolerance &&
+          p.kappa <= 0.05 && p.damping >= 0.3 && p.r.passes < cheapest) {
+        cheapest = p.r.passes;
+        cheapest_name = p.label;
+      }
+    const double c = cheapest == std::numeric_limits<std::int64_t>::max() ? NAN : static_cast<double>(cheapest);
+    ctx.add({"pareto.preset_" + n + "_cheapest", static_cast<double>(it->r.passes), c, 0.05 * c, "at_most", NAN,
+             fmt::format("kernel passes of the cheapest candidate within the tolerance ({})", cheapest_name),
+             "the preset is the cheapest measured point that meets its tolerance among the settings the driver does "
+             "not warn about (kappa_fraction <= 0.05, damping >= 0.3); 5% slack for a preset between grid points"});
+    pj.push_back({{"name", n}, {"strain_rate", ap.strain_rate}, {"kappa_fraction", ap.kappa_fraction},
+                  {"damping", ap.damping}, {"peak_tolerance", ap.peak_tolerance}, {"d_tolerance", ap.d_tolerance},
+                  {"peak_rel_err", it->e_peak}, {"d_abs_err", it->e_d}, {"path_dist_dx", it->e_path},
+                  {"kernel_passes", it->r.passes}, {"wall", it->r.wall}, {"cheapest_within_tolerance", cheapest_name},
+                  {"cheapest_passes", c}});
+  }
+  // Every default-scene point's crack-path distance to the event solver's path
+  // (and the slow snap-back reference's own).
+  ordered_json evj = ordered_json::array();
+  {
+    const PathDistance ref_to_event =
+        ev_path.empty() ? PathDistance{} : pathDistance(pathOf(ref_b.r), ev_path);
+    auto row = [&](const Point& p, double to_event, double shared, double to_ref) {
+      evj.push_back({{"name", p.name}, {"label", p.label}, {"damping", p.damping}, {"strain_rate", p.rate},
+                     {"path_dist_event_dx", to_event}, {"path_shared", shared}, {"path_dist_reference_dx", to_ref}});
+      std::fprintf(stderr, "    path %-34s to the event solver's %6.2f dx, to the slow snap-back reference's %6.2f dx\n",
+                   p.name.c_str(), to_event, to_ref);
+    };
+    row(ref_b, ref_to_event.mean_dx, ref_to_event.shared, 0.0);
+    for (const auto& p : b) row(p, p.e_path_event, p.shared_event, p.e_path);
+  }
+  auto refJson = [](const Point& p) {
+    return ordered_json{{"sets", p.sets},         {"peak", p.r.peak},   {"d", p.r.d},
+                        {"kernel_passes", p.r.passes}, {"wall", p.r.wall}, {"exit_code", p.r.exit_code}};
+  };
+  ctx.series["pareto"] = {{"small", {{"reference", refJson(ref_a)}, {"points", aj}}},
+                          {"default_scene", {{"reference", refJson(ref_b)}, {"points", bj}}},
+                          {"default_scene_event", {{"run", refJson(ev_b)}, {"paths", evj}}},
+                          {"presets", pj}};
+
+  // Charts: log10 of max(peak error, d error) against log10 kernel passes, with
+  // the front (the lowest error at each cost) and the presets marked.
+  auto chart = [&](const std::string& file, const std::vector<Point>& pts, const std::string& title) {
+    std::vector<double> cost, err, fx, fy, px, py, qx, qy;
+    for (const auto& p : pts) {
+      if (p.method == "event" || !std::isfinite(p.e_peak)) continue;
+      const double c = std::log10(std::max<double>(1, static_cast<double>(p.r.passes)));
+      const double e = std::log10(std::max(1e-4, std::max(p.e_peak, p.e_d)));
+      // Fast arithmetic: the same passes as its exact twin (the gain is per pass:
+      // see the wall-time chart), so it stays off this front.
+      std::vector<double>& xs = p.precision == "fast" ? qx : p.preset.empty() ? cost : px;
+      std::vector<double>& ys = p.precision == "fast" ? qy : p.preset.empty() ? err : py;
+      xs.push_back(c);
+      ys.push_back(e);
+    }
+    paretoFront(cost, err, fx, fy);
+    std::vector<Series> s = {{cost, err, palette(0), "snap-back runs (rate, kappa, damping)", true, false},
+                             {fx, fy, palette(1), "Pareto front", true}};
+    if (!px.empty()) s.push_back({px, py, palette(2), "presets fast / default / fine", true, false});
+    if (!qx.empty()) s.push_back({qx, qy, palette(4), "solver.precision = fast", true, false});
+    renderLinePlot(ctx.fig(file), s, title, "log10 kernel passes", "log10 max(|peak/peak_ref - 1|, |d - d_ref|)");
+  };
+  chart("accuracy_pareto.png", a, "A: default scene cut to 4x4 D (64x64), ref. rate 1e-6");
+  chart("accuracy_pareto_default_scene.png", b,
+        "B: default scene 8x8 D (128x128), ref. rate 2e-6");
+  {
+    std::vector<double> cx, cy, dx_, dy_;
+    for (const auto& p : a)
+      if (p.method == "snapback" && std::isfinite(p.e_path)) {
+        cx.push_back(std::log10(std::max<double>(1, static_cast<double>(p.r.passes))));
+        cy.push_back(p.e_path);
+      }
+    for (const auto& p : b)
+      if (std::isfinite(p.e_path)) {
+        dx_.push_back(std::log10(std::max<double>(1, static_cast<double>(p.r.passes))));
+        dy_.push_back(p.e_path);
+      }
+    renderLinePlot(ctx.fig("accuracy_pareto_path.png"),
+                   {{cx, cy, palette(0), "4x4 D runs", true, false}, {dx_, dy_, palette(3), "8x8 D runs", true, false}},
+                   "Crack-path distance to the reference (A and B)", "log10 kernel passes",
+                   "mean |y_crack - y_crack,ref| (dx)");
+  }
+  {
+    std::vector<double> wx, wy, ex, ey, fx, fy;
+    for (const auto& p : a) {
+      if (!std::isfinite(p.e_peak)) continue;
+      auto& xs = p.method == "event" ? ex : p.precision == "fast" ? fx : wx;
+      auto& ys = p.method == "event" ? ey : p.precision == "fast" ? fy : wy;
+      xs.push_back(std::log10(std::max(1e-3, p.r.wall)));
+      ys.push_back(std::log10(std::max(1e-4, std::max(p.e_peak, p.e_d))));
+    }
+    renderLinePlot(ctx.fig("accuracy_pareto_wall.png"),
+                   {{wx, wy, palette(0), "snap-back runs", true, false},
+                    {ex, ey, palette(3), "event solver (exact quasi-static)", true, false},
+                    {fx, fy, palette(4), "snap-back, solver.precision = fast", true, false}},
+                   "A against wall time (1 thread, loaded 2-vCPU VM)", "log10 wall seconds",
+                   "log10 max(|peak/peak_ref - 1|, |d - d_ref|)");
+  }
+}
+
+int runVerify(bool full, bool pareto, bool reuse, const std::string& out_dir, const std::string& only) {
+  Ctx ctx;
+  ctx.full = full;
+  ctx.reuse = reuse;
+  ctx.out = out_dir;
+  ctx.exe = fs::read_symlink("/proc/self/exe");
+  fs::create_directories(ctx.out);
+  const auto t0 = std::chrono::steady_clock::now();
+  ordered_json timing;
+  auto timed = [&](const char* name, auto&& f) {
+    if (!only.empty() && only != name) return;
+    const auto t = std::chrono::steady_clock::now();
+    f();
+    timing[name] = seconds(t);
+  };
+  double g_row = 1.0;
+  ordered_json unused;
+  if (pareto) {
+    timed("pareto", [&] { checkPareto(ctx); });
+  } else {
+    timed("elasticity", [&] { checkElasticity(ctx); });
+    timed("fracture_energy", [&] { checkFractureEnergy(ctx, g_row); });
+    timed("lefm", [&] { checkLefm(ctx, g_row); });
+    timed("composites", [&] { checkComposites(ctx); });
+    timed("stability", [&] { checkStability(ctx, unused); });
+    timed("snapback", [&] { checkSnapback(ctx); });
+  }
+  int failed = 0;
+  ordered_json checks = ordered_json::array();
+  for (const auto& c : ctx.checks) {
+    failed += !c.pass;
+    ordered_json j;
+    j["name"] = c.name;
+    j["measured"] = c.measured;
+    j["reference"] = std::isfinite(c.reference_hi) ? ordered_json{c.reference, c.reference_hi} : ordered_json(c.reference);
+    j["tolerance"] = c.tolerance;
+    j["tolerance_kind"] = c.kind;
+    j["pass"] = c.pass;
+    j["reference_is"] = c.reference_is;
+    j["tolerance_why"] = c.tolerance_why;
+    checks.push_back(j);
+  }
+  ordered_json j;
+  j["version"] = "perigrain verify 1";
+  j["mode"] = pareto ? "pareto" : full ? "full" : "quick";
+  j["passed"] = failed == 0;
+  j["checks_failed"] = failed;
+  j["checks_total"] = ctx.checks.size();
+  j["wall_seconds"] = seconds(t0);
+  j["section_seconds"] = timing;
+  j["checks"] = checks;
+  j["series"] = ctx.series;
+  j["runs"] = ctx.runs;
+  j["figures"] = ctx.figures;
+  writeFileAtomic((ctx.out / "verify.json").string(), j.dump(2) + "\n");
+  std::fprintf(stderr, "perigrain verify (%s): %d of %zu checks failed, %.1f s; %s\n",
+               pareto ? "pareto" : full ? "full" : "quick", failed,
+               ctx.checks.size(), seconds(t0), (ctx.out / "verify.json").c_str());
+  return failed == 0 ? 0 : 1;
+}
+
+}  // namespace
+
+void addVerifyCommand(CLI::App& app) {
+  struct Opts {
+    bool quick = false, full = false, pareto = false, reuse = false;
+    std::string out = "out/verify";
+    std::string only;
+  };
+  auto o = std::make_shared<Opts>();
+  CLI::App* v = app.add_subcommand("verify", "Check the physics against closed forms and exact lattice sums");
+  v->add_flag("--quick", o->quick, "Small plates, < ~60 s on one core (the CI test)");
+  v->add_flag("--full", o->full, "The larger sweeps (minutes)");
+  v->add_flag("--pareto", o->pareto,
+              "The accuracy-against-cost sweep the solver.accuracy presets are chosen from (tens of minutes)");
+  v->add_flag("--reuse", o->reuse,
+              "Reuse a run under --out/runs/ whose scene.resolved.toml equals this build's for the same settings "
+              "(same physics) instead of running it again");
+  v->add_option("--out", o->out, "Output directory (verify.json, accuracy_*.png, runs/)")->capture_default_str();
+  v->add_option("--only", o->only, "Run one section: elasticity, fracture_energy, lefm, composites, stability, snapback");
+  v->callback([o] {
+    if (o->quick + o->full + o->pareto > 1) {
+      std::fprintf(stderr, "perigrain verify: --quick, --full and --pareto exclude each other\n");
+      throw CLI::RuntimeError(2);
+    }
+    static const char* kSections[] = {"elasticity", "fracture_energy", "lefm", "composites", "stability", "snapback"};
+    if (!o->only.empty() && std::none_of(std::begin(kSections), std::end(kSections),
+                                         [&](const char* n) { return o->only == n; })) {
+      std::fprintf(stderr,
+                   "perigrain verify: --only %s: unknown section; allowed: elasticity, fracture_energy, lefm, "
+                   "composites, stability, snapback\n",
+                   o->only.c_str());
+      throw CLI::RuntimeError(2);
+    }
+    int code;
+    try {
+      code = runVerify(o->full, o->pareto, o->reuse, o->out, o->only);
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "perigrain verify: error: %s\n", e.what());
+      code = 1;
+    }
+    if (code != 0) throw CLI::RuntimeError(code);
+  });
+}
+
+}  // namespace perigrain
