@@ -8,6 +8,16 @@
 #   study     `perigrain study`: parametric studies
 #   scale     `perigrain scale`: strong and weak scaling runs
 #   app       the `perigrain` binary: main and the run and pack commands
+# Scripts shipped with the binary: copied to <build>/share/perigrain/<room>/ and
+# installed to <prefix>/share/perigrain/<room>/, where installedScript()
+# (harness/io/process.hpp) finds them relative to the binary.
+function(perigrain_scripts room)
+  foreach(f ${ARGN})
+    configure_file(${f} ${PROJECT_BINARY_DIR}/share/perigrain/${room}/${f} COPYONLY)
+  endforeach()
+  install(PROGRAMS ${ARGN} DESTINATION share/perigrain/${room})
+endfunction()
+
 add_subdirectory(parallel)
 add_subdirectory(io)
 add_subdirectory(scene)

@@ -4,7 +4,7 @@ include(GoogleTest)
 # One GoogleTest binary per area; gtest_discover_tests makes every TEST a ctest entry.
 function(perigrain_test name)
   add_executable(${name} ${ARGN})
-  target_link_libraries(${name} PRIVATE perigrain_harness GTest::gtest_main)
+  target_link_libraries(${name} PRIVATE perigrain_harness hdf5::hdf5 GTest::gtest_main)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 endfunction()
 

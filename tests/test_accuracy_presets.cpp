@@ -14,7 +14,8 @@
 #include <string>
 #include <vector>
 
-#include "harness/io/output.hpp"
+#include "harness/io/atomic_file.hpp"
+#include "harness/io/fields_file.hpp"
 #include "harness/scene/scene.hpp"
 #include "harness/verify/crack_path.hpp"
 #include "support/run_process.hpp"

@@ -16,7 +16,8 @@
 #include <string>
 #include <vector>
 
-#include "harness/io/output.hpp"
+#include "harness/io/atomic_file.hpp"
+#include "harness/io/fields_file.hpp"
 #include "harness/io/plot.hpp"
 
 // In perigrain so that gtest finds them by argument-dependent lookup.

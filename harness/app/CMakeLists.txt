@@ -2,8 +2,9 @@
 # run and pack commands.
 add_library(perigrain_app STATIC run_command.cpp pack_command.cpp)
 target_link_libraries(perigrain_app PUBLIC perigrain_solvers perigrain_io CLI11::CLI11
-  PRIVATE nlohmann_json::nlohmann_json fmt::fmt hdf5::hdf5)
+  PRIVATE nlohmann_json::nlohmann_json fmt::fmt)
 
 add_executable(perigrain main.cpp)
 target_link_libraries(perigrain PRIVATE perigrain_app perigrain_verify perigrain_study perigrain_scale)
 set_target_properties(perigrain PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
+install(TARGETS perigrain RUNTIME DESTINATION bin)

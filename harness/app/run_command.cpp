@@ -18,7 +18,9 @@
 
 #include "harness/parallel/mpi_comm.hpp"
 #include "harness/parallel/gather.hpp"
-#include "harness/io/output.hpp"
+#include "harness/io/atomic_file.hpp"
+#include "harness/io/fields_file.hpp"
+#include "harness/io/number_text.hpp"
 #include "harness/io/plot.hpp"
 #include "harness/solvers/run_checkpoint.hpp"
 #include "harness/sample/sample.hpp"
@@ -66,7 +68,6 @@ std::vector<T> globalField(const Subdomain& sd, const std::vector<T>& padded) {
   return out;
 }
 
-std::string g17(double v) { return fmt::format("{:.17g}", v); }
 
 // The solver works in nondimensional units: lengths in mean grain diameters D,
 // moduli in units of Em, densities in units of rho_m, time in D·sqrt(rho_m/Em).

@@ -1,5 +1,7 @@
 #include "harness/io/checkpoint.hpp"
 
+#include "harness/io/atomic_file.hpp"
+
 #include <fcntl.h>
 #include <unistd.h>
 
@@ -100,35 +102,22 @@ bool validKey(std::string_view k) {
   return true;
 }
 
-std::string errnoText() { return std::strerror(errno); }
-
-void fsyncDirectory(const fs::path& dir) {
-  const int fd = ::open(dir.empty() ? "." : dir.c_str(), O_RDONLY | O_DIRECTORY);
-  if (fd < 0) return;  // best effort: some filesystems do not allow it
-  ::fsync(fd);
-  ::close(fd);
+// The file helpers of harness/io/atomic_file.hpp, reporting as CheckpointError.
+void writeAll(const std::string& path, const std::string& bytes) {
+  try {
+    writeFileDurably(path, bytes);
+  } catch (const FileError& e) {
+    throw CheckpointError(path, CheckpointProblem::kIo, e.what());
+  }
 }
 
-void writeAll(const std::string& path, const std::string& bytes) {
-  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-  if (fd < 0) throw CheckpointError(path, CheckpointProblem::kIo, "cannot create: " + errnoText());
-  std::size_t done = 0;
-  while (done < bytes.size()) {
-    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
-    if (n < 0) {
-      if (errno == EINTR) continue;
-      const std::string e = errnoText();
-      ::close(fd);
-      throw CheckpointError(path, CheckpointProblem::kIo, "write failed: " + e);
-    }
-    done += static_cast<std::size_t>(n);
+void renameOver(const std::string& from, const std::string& to) {
+  try {
+    renameDurably(from, to);
+  } catch (const FileError& e) {
+    ::unlink(from.c_str());
+    throw CheckpointError(to, CheckpointProblem::kIo, e.what());
   }
-  if (::fsync(fd) != 0) {
-    const std::string e = errnoText();
-    ::close(fd);
-    throw CheckpointError(path, CheckpointProblem::kIo, "fsync failed: " + e);
-  }
-  if (::close(fd) != 0) throw CheckpointError(path, CheckpointProblem::kIo, "close failed: " + errnoText());
 }
 
 std::string readAll(const std::string& path) {
@@ -136,12 +125,11 @@ std::string readAll(const std::string& path) {
   if (!fs::is_regular_file(path, ec))
     throw CheckpointError(path, CheckpointProblem::kIo,
                           fs::exists(path, ec) ? "not a regular file" : "does not exist");
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw CheckpointError(path, CheckpointProblem::kIo, "cannot open: " + errnoText());
-  std::ostringstream s;
-  s << in.rdbuf();
-  if (in.bad()) throw CheckpointError(path, CheckpointProblem::kIo, "read failed");
-  return std::move(s).str();
+  try {
+    return readFileBytes(path);
+  } catch (const FileError& e) {
+    throw CheckpointError(path, CheckpointProblem::kIo, e.what());
+  }
 }
 
 }  // namespace
@@ -343,12 +331,7 @@ void writeCheckpointFile(const std::string& path, const CheckpointData& data) {
   const std::string bytes = serializeCheckpoint(data);
   const std::string tmp = path + ".tmp";
   writeAll(tmp, bytes);
-  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
-    const std::string e = errnoText();
-    ::unlink(tmp.c_str());
-    throw CheckpointError(path, CheckpointProblem::kIo, "rename from " + tmp + " failed: " + e);
-  }
-  fsyncDirectory(fs::path(path).parent_path());
+  renameOver(tmp, path);
 }
 
 CheckpointData readCheckpointFile(const std::string& path, const CheckpointExpect& expect) {
@@ -365,21 +348,15 @@ void writeCheckpoint(const std::string& dir, const CheckpointData& data) {
   std::error_code ec;
   if (fs::exists(cur, ec)) {
     if (::unlink(prev.c_str()) != 0 && errno != ENOENT)
-      throw CheckpointError(prev, CheckpointProblem::kIo, "cannot remove: " + errnoText());
+      throw CheckpointError(prev, CheckpointProblem::kIo, std::string("cannot remove: ") + std::strerror(errno));
     if (::link(cur.c_str(), prev.c_str()) != 0) {
       // Filesystems without hard links: copy (ckpt.bin stays in place meanwhile).
       const std::string old = readAll(cur);
       writeAll(prev + ".tmp", old);
-      if (std::rename((prev + ".tmp").c_str(), prev.c_str()) != 0)
-        throw CheckpointError(prev, CheckpointProblem::kIo, "rename failed: " + errnoText());
+      renameOver(prev + ".tmp", prev);
     }
   }
-  if (std::rename(tmp.c_str(), cur.c_str()) != 0) {
-    const std::string e = errnoText();
-    ::unlink(tmp.c_str());
-    throw CheckpointError(cur, CheckpointProblem::kIo, "rename from " + tmp + " failed: " + e);
-  }
-  fsyncDirectory(d);
+  renameOver(tmp, cur);
 }
 
 bool readLatestCheckpoint(const std::string& dir, const CheckpointExpect& expect, CheckpointData& out) {

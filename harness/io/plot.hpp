@@ -8,7 +8,8 @@
 #include <vector>
 
 #include "harness/io/image.hpp"
-#include "harness/io/output.hpp"
+#include "harness/io/atomic_file.hpp"
+#include "harness/io/fields_file.hpp"
 
 namespace perigrain {
 

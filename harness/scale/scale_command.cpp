@@ -18,7 +18,9 @@
 
 #include "harness/parallel/decomposition.hpp"
 #include "harness/parallel/mpi_comm.hpp"
-#include "harness/io/output.hpp"
+#include "harness/io/atomic_file.hpp"
+#include "harness/io/fields_file.hpp"
+#include "harness/io/process.hpp"
 #include "kernel/force_kernel.hpp"
 #include "kernel/time_step.hpp"
 #include "layouts/csr_layout.hpp"
@@ -172,12 +174,6 @@ struct ScaleOptions {
   std::string label;
 };
 
-std::string selfExe() {
-  std::error_code ec;
-  const fs::path p = fs::read_symlink("/proc/self/exe", ec);
-  return ec ? std::string("perigrain") : p.string();
-}
-
 std::string cpuModel() {
   std::ifstream f("/proc/cpuinfo");
   for (std::string l; std::getline(f, l);)
@@ -247,7 +243,7 @@ int scaleDriver(const ScaleOptions& o) {
   const fs::path out_json = fs::path(o.out) / "scaling.json";
   writeFileAtomic(out_json.string(), all.dump(2) + "\n");
   fmt::print(stderr, "perigrain scale: wrote {}\n", out_json.string());
-  const fs::path script = fs::path(PERIGRAIN_SOURCE_DIR) / "harness" / "scale" / "plot_scaling.py";
+  const fs::path script = installedScript("scale/plot_scaling.py");
   const std::string plot = fmt::format("{} {} {} --out {}", o.python, script.string(), out_json.string(), o.out);
   fmt::print(stderr, "perigrain scale: {}\n", plot);
   if (std::system(plot.c_str()) != 0) {

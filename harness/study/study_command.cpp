@@ -1,7 +1,6 @@
 #include "harness/study/study_command.hpp"
 
 #include <fcntl.h>
-#include <hdf5.h>
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -26,12 +25,14 @@
 #include <nlohmann/json.hpp>
 #include <toml++/toml.h>
 
-#include "harness/io/output.hpp"
+#include "harness/io/atomic_file.hpp"
+#include "harness/io/fields_file.hpp"
+#include "harness/io/number_text.hpp"
+#include "harness/io/process.hpp"
+#include "harness/io/stop_signal.hpp"
+#include "kernel/horizon.hpp"
 #include "harness/scene/scene.hpp"
 
-#ifndef PERIGRAIN_SOURCE_DIR
-#define PERIGRAIN_SOURCE_DIR ""
-#endif
 
 namespace fs = std::filesystem;
 
@@ -126,7 +127,6 @@ seeds = [1, 2, 3, 4, 5, 6]
   throw SceneError(source, static_cast<int>(where.begin.line), static_cast<int>(where.begin.column), key, detail);
 }
 
-std::string g17(double v) { return fmt::format("{:.17g}", v); }
 std::string gShort(double v) { return fmt::format("{:g}", v); }
 
 std::vector<std::string> stringList(const toml::node& n, const std::string& source, const std::string& key) {
@@ -165,15 +165,6 @@ std::vector<double> numberList(const toml::node& n, const std::string& source, c
 // ---------------------------------------------------------------------------------------
 // Running: one child process per run.
 
-std::atomic<int> g_stop_signal{0};
-extern "C" void onStudyStopSignal(int sig) { g_stop_signal.store(sig); }
-
-std::string selfExe() {
-  std::error_code ec;
-  const fs::path p = fs::read_symlink("/proc/self/exe", ec);
-  if (ec) throw std::runtime_error("cannot resolve /proc/self/exe: " + ec.message());
-  return p.string();
-}
 
 struct StudyOptions {
   std::string study_file, preset, out_dir, aggregate_dir, mpi_launcher = "mpiexec";
@@ -209,12 +200,6 @@ std::vector<std::string> runArgs(const Study& s, const StudyRun& r, const std::s
   a.push_back(out);
   a.push_back("--quiet");
   return a;
-}
-
-std::string shellQuote(const std::string& s) {
-  std::string o = "'";
-  for (char c : s) o += c == '\'' ? std::string("'\\''") : std::string(1, c);
-  return o + "'";
 }
 
 // The manifest names every run and its arguments; a directory that holds another study's
@@ -315,12 +300,7 @@ int executeRuns(const StudyOptions& o, const Study& s, const std::vector<StudyRu
                s.name, runs.size(), skipped, failed_before, o.retry_failed ? "" : "; --retry-failed reruns them",
                todo.size(), jobs, threads, o.mpi > 0 ? fmt::format(" x {} MPI ranks", o.mpi) : "", P.root.string());
 
-  struct sigaction sa {};
-  sa.sa_handler = onStudyStopSignal;
-  sigemptyset(&sa.sa_mask);
-  struct sigaction old_int {}, old_term {};
-  sigaction(SIGINT, &sa, &old_int);
-  sigaction(SIGTERM, &sa, &old_term);
+  installStopSignalHandlers();
 
   const bool tty = isatty(2);
   const auto t0 = std::chrono::steady_clock::now();
@@ -346,7 +326,7 @@ int executeRuns(const StudyOptions& o, const Study& s, const std::vector<StudyRu
       std::fprintf(stderr, "%s\n", line.c_str());
   };
   while ((next < todo.size() || !running.empty())) {
-    if (g_stop_signal.load() != 0) break;
+    if (stopRequested()) break;
     while (next < todo.size() && static_cast<int>(running.size()) < jobs) {
       const auto& r = runs[todo[next]];
       // A run stopped or killed half-way continues from its checkpoint (bitwise the
@@ -374,7 +354,7 @@ int executeRuns(const StudyOptions& o, const Study& s, const std::vector<StudyRu
     const auto& r = runs[it->run];
     const int code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
     running.erase(it);
-    if (g_stop_signal.load() != 0) break;
+    if (stopRequested()) break;
     if (P.finished(r.id)) {
       ++done;  // exit 0 (full failure) or 3/4 with a summary: the aggregation reads which
       if (code != 0 && !o.quiet)
@@ -390,7 +370,7 @@ int executeRuns(const StudyOptions& o, const Study& s, const std::vector<StudyRu
     }
     progress(true);
   }
-  if (g_stop_signal.load() != 0) {
+  if (stopRequested()) {
     interrupted = true;
     for (const auto& c : running) kill(c.pid, SIGTERM);
     // A run stopped by us is not finished (its summary says stop_signal); it has
@@ -404,8 +384,7 @@ int executeRuns(const StudyOptions& o, const Study& s, const std::vector<StudyRu
     progress(true);
     if (!o.quiet && tty) std::fprintf(stderr, "\n");
   }
-  sigaction(SIGINT, &old_int, nullptr);
-  sigaction(SIGTERM, &old_term, nullptr);
+  restoreStopSignalHandlers();
   if (!o.quiet && !interrupted)
     fmt::print(stderr, "study: {} runs in {} ({} failed)\n", done, hms(elapsed()), failed);
   return failed + failed_before;
@@ -415,59 +394,28 @@ int executeRuns(const StudyOptions& o, const Study& s, const std::vector<StudyRu
 // Post-processing of one run: the final damage field as a sparse CSV plus a grain table,
 // read from fields.h5 (so that the figure scripts need no HDF5 module).
 
-struct H5Handle {
-  hid_t id;
-  herr_t (*close)(hid_t);
-  H5Handle(hid_t i, herr_t (*c)(hid_t), const std::string& what) : id(i), close(c) {
-    if (id < 0) throw std::runtime_error("HDF5: cannot open " + what);
-  }
-  ~H5Handle() { close(id); }
-};
-
-template <class T>
-std::vector<T> readDataset(hid_t loc, const std::string& name, hid_t mem_type, std::size_t per_row) {
-  H5Handle d(H5Dopen2(loc, name.c_str(), H5P_DEFAULT), H5Dclose, name);
-  H5Handle sp(H5Dget_space(d.id), H5Sclose, name + " dataspace");
-  hsize_t dims[2] = {0, 0};
-  H5Sget_simple_extent_dims(sp.id, dims, nullptr);
-  std::vector<T> v(dims[0] * per_row);
-  if (H5Dread(d.id, mem_type, H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data()) < 0)
-    throw std::runtime_error("HDF5: cannot read " + name);
-  return v;
-}
-
-int neighbourCount(double m) {
-  // Offsets (i, j) != 0 with |xi| <= m dx (README: 28 at m = 3).
-  int n = 0;
-  const int r = static_cast<int>(std::floor(m));
-  for (int i = -r; i <= r; ++i)
-    for (int j = -r; j <= r; ++j)
-      if ((i || j) && i * i + j * j <= m * m * (1 + 1e-12)) ++n;
-  return n;
-}
-
 void postProcessRun(const Paths& P, const std::string& id) {
   const fs::path out = P.post(id);
   if (fs::exists(out / "grains.csv") && fs::exists(out / "damage.csv") &&
       fs::last_write_time(out / "grains.csv") >= fs::last_write_time(P.summary(id)))
     return;
   const fs::path h5 = P.runDir(id) / "fields.h5";
-  H5Handle f(H5Fopen(h5.string().c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose, h5.string());
-  const auto coords = readDataset<double>(f.id, "coordinates", H5T_NATIVE_DOUBLE, 3);
-  const auto phase = readDataset<std::uint8_t>(f.id, "phase", H5T_NATIVE_UINT8, 1);
-  const auto grain = readDataset<std::int32_t>(f.id, "grain_id", H5T_NATIVE_INT32, 1);
-  int last = -1;
-  while (H5Lexists(f.id, fmt::format("snapshot_{:04d}", last + 1).c_str(), H5P_DEFAULT) > 0) ++last;
-  if (last < 0) throw std::runtime_error(h5.string() + ": no snapshot");
-  const auto damage = readDataset<std::uint16_t>(f.id, fmt::format("snapshot_{:04d}/damage", last),
-                                                 H5T_NATIVE_UINT16, 1);
+  const std::optional<FieldsReader> f = FieldsReader::open(h5.string());
+  StaticFields statics;
+  FieldsSnapshot final_state;
+  if (!f || !f->staticFields(statics)) throw std::runtime_error("cannot read " + h5.string());
+  const int last = f->snapshotCount() - 1;
+  if (last < 0 || !f->snapshot(last, final_state)) throw std::runtime_error(h5.string() + ": no snapshot");
+  const auto& phase = statics.phase;
+  const auto& grain = statics.grain;
+  const auto& damage = final_state.damage;
   const std::size_t n = phase.size();
-  if (coords.size() != 3 * n || grain.size() != n || damage.size() != n)
-    throw std::runtime_error(h5.string() + ": datasets of different lengths");
-  double dx = 0;
-  {
-    H5Handle a(H5Aopen(f.id, "dx", H5P_DEFAULT), H5Aclose, "attribute dx");
-    H5Aread(a.id, H5T_NATIVE_DOUBLE, &dx);
+  const double dx = f->dx();
+  // Node (ix, iy) sits at ((ix + 0.5) dx, (iy + 0.5) dx), as in /coordinates.
+  std::vector<double> coords(3 * n);
+  for (std::size_t i = 0; i < n; ++i) {
+    coords[3 * i] = (static_cast<double>(i % f->nx()) + 0.5) * dx;
+    coords[3 * i + 1] = (static_cast<double>(i / f->nx()) + 0.5) * dx;
   }
   double xmin = 1e300, xmax = -1e300, ymin = 1e300, ymax = -1e300;
   for (std::size_t i = 0; i < n; ++i) {
@@ -513,7 +461,7 @@ void postProcessRun(const Paths& P, const std::string& id) {
   meta["ymin"] = ymin;
   meta["ymax"] = ymax;
   meta["horizon"] = horizon;
-  meta["neighbours"] = neighbourCount(horizon);
+  meta["neighbours"] = HorizonStencil(horizon, 1.0).size();
   meta["snapshot"] = fmt::format("snapshot_{:04d}", last);
   fs::create_directories(out);
   writeFileAtomic((out / "damage.csv").string(), dcsv);
@@ -658,15 +606,15 @@ int aggregate(const fs::path& root, bool quiet) {
 
 fs::path figuresScript() {
   if (const char* e = std::getenv("PERIGRAIN_FIGURES_SCRIPT")) return e;
-  return fs::path(PERIGRAIN_SOURCE_DIR) / "harness" / "study" / "figures.py";
+  return installedScript("study/figures.py");
 }
 
 void makeFigures(const fs::path& root, bool quiet) {
   const fs::path script = figuresScript();
   const std::string cmd = fmt::format("/usr/bin/python3 {} {}", shellQuote(script.string()), shellQuote(root.string()));
-  if (!fs::exists(script)) {
-    fmt::print(stderr, "study: figure script not found ({}); run harness/study/figures.py {} by hand\n",
-               script.string(), root.string());
+  if (script.empty() || !fs::exists(script)) {
+    fmt::print(stderr, "study: figure script share/perigrain/study/figures.py not found beside the binary; run "
+               "harness/study/figures.py {} by hand\n", root.string());
     return;
   }
   if (!quiet) fmt::print(stderr, "study: figures: {}\n", cmd);

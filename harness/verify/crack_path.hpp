@@ -12,7 +12,7 @@ namespace perigrain {
 // The final broken-bond count n(x) of a run on its grid.
 struct DamageField {
   int nx = 0, ny = 0;
-  std::vector<std::uint16_t> n;  // row-major, index iy * nx + ix (harness/io/output.hpp)
+  std::vector<std::uint16_t> n;  // row-major, index iy * nx + ix (harness/io/fields_file.hpp)
 };
 // The last snapshot's damage of a fields.h5; nullopt if it cannot be read.
 std::optional<DamageField> readFinalDamage(const std::filesystem::path& h5);

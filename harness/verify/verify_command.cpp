@@ -1,7 +1,6 @@
 #include "harness/verify/verify_command.hpp"
 
 #include <fmt/format.h>
-#include <hdf5.h>
 #include <sys/wait.h>
 
 #include <algorithm>
@@ -20,7 +19,9 @@
 #include <thread>
 
 #include "harness/sample/meshing.hpp"
-#include "harness/io/output.hpp"
+#include "harness/io/atomic_file.hpp"
+#include "harness/io/fields_file.hpp"
+#include "harness/io/process.hpp"
 #include "harness/sample/packing.hpp"
 #include "harness/io/plot.hpp"
 #include "harness/verify/crack_path.hpp"
@@ -103,12 +104,6 @@ struct RunResult {
   std::int64_t steps = 0, passes = 0, nodes = 0, snapbacks = 0;
   fs::path dir;  // the run's --out directory (fields.h5 for the crack path)
 };
-
-std::string shellQuote(const std::string& s) {
-  std::string q = "'";
-  for (char c : s) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
-  return q + "'";
-}
 
 // `perigrain run` as a subprocess (the driver as users run it), one thread so that
 // wall times compare; reads its summary.json.
@@ -1176,7 +1171,7 @@ int runVerify(bool full, bool pareto, bool reuse, const std::string& out_dir, co
   ctx.full = full;
   ctx.reuse = reuse;
   ctx.out = out_dir;
-  ctx.exe = fs::read_symlink("/proc/self/exe");
+  ctx.exe = selfExe();
   fs::create_directories(ctx.out);
   const auto t0 = std::chrono::steady_clock::now();
   ordered_json timing;

@@ -1,4 +1,6 @@
-#include "harness/io/output.hpp"
+#include "harness/io/fields_file.hpp"
+
+#include "harness/io/atomic_file.hpp"
 
 #include <fcntl.h>
 #include <fmt/format.h>
@@ -20,27 +22,6 @@ namespace perigrain {
 static_assert(std::is_same_v<hid_t, std::int64_t>, "FieldsWriter stores hid_t as std::int64_t (HDF5 >= 1.10)");
 
 namespace {
-
-[[noreturn]] void throwErrno(const std::string& what, const std::string& path) {
-  throw std::runtime_error(what + " '" + path + "': " + std::strerror(errno));
-}
-
-// fsync of the directory makes the rename itself durable (POSIX leaves it in the
-// directory's page cache otherwise). Best effort: some file systems refuse O_RDONLY
-// fsync on directories, and the data itself is already safe by then.
-void fsyncDirectoryOf(const std::string& path) {
-  std::filesystem::path dir = std::filesystem::path(path).parent_path();
-  if (dir.empty()) dir = ".";
-  int fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY);
-  if (fd < 0) return;
-  ::fsync(fd);
-  ::close(fd);
-}
-
-void renameDurably(const std::string& from, const std::string& to) {
-  if (std::rename(from.c_str(), to.c_str()) != 0) throwErrno("cannot rename '" + from + "' to", to);
-  fsyncDirectoryOf(to);
-}
 
 // ---- HDF5 helpers -------------------------------------------------------------------
 
@@ -129,42 +110,6 @@ void writeScalarAttribute(hid_t loc, const char* name, hid_t file_type, hid_t me
 std::string snapshotName(std::size_t index) { return fmt::format("snapshot_{:04d}", index); }
 
 }  // namespace
-
-void writeFileAtomic(const std::string& path, std::string_view contents) {
-  const std::string tmp = path + ".tmp";
-  int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-  if (fd < 0) throwErrno("cannot create", tmp);
-  auto fail = [&](const char* what) {
-    int saved = errno;
-    ::close(fd);
-    std::remove(tmp.c_str());
-    errno = saved;
-    throwErrno(what, tmp);
-  };
-  std::size_t done = 0;
-  while (done < contents.size()) {
-    ssize_t n = ::write(fd, contents.data() + done, contents.size() - done);
-    if (n < 0) {
-      if (errno == EINTR) continue;
-      fail("cannot write");
-    }
-    done += static_cast<std::size_t>(n);
-  }
-  // fsync before rename: otherwise a crash can leave the new name pointing at an empty file.
-  if (::fsync(fd) != 0) fail("cannot fsync");
-  if (::close(fd) != 0) {
-    int saved = errno;
-    std::remove(tmp.c_str());
-    errno = saved;
-    throwErrno("cannot close", tmp);
-  }
-  try {
-    renameDurably(tmp, path);
-  } catch (...) {
-    std::remove(tmp.c_str());
-    throw;
-  }
-}
 
 // ---- FieldsWriter ----------------------------------------------------------------------
 
@@ -419,46 +364,103 @@ void FieldsWriter::writeXmf(const std::string& h5_name) const {
   writeFileAtomic((std::filesystem::path(out_dir_) / kXmfName).string(), xml);
 }
 
-bool readFieldsSnapshot(const std::string& path, int index, int nx, int ny, FieldsSnapshot& out) {
-  // HDF5 prints its error stack for a missing group or a damaged file; here that is
-  // an answer (false), not an error.
-  H5E_auto2_t old_func = nullptr;
-  void* old_data = nullptr;
-  H5Eget_auto2(H5E_DEFAULT, &old_func, &old_data);
-  H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
-  struct Restore {
-    H5E_auto2_t f;
-    void* d;
-    ~Restore() { H5Eset_auto2(H5E_DEFAULT, f, d); }
-  } restore{old_func, old_data};
+// ---- FieldsReader ----------------------------------------------------------------------
+
+namespace {
+
+// HDF5 prints its error stack for a missing group or a damaged file; for a reader
+// that is an answer (nullopt / false), not an error.
+class QuietHdf5Errors {
+ public:
+  QuietHdf5Errors() {
+    H5Eget_auto2(H5E_DEFAULT, &func_, &data_);
+    H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
+  }
+  ~QuietHdf5Errors() { H5Eset_auto2(H5E_DEFAULT, func_, data_); }
+
+ private:
+  H5E_auto2_t func_ = nullptr;
+  void* data_ = nullptr;
+};
+
+template <class T>
+void readAttribute(hid_t loc, const char* key, hid_t type, T& value) {
+  H5Id attr(H5Aopen(loc, key, H5P_DEFAULT), H5Aclose, std::string("H5Aopen ") + key);
+  check(H5Aread(attr, type, &value), std::string("H5Aread ") + key);
+}
+
+// Reads dataset `key` of `loc`, which must hold n rows (of `cols` values, 0 = a vector).
+void readRows(hid_t loc, const std::string& key, hid_t type, hsize_t n, hsize_t cols, void* data) {
+  H5Id dset(H5Dopen2(loc, key.c_str(), H5P_DEFAULT), H5Dclose, "H5Dopen2 " + key);
+  H5Id space(H5Dget_space(dset), H5Sclose, "H5Dget_space");
+  std::array<hsize_t, 2> dims{0, 0};
+  const int rank = H5Sget_simple_extent_dims(space, dims.data(), nullptr);
+  if (rank != (cols == 0 ? 1 : 2) || dims[0] != n || (cols != 0 && dims[1] != cols))
+    throw std::runtime_error("HDF5: " + key + " has another shape");
+  check(H5Dread(dset, type, H5S_ALL, H5S_ALL, H5P_DEFAULT, data), "H5Dread " + key);
+}
+
+}  // namespace
+
+std::optional<FieldsReader> FieldsReader::open(const std::string& path) {
+  const QuietHdf5Errors quiet;
+  const hid_t file = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  if (file < 0) return std::nullopt;
+  FieldsReader r;
+  r.file_id_ = file;
   try {
-    const hid_t raw = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
-    if (raw < 0) return false;
-    H5Id file(raw, H5Fclose, "H5Fopen " + path);
+    readAttribute(file, "nx", H5T_NATIVE_INT32, r.nx_);
+    readAttribute(file, "ny", H5T_NATIVE_INT32, r.ny_);
+    readAttribute(file, "dx", H5T_NATIVE_DOUBLE, r.dx_);
+  } catch (const std::exception&) {
+    return std::nullopt;
+  }
+  if (r.nx_ <= 0 || r.ny_ <= 0) return std::nullopt;
+  while (H5Lexists(file, snapshotName(static_cast<std::size_t>(r.snapshots_)).c_str(), H5P_DEFAULT) > 0)
+    ++r.snapshots_;
+  return r;
+}
+
+FieldsReader::FieldsReader(FieldsReader&& o) noexcept
+    : file_id_(o.file_id_), nx_(o.nx_), ny_(o.ny_), dx_(o.dx_), snapshots_(o.snapshots_) {
+  o.file_id_ = -1;
+}
+
+FieldsReader::~FieldsReader() {
+  if (file_id_ >= 0) H5Fclose(file_id_);
+}
+
+bool FieldsReader::staticFields(StaticFields& out) const {
+  const QuietHdf5Errors quiet;
+  try {
+    const hsize_t n = static_cast<hsize_t>(nx_) * static_cast<hsize_t>(ny_);
+    out.nx = nx_;
+    out.ny = ny_;
+    out.dx = dx_;
+    out.phase.assign(n, 0);
+    out.grain.assign(n, 0);
+    readRows(file_id_, "phase", H5T_NATIVE_UINT8, n, 0, out.phase.data());
+    readRows(file_id_, "grain_id", H5T_NATIVE_INT32, n, 0, out.grain.data());
+    return true;
+  } catch (const std::exception&) {
+    return false;
+  }
+}
+
+bool FieldsReader::snapshot(int index, FieldsSnapshot& out) const {
+  const QuietHdf5Errors quiet;
+  try {
+    if (index < 0 || index >= snapshots_) return false;
     const std::string name = snapshotName(static_cast<std::size_t>(index));
-    if (H5Lexists(file, name.c_str(), H5P_DEFAULT) <= 0) return false;
-    H5Id group(H5Gopen2(file, name.c_str(), H5P_DEFAULT), H5Gclose, "H5Gopen2 " + name);
-    auto attribute = [&](const char* key, hid_t type, void* value) {
-      H5Id attr(H5Aopen(group, key, H5P_DEFAULT), H5Aclose, std::string("H5Aopen ") + key);
-      check(H5Aread(attr, type, value), std::string("H5Aread ") + key);
-    };
-    attribute("step", H5T_NATIVE_INT64, &out.step);
-    attribute("time", H5T_NATIVE_DOUBLE, &out.time);
-    attribute("strain", H5T_NATIVE_DOUBLE, &out.strain);
-    const hsize_t n = static_cast<hsize_t>(nx) * static_cast<hsize_t>(ny);
-    auto dataset = [&](const char* key, hid_t type, hsize_t cols, void* data) {
-      H5Id dset(H5Dopen2(group, key, H5P_DEFAULT), H5Dclose, std::string("H5Dopen2 ") + key);
-      H5Id space(H5Dget_space(dset), H5Sclose, "H5Dget_space");
-      std::array<hsize_t, 2> dims{0, 0};
-      const int rank = H5Sget_simple_extent_dims(space, dims.data(), nullptr);
-      if (rank != (cols == 0 ? 1 : 2) || dims[0] != n || (cols != 0 && dims[1] != cols))
-        throw std::runtime_error("shape");
-      check(H5Dread(dset, type, H5S_ALL, H5S_ALL, H5P_DEFAULT, data), std::string("H5Dread ") + key);
-    };
+    H5Id group(H5Gopen2(file_id_, name.c_str(), H5P_DEFAULT), H5Gclose, "H5Gopen2 " + name);
+    readAttribute(group, "step", H5T_NATIVE_INT64, out.step);
+    readAttribute(group, "time", H5T_NATIVE_DOUBLE, out.time);
+    readAttribute(group, "strain", H5T_NATIVE_DOUBLE, out.strain);
+    const hsize_t n = static_cast<hsize_t>(nx_) * static_cast<hsize_t>(ny_);
     out.damage.assign(n, 0);
-    dataset("damage", H5T_NATIVE_UINT16, 0, out.damage.data());
+    readRows(group, "damage", H5T_NATIVE_UINT16, n, 0, out.damage.data());
     std::vector<double> displacement(n * 3);
-    dataset("displacement", H5T_NATIVE_DOUBLE, 3, displacement.data());
+    readRows(group, "displacement", H5T_NATIVE_DOUBLE, n, 3, displacement.data());
     out.ux.resize(n);
     out.uy.resize(n);
     for (hsize_t r = 0; r < n; ++r) {
@@ -469,6 +471,11 @@ bool readFieldsSnapshot(const std::string& path, int index, int nx, int ny, Fiel
   } catch (const std::exception&) {
     return false;
   }
+}
+
+bool readFieldsSnapshot(const std::string& path, int index, int nx, int ny, FieldsSnapshot& out) {
+  const std::optional<FieldsReader> r = FieldsReader::open(path);
+  return r && r->nx() == nx && r->ny() == ny && r->snapshot(index, out);
 }
 
 }  // namespace perigrain

@@ -1,26 +1,22 @@
-// Result files of a PeriGrain run: crash-safe small files, and the node fields
-// (phase, grain id, damage n(x), displacement) as HDF5 + an XDMF index for ParaView.
+// The node fields of a run (phase, grain id, damage n(x), displacement) as HDF5 +
+// an XDMF index for ParaView: one writer (serial or collective under MPI) and one
+// reader.
 //
-// Crash safety: every output is written under path + ".tmp", flushed (fsync), then
-// renamed over path, so a reader (or a restarted run) sees either the old or the new
-// file, never half of one. The HDF5 file is the exception (it grows snapshot by
-// snapshot): it lives as fields.h5.partial until finish() renames it, and the .xmf
-// index only ever names snapshots that have already been flushed to disk.
+// Crash safety: the HDF5 file grows snapshot by snapshot, so it lives as
+// fields.h5.partial until finish() renames it, and the .xmf index only ever names
+// snapshots that have already been flushed to disk (the small files of a run are
+// written atomically, harness/io/atomic_file.hpp).
 #pragma once
 #include <cstdint>
+#include <optional>
 #include <span>
 #include <string>
 #include <string_view>
 #include <vector>
 
-#include "harness/io/image.hpp"
 #include "kernel/materials.hpp"
 
 namespace perigrain {
-
-// Writes `contents` to path + ".tmp", fsyncs it, renames it over `path` and fsyncs the
-// directory. Throws std::runtime_error naming the path and the errno text.
-void writeFileAtomic(const std::string& path, std::string_view contents);
 
 // Global node arrays are row-major, index = iy * nx + ix, node (ix, iy) at
 // ((ix + 0.5) dx, (iy + 0.5) dx); y grows upward.
@@ -64,9 +60,37 @@ struct FieldsSnapshot {
   std::vector<double> ux, uy;         // N each
 };
 
-// Reads /snapshot_NNNN (index) of `path`, expecting an nx x ny grid. Returns false if
-// the file cannot be opened, lacks that snapshot or has another shape (a file left
-// by a killed writer may be damaged); never throws for a bad file.
+// Reads a fields.h5 (or fields.h5.partial) as FieldsWriter wrote it. A file that
+// cannot be opened or read (one left by a killed writer may be damaged) is an
+// answer, nullopt or false, never an exception or an HDF5 error stack.
+class FieldsReader {
+ public:
+  static std::optional<FieldsReader> open(const std::string& path);
+  FieldsReader(FieldsReader&& other) noexcept;
+  FieldsReader(const FieldsReader&) = delete;
+  FieldsReader& operator=(const FieldsReader&) = delete;
+  FieldsReader& operator=(FieldsReader&&) = delete;
+  ~FieldsReader();
+
+  int nx() const { return nx_; }
+  int ny() const { return ny_; }
+  double dx() const { return dx_; }
+  int snapshotCount() const { return snapshots_; }  // snapshot_0000, _0001, ... present in a row
+  // Phase and grain id of the whole grid (row-major).
+  bool staticFields(StaticFields& out) const;
+  // Snapshot `index` (0-based, < snapshotCount()).
+  bool snapshot(int index, FieldsSnapshot& out) const;
+
+ private:
+  FieldsReader() = default;
+  std::int64_t file_id_ = -1;  // hid_t
+  int nx_ = 0, ny_ = 0;
+  double dx_ = 0;
+  int snapshots_ = 0;
+};
+
+// Snapshot `index` of `path` on an nx x ny grid, through FieldsReader: false if the
+// file cannot be read, lacks that snapshot or holds another grid.
 bool readFieldsSnapshot(const std::string& path, int index, int nx, int ny, FieldsSnapshot& out);
 
 class FieldsWriter {
