@@ -18,6 +18,20 @@ function(perigrain_scripts room)
   install(PROGRAMS ${ARGN} DESTINATION share/perigrain/${room})
 endfunction()
 
+# Text files compiled into a library as they are at configure time (the default
+# scene, the study presets): <build>/<room>/embedded/<header>.hpp defines
+# `inline constexpr std::string_view <name>`; editing the file reconfigures.
+function(perigrain_embed_text target header name file)
+  file(READ ${file} text)
+  set(out ${CMAKE_CURRENT_BINARY_DIR}/embedded/${header}.hpp)
+  file(WRITE ${out}.new "// Generated at configure time from ${file}; do not edit.\n#pragma once\n"
+       "#include <string_view>\nnamespace perigrain {\n"
+       "inline constexpr std::string_view ${name} = R\"pg_embed(${text})pg_embed\";\n}\n")
+  file(COPY_FILE ${out}.new ${out} ONLY_IF_DIFFERENT)
+  set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${file})
+  target_include_directories(${target} PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/embedded)
+endfunction()
+
 add_subdirectory(parallel)
 add_subdirectory(io)
 add_subdirectory(scene)

@@ -2,6 +2,7 @@
 // overrides, the psi -> grain G derivation, and a table of bad scenes whose
 // errors must name the file, line, dotted key and the allowed range.
 #include "harness/scene/scene.hpp"
+#include "harness/scene/scene_schema.hpp"
 
 #include <gtest/gtest.h>
 
@@ -167,7 +168,7 @@ history_every = 7
 TEST_F(SceneTest, ExampleFilesParse) {
   const std::string default_text = readFile(examplesDir() / "default.toml");
   EXPECT_EQ(default_text, perigrain::embeddedDefaultSceneText())
-      << "examples/default.toml must be a copy of the embedded default";
+      << "the embedded default is examples/default.toml as configured";
   expectSameScene(perigrain::loadScene((examplesDir() / "default.toml").string()), perigrain::defaultScene());
 
   const Scene paper = perigrain::loadScene((examplesDir() / "paper_phi05_psi025.toml").string());
@@ -444,3 +445,40 @@ INSTANTIATE_TEST_SUITE_P(Table, BadSceneTest, ::testing::ValuesIn(kBadScenes),
 TEST(SceneBadTable, IsLargeEnough) { EXPECT_GE(kBadScenes.size(), 18u); }
 
 }  // namespace
+
+// ------------------------------------------------------------------ the key table
+
+TEST(SceneKeys, ReadmeTableIsTheGeneratedOne) {
+  const std::string readme = readFile(fs::path(PERIGRAIN_SOURCE_DIR) / "README.md");
+  const std::string begin = "`perigrain run --keys` (a test keeps this table equal to it) -->\n";
+  const std::string end = "<!-- end of scene keys -->";
+  const auto a = readme.find(begin), b = readme.find(end);
+  ASSERT_NE(a, std::string::npos);
+  ASSERT_NE(b, std::string::npos);
+  EXPECT_EQ(readme.substr(a + begin.size(), b - a - begin.size()), perigrain::sceneKeysMarkdown())
+      << "README.md's scene key table differs from `perigrain run --keys`: paste its output between the markers";
+}
+
+// A row's get and set name the same member, and the resolved scene writes and
+// reads it back: every numeric and boolean key, moved off its default, survives
+// resolvedSceneToml -> parseScene.
+TEST(SceneKeys, EveryValueSurvivesTheResolvedScene) {
+  using perigrain::SceneKind;
+  using perigrain::SceneValue;
+  for (const perigrain::SceneKey& k : perigrain::sceneKeys()) {
+    Scene s = perigrain::defaultScene();
+    const auto v = k.get(s);
+    if (!v || k.kind == SceneKind::String) continue;
+    SceneValue moved = *v;
+    if (k.kind == SceneKind::Number) moved = std::get<double>(*v) * 1.01;
+    if (k.kind == SceneKind::Integer) moved = std::get<std::int64_t>(*v) + 1;
+    if (k.kind == SceneKind::Boolean) moved = !std::get<bool>(*v);
+    k.set(s, moved);
+    if (k.key == "materials.psi") s.materials.grain.G = 0;  // derived again by the parser
+    const Scene back = perigrain::parseScene(perigrain::resolvedSceneToml(s), "<resolved>");
+    const auto got = k.get(back);
+    ASSERT_TRUE(got.has_value()) << k.key;
+    EXPECT_TRUE(*got == moved) << k.key << ": " << perigrain::sceneValueText(*got) << " vs "
+                               << perigrain::sceneValueText(moved);
+  }
+}

@@ -25,6 +25,7 @@
 #include "harness/solvers/run_checkpoint.hpp"
 #include "harness/sample/sample.hpp"
 #include "harness/scene/scene.hpp"
+#include "harness/scene/scene_schema.hpp"
 #include "harness/io/stop_signal.hpp"
 #include "harness/solvers/event/event_solver.hpp"
 #include "harness/solvers/snapback/snapback_solver.hpp"
@@ -45,6 +46,7 @@ struct RunOptions {
   std::vector<std::string> sets;
   bool quiet = false;
   bool check = false;
+  bool keys = false;  // --keys: print the scene key table and exit
   std::string restart;  // --restart DIR: continue the run in DIR from its last checkpoint
   bool out_given = false;
 };
@@ -683,7 +685,12 @@ void addRunCommand(CLI::App& app) {
   run->add_option("--set", o->sets, "Override a scene key: section.key=value (repeatable)");
   run->add_flag("--quiet", o->quiet, "No progress on stderr");
   run->add_flag("--check", o->check, "Validate the scene, print sizes and derived constants, run nothing");
-  run->callback([o, out_opt] {
+  auto* keys = run->add_flag("--keys", o->keys, "Print every scene key (default, allowed values, meaning) as a Markdown table");
+  run->callback([o, out_opt, keys] {
+    if (keys->count() > 0) {
+      fmt::print("{}", sceneKeysMarkdown());
+      return;
+    }
     o->out_given = out_opt->count() > 0;
     int code;
     try {

@@ -3,6 +3,10 @@
 // is the worst kind of wrong run), and the resolved dump written next to results.
 #include "harness/scene/scene.hpp"
 
+#include "harness/scene/scene_schema.hpp"
+#include "harness/scene/scene_text.hpp"
+#include "default_scene_text.hpp"
+
 #include <fmt/format.h>
 
 #include <toml++/toml.h>
@@ -23,193 +27,9 @@ namespace fs = std::filesystem;
 
 namespace {
 
-// ---------------------------------------------------------------- embedded default
-
-// The default run. examples/default.toml is a byte-for-byte copy (a test checks it).
-constexpr std::string_view kDefaultSceneText = R"toml(# PeriGrain default scene: a notched rectangular sample of disks ("grains")
-# cemented in a matrix, pulled in tension until it breaks (paper, section 4).
-# Every key is optional: a missing key takes the value shown here. Unknown keys
-# are errors. Units are nondimensional: lengths in mean grain diameters D,
-# the matrix modulus Em = 1 and density 1 (time unit D / sqrt(Em / rho)), and a
-# matrix fracture energy Gm = 1e-6 Em D, which puts the critical stretch at a
-# fraction of a percent: a small-strain brittle regime in which the crack
-# pattern depends on psi and phi only, and stresses are reported over sigma_m.
-# Any key can be overridden on the command line: --set sample.grains.phi=0.3
-
-[sample]
-# Sample size, in mean grain diameters.
-width = 8.0
-height = 8.0
-# Grid resolution: the node spacing is dx = 1 / nodes_per_diameter. The paper
-# uses about 50; 16 is a quick run.
-nodes_per_diameter = 16
-# Peridynamic horizon as a multiple of the node spacing: m = h / dx.
-horizon = 3.0
-# Length of the notch cut from the left edge at mid-height, in mean grain
-# diameters: it makes the crack start there rather than at a random spot.
-notch_length = 1.0
-
-[sample.grains]
-# Grain area (solid) fraction; the paper uses 0.3, 0.5 and 0.7.
-phi = 0.5
-# Seed of the packing generator: the same seed gives the same packing.
-seed = 1
-# Packing file to read instead of generating one ("" = generate). A relative
-# path is relative to the directory of this scene file.
-packing = ""
-# Relative spread of the grain radii: a slight dispersion avoids local
-# crystallisation of the packing.
-dispersion = 0.15
-
-[materials]
-# Toughness ratio psi = Kg / Km, with the toughness K = sqrt(E G) of a phase.
-# It sets the grain fracture energy Gg = psi^2 Em Gm / Eg (= psi^2 Gm for equal
-# moduli). psi < 1: soft grains, the crack goes through them; psi > 1: hard
-# grains, the crack goes around them. Remove psi to give materials.grain.G
-# directly (giving both is an error).
-psi = 0.25
-
-[materials.matrix]
-E = 1.0        # elastic modulus
-G = 1e-6       # fracture energy
-density = 1.0  # node mass = density * dx^2
-
-[materials.grain]
-E = 1.0
-# G is derived from materials.psi.
-density = 1.0
-
-# Bonds between two phases follow the paper's rule unless E and/or G are given
-# here: E = min(Ea, Eb) and K = (Ka + Kb) / 2.
-[materials.interface]    # matrix-grain bonds
-
-[materials.inter_grain]  # bonds between two different grains
-
-[loading]
-# Applied tensile strain rate (per time unit), and the strain at which the
-# run stops unfinished. strain_rate is left to solver.accuracy ("default":
-# 7e-6); a value given here wins over the preset.
-# strain_rate = 7e-6
-max_strain = 0.05
-# Skip the linear elastic ramp: the equilibrium at a small probe strain is
-# scaled (the response is linear before the first break) until the most
-# loaded bond reaches 95% of its critical stretch.
-elastic_jump = true
-
-[solver]
-# "snapback": quasi-static loading by snap-back (paper, section 3): the applied
-# strain is relaxed each time the energy released by cracking reaches kappa.
-# "event": event-driven loading from one bond failure to the next.
-method = "snapback"
-# kappa is the energy needed to propagate a crack over this fraction of the
-# sample width (the paper uses 1 %). Smaller is more quasi-static and slower.
-# Left to solver.accuracy ("default": 0.05); a value given here wins.
-# kappa_fraction = 0.05
-# Global viscous damping of the velocity-Verlet dynamics, as a fraction of the
-# critical damping of the sample's lowest mode (1 = critical). Left to
-# solver.accuracy ("default": 0.5); a value given here wins.
-# damping = 0.5
-# Snap-back rule: each time kappa is released, the applied strain is reduced
-# by this fraction and held until equilibrium (kinetic energy below
-# equilibrium_tolerance times the elastic energy), then loading resumes.
-relax_fraction = 0.1
-equilibrium_tolerance = 1e-4
-# Time step as a fraction of the stable time step; above 1 only with
-# force_dt = true (up to 2), for experiments.
-dt_factor = 0.7
-force_dt = false
-# Hard limit on the number of time steps.
-max_steps = 2000000
-# Accuracy preset: "fast", "default" or "fine". It sets loading.strain_rate,
-# solver.kappa_fraction and solver.damping (those the scene does not give) to
-# the cheapest measured point that keeps the peak stress of this scene within
-# 20% / 5% / 2% of a slow reference, d within 0.05 / 0.03 / 0.02
-# (docs/accuracy.md, section 7): fast = 2e-5, 0.05, 0.3; default = 7e-6,
-# 0.05, 0.5; fine = 5e-6, 0.05, 0.5. Taller samples lag more (rate x height).
-accuracy = "default"
-# Bond storage layout of the kernel: "csr", "stencil" or "mask" (same results,
-# different speed).
-layout = "stencil"
-# Arithmetic of the force pass: "exact" (IEEE double sqrt and divide) or
-# "fast" (single-precision sqrt and divide refined by two Newton steps in
-# double; deterministic across layouts, threads and ranks, but not bitwise
-# exact mode; docs/performance.md, "Fast mode"). Snap-back solver only.
-precision = "exact"
-
-[output]
-# Intermediate damage snapshots, spaced as the crack crosses the sample; the
-# final state is always written (0 = final state only).
-snapshots = 10
-# Write one line of stress-strain history every this many steps.
-history_every = 50
-# Checkpoints for `perigrain run --restart DIR` (DIR/ckpt.bin, the previous one
-# kept as ckpt.prev.bin): every this many steps (0 = off) and whenever this many
-# minutes of wall time have passed since the last one (0 = off). A run stopped by
-# SIGINT/SIGTERM always writes one; a run that ends removes them.
-checkpoint_every = 0
-checkpoint_minutes = 10
-)toml";
-
 // ---------------------------------------------------------------- schema
 
-enum class Kind { Number, Integer, String, Boolean };
-
-struct KeyInfo {
-  std::string_view key;  // full dotted key
-  Kind kind;
-};
-
-// Every table a scene may contain. A section may be empty or absent.
-constexpr std::string_view kSections[] = {
-    "sample",          "sample.grains",       "materials", "materials.matrix",
-    "materials.grain", "materials.interface", "materials.inter_grain", "loading",
-    "solver",          "output",              "units"};
-
-constexpr KeyInfo kKeys[] = {
-    {"sample.width", Kind::Number},
-    {"sample.height", Kind::Number},
-    {"sample.nodes_per_diameter", Kind::Integer},
-    {"sample.horizon", Kind::Number},
-    {"sample.notch_length", Kind::Number},
-    {"sample.grains.phi", Kind::Number},
-    {"sample.grains.seed", Kind::Integer},
-    {"sample.grains.packing", Kind::String},
-    {"sample.grains.dispersion", Kind::Number},
-    {"materials.psi", Kind::Number},
-    {"materials.matrix.E", Kind::Number},
-    {"materials.matrix.G", Kind::Number},
-    {"materials.matrix.density", Kind::Number},
-    {"materials.grain.E", Kind::Number},
-    {"materials.grain.G", Kind::Number},
-    {"materials.grain.density", Kind::Number},
-    {"materials.interface.E", Kind::Number},
-    {"materials.interface.G", Kind::Number},
-    {"materials.inter_grain.E", Kind::Number},
-    {"materials.inter_grain.G", Kind::Number},
-    {"loading.strain_rate", Kind::Number},
-    {"loading.max_strain", Kind::Number},
-    {"loading.elastic_jump", Kind::Boolean},
-    {"solver.method", Kind::String},
-    {"solver.kappa_fraction", Kind::Number},
-    {"solver.damping", Kind::Number},
-    {"solver.relax_fraction", Kind::Number},
-    {"solver.equilibrium_tolerance", Kind::Number},
-    {"solver.dt_factor", Kind::Number},
-    {"solver.force_dt", Kind::Boolean},
-    {"solver.max_steps", Kind::Integer},
-    {"solver.accuracy", Kind::String},
-    {"solver.layout", Kind::String},
-    {"solver.precision", Kind::String},
-    {"solver.cg_tolerance", Kind::Number},
-    {"solver.event_preconditioner", Kind::String},
-    {"solver.event_operator", Kind::String},
-    {"output.snapshots", Kind::Integer},
-    {"output.history_every", Kind::Integer},
-    {"output.checkpoint_every", Kind::Integer},
-    {"output.checkpoint_minutes", Kind::Number},
-    {"units.system", Kind::String},
-    {"units.mean_diameter", Kind::Number},
-};
+using Kind = SceneKind;
 
 constexpr std::string_view kPsiKey = "materials.psi";
 constexpr std::string_view kGrainGKey = "materials.grain.G";
@@ -228,15 +48,8 @@ std::string_view leafOf(std::string_view key) {
   return dot == std::string_view::npos ? key : key.substr(dot + 1);
 }
 
-bool isSection(std::string_view key) {
-  return std::find(std::begin(kSections), std::end(kSections), key) != std::end(kSections);
-}
-
-const KeyInfo* findKey(std::string_view key) {
-  for (const auto& k : kKeys)
-    if (k.key == key) return &k;
-  return nullptr;
-}
+bool isSection(std::string_view key) { return isSceneSection(key); }
+const SceneKey* findKey(std::string_view key) { return findSceneKey(key); }
 
 // Optimal-string-alignment distance: Levenshtein plus adjacent transpositions,
 // so that "widht" is one edit from "width" (the commonest typo).
@@ -266,11 +79,11 @@ std::string suggestion(std::string_view unknown, bool want_section) {
     if (d < best_d) best_d = d, best = std::string(cand);
   };
   if (want_section)
-    for (auto s : kSections) consider(s);
+    for (auto s : sceneSections()) consider(s);
   else
-    for (const auto& k : kKeys) consider(k.key);
+    for (const auto& k : sceneKeys()) consider(k.key);
   if (best.empty() && !want_section)
-    for (const auto& k : kKeys)
+    for (const auto& k : sceneKeys())
       if (leafOf(k.key) == leafOf(unknown)) {
         best = std::string(k.key);
         break;
@@ -282,9 +95,9 @@ std::string suggestion(std::string_view unknown, bool want_section) {
 std::string allowedIn(std::string_view section) {
   std::string out;
   auto add = [&](std::string_view s) { out += out.empty() ? std::string(s) : fmt::format(", {}", s); };
-  for (auto s : kSections)
+  for (auto s : sceneSections())
     if (parentOf(s) == section && s != section) add(fmt::format("[{}]", s));
-  for (const auto& k : kKeys)
+  for (const auto& k : sceneKeys())
     if (parentOf(k.key) == section) add(leafOf(k.key));
   return out;
 }
@@ -311,9 +124,6 @@ std::string kindName(Kind k) {
   return "?";
 }
 
-std::string tomlDouble(double v);
-std::string tomlString(std::string_view s);
-
 // A value as TOML writes it, for messages ("0.95", "\"abc\""); containers by type.
 std::string show(const toml::node& n) {
   if (n.is_table()) return "a table";
@@ -324,33 +134,6 @@ std::string show(const toml::node& n) {
   std::ostringstream os;
   n.visit([&](const auto& v) { os << v; });
   return os.str();
-}
-
-// Shortest text that reads back as the same double, always with a '.' or an
-// exponent so TOML keeps it a float.
-std::string tomlDouble(double v) {
-  std::string s = fmt::format("{}", v);
-  if (s.find_first_of(".eEn") == std::string::npos) s += ".0";  // 'n': inf, nan
-  return s;
-}
-
-std::string tomlString(std::string_view s) {
-  std::string out = "\"";
-  for (unsigned char c : s) {
-    switch (c) {
-      case '"': out += "\\\""; break;
-      case '\\': out += "\\\\"; break;
-      case '\n': out += "\\n"; break;
-      case '\t': out += "\\t"; break;
-      case '\r': out += "\\r"; break;
-      default:
-        if (c < 0x20 || c == 0x7f)
-          out += fmt::format("\\u{:04X}", c);
-        else
-          out += static_cast<char>(c);
-    }
-  }
-  return out + "\"";
 }
 
 std::string trim(std::string_view s, std::size_t* lead = nullptr) {
@@ -371,6 +154,13 @@ struct OverrideOrigin {
   bool bare = false; // the value was not valid TOML and was taken as a string
 };
 using OverrideMap = std::map<std::string, OverrideOrigin, std::less<>>;
+
+// The comment on a section line of the resolved scene.
+std::string_view sectionNote(std::string_view section) {
+  if (section == "materials.interface") return "matrix-grain bonds";
+  if (section == "materials.inter_grain") return "bonds between two different grains (default: the interface values)";
+  return {};
+}
 
 // ---------------------------------------------------------------- structure check
 
@@ -461,45 +251,25 @@ class SceneReader {
     failType(key, *n, Kind::Number, allowed);
   }
 
-  // `ok` is written so that NaN fails it (every comparison with NaN is false).
-  template <class Pred>
-  double number(std::string_view key, double def, std::string_view allowed, Pred ok) const {
-    const double v = number(key, allowed).value_or(def);
-    if (!ok(v)) failRange(key, shown(key, tomlDouble(v)), allowed);
-    return v;
-  }
-
-  template <class Pred>
-  std::int64_t integer(std::string_view key, std::int64_t def, std::string_view allowed, Pred ok) const {
-    std::int64_t v = def;
-    if (const auto* n = node(key)) {
-      const auto* i = n->as_integer();
-      if (!i) failType(key, *n, Kind::Integer, allowed);
-      v = i->get();
-    }
-    if (!ok(v)) failRange(key, shown(key, fmt::format("{}", v)), allowed);
-    return v;
-  }
-
-  std::string string(std::string_view key, std::string def, std::string_view allowed) const {
+  std::optional<std::int64_t> integer(std::string_view key, std::string_view allowed) const {
     const auto* n = node(key);
-    if (!n) return def;
+    if (!n) return std::nullopt;
+    const auto* i = n->as_integer();
+    if (!i) failType(key, *n, Kind::Integer, allowed);
+    return i->get();
+  }
+
+  std::optional<std::string> string(std::string_view key, std::string_view allowed) const {
+    const auto* n = node(key);
+    if (!n) return std::nullopt;
     const auto* s = n->as_string();
     if (!s) failType(key, *n, Kind::String, allowed);
     return s->get();
   }
 
-  std::string choice(std::string_view key, std::string def, std::initializer_list<std::string_view> options) const {
-    std::string allowed;
-    for (auto o : options) allowed += fmt::format("{}\"{}\"", allowed.empty() ? "one of " : ", ", o);
-    std::string v = string(key, std::move(def), allowed);
-    if (std::find(options.begin(), options.end(), v) == options.end()) failRange(key, tomlString(v), allowed);
-    return v;
-  }
-
-  bool boolean(std::string_view key, bool def) const {
+  std::optional<bool> boolean(std::string_view key) const {
     const auto* n = node(key);
-    if (!n) return def;
+    if (!n) return std::nullopt;
     const auto* b = n->as_boolean();
     if (!b) failType(key, *n, Kind::Boolean, "true or false");
     return b->get();
@@ -511,21 +281,24 @@ class SceneReader {
   const OverrideMap& overrides_;
 };
 
-bool positiveFinite(double v) { return v > 0 && std::isfinite(v); }
-
-// The solver time unit in the scene's units (1 for nondimensional scenes; SI: the
-// seconds of one D / sqrt(Em / rho_m), as toSolverUnits uses), so that a preset's
-// solver-unit strain rate is written in the scene's units.
-double presetTimeUnit(const Scene& s) {
-  if (s.units.system != "SI") return 1.0;
-  return s.units.mean_diameter * std::sqrt(s.materials.matrix.density / s.materials.matrix.E);
+// "one of \"csr\", \"stencil\", \"mask\"" for the choices "csr|stencil|mask".
+std::string choiceText(std::string_view choices) {
+  std::string allowed;
+  for (std::string_view rest = choices; !rest.empty();) {
+    const auto bar = rest.find('|');
+    allowed += fmt::format("{}\"{}\"", allowed.empty() ? "one of " : ", ", rest.substr(0, bar));
+    rest = bar == std::string_view::npos ? std::string_view{} : rest.substr(bar + 1);
+  }
+  return allowed;
 }
 
-// Whether a resolved value is the preset's: parseScene copies the preset's double
-// (an SI rate through one division, redone identically by the callers); a scene
-// in solver units has it back through one multiplication, so equal to rounding.
-bool isPresetValue(double value, double preset_value) {
-  return std::abs(value - preset_value) <= 1e-12 * std::abs(preset_value);
+bool isChoice(std::string_view choices, std::string_view v) {
+  for (std::string_view rest = choices; !rest.empty();) {
+    const auto bar = rest.find('|');
+    if (rest.substr(0, bar) == v) return true;
+    rest = bar == std::string_view::npos ? std::string_view{} : rest.substr(bar + 1);
+  }
+  return false;
 }
 
 // ---------------------------------------------------------------- overrides
@@ -613,7 +386,7 @@ void applyOverride(toml::table& root, const std::string& text, OverrideMap& orig
                                  "e.g. sample.grains.phi=0.3",
                                  text),
                      text);
-  const KeyInfo* info = findKey(key);
+  const SceneKey* info = findKey(key);
   if (!info) {
     if (isSection(key))
       throw SceneError("--set", 0, key_col, key,
@@ -687,6 +460,50 @@ fs::path packingBase(const std::string& source_name, bool from_override) {
 
 // ---------------------------------------------------------------- public API
 
+// Shortest text that reads back as the same double, always with a '.' or an
+// exponent so TOML keeps it a float.
+std::string tomlDouble(double v) {
+  std::string s = fmt::format("{}", v);
+  if (s.find_first_of(".eEn") == std::string::npos) s += ".0";  // 'n': inf, nan
+  return s;
+}
+
+std::string tomlString(std::string_view s) {
+  std::string out = "\"";
+  for (unsigned char c : s) {
+    switch (c) {
+      case '"': out += "\\\""; break;
+      case '\\': out += "\\\\"; break;
+      case '\n': out += "\\n"; break;
+      case '\t': out += "\\t"; break;
+      case '\r': out += "\\r"; break;
+      default:
+        if (c < 0x20 || c == 0x7f)
+          out += fmt::format("\\u{:04X}", c);
+        else
+          out += static_cast<char>(c);
+    }
+  }
+  return out + "\"";
+}
+
+// The solver time unit in the scene's units (1 for nondimensional scenes; SI: the
+// seconds of one D / sqrt(Em / rho_m), as toSolverUnits uses), so that a preset's
+// solver-unit strain rate is written in the scene's units.
+double presetTimeUnit(const Scene& s) {
+  if (s.units.system != "SI") return 1.0;
+  return s.units.mean_diameter * std::sqrt(s.materials.matrix.density / s.materials.matrix.E);
+}
+
+// Whether a resolved value is the preset's: parseScene copies the preset's double
+// (an SI rate through one division, redone identically by the callers); a scene
+// in solver units has it back through one multiplication, so equal to rounding.
+bool isPresetValue(double value, double preset_value) {
+  return std::abs(value - preset_value) <= 1e-12 * std::abs(preset_value);
+}
+
+
+
 SceneError::SceneError(std::string source_, int line_, int column_, std::string key_, std::string detail_,
                        const std::string& context)
     : std::runtime_error([&] {
@@ -710,8 +527,12 @@ SceneError::SceneError(std::string source_, int line_, int column_, std::string 
 
 std::string_view embeddedDefaultSceneText() { return kDefaultSceneText; }
 
-Scene parseScene(std::string_view toml_text, const std::string& source_name,
-                 const std::vector<std::string>& overrides) {
+namespace {
+
+// The TOML text as a table whose every key and section is known: the first
+// non-ASCII character outside a string, syntax error or unknown name (in file
+// order) is a SceneError.
+toml::table parseToml(std::string_view toml_text, const std::string& source_name) {
   if (const NonAscii na = firstNonAsciiOutsideStrings(toml_text); na.line > 0)
     throw SceneError(source_name, na.line, na.column, "",
                      fmt::format("TOML syntax error: non-ASCII character U+{:04X} outside a string or comment; "
@@ -725,7 +546,6 @@ Scene parseScene(std::string_view toml_text, const std::string& source_name,
                      static_cast<int>(e.source().begin.column), "",
                      fmt::format("TOML syntax error: {}", e.description()));
   }
-
   std::vector<Unknown> bad;
   checkStructure(root, "", bad);
   if (!bad.empty()) {
@@ -735,151 +555,103 @@ Scene parseScene(std::string_view toml_text, const std::string& source_name,
     throw SceneError(source_name, static_cast<int>(first->pos.line), static_cast<int>(first->pos.column),
                      first->key, first->detail);
   }
+  return root;
+}
 
-  OverrideMap origins;
-  for (const auto& o : overrides) applyOverride(root, o, origins);
-
-  const SceneReader r(root, source_name, origins);
-  Scene s;
-  s.source = source_name;
-
-  auto& sm = s.sample;
-  sm.width = r.number("sample.width", sm.width, "0 < width <= 1000 (mean grain diameters)",
-                      [](double v) { return v > 0 && v <= 1000; });
-  sm.height = r.number("sample.height", sm.height, "0 < height <= 1000 (mean grain diameters)",
-                       [](double v) { return v > 0 && v <= 1000; });
-  sm.nodes_per_diameter = static_cast<int>(r.integer("sample.nodes_per_diameter", sm.nodes_per_diameter,
-                                                     "4 <= nodes_per_diameter <= 400",
-                                                     [](std::int64_t v) { return v >= 4 && v <= 400; }));
-  sm.horizon = r.number("sample.horizon", sm.horizon, "1 <= horizon <= 8 (in node spacings)",
-                        [](double v) { return v >= 1 && v <= 8; });
-  const double width = sm.width;
-  sm.notch_length = r.number("sample.notch_length", sm.notch_length,
-                             fmt::format("0 <= notch_length < width (= {})", tomlDouble(width)),
-                             [&](double v) { return v >= 0 && v < width; });
-
-  auto& g = sm.grains;
-  g.phi = r.number("sample.grains.phi", g.phi, "0 < phi < 0.9", [](double v) { return v > 0 && v < 0.9; });
-  g.seed = static_cast<std::uint64_t>(r.integer("sample.grains.seed", static_cast<std::int64_t>(g.seed),
-                                                "seed >= 0", [](std::int64_t v) { return v >= 0; }));
-  g.dispersion = r.number("sample.grains.dispersion", g.dispersion, "0 <= dispersion < 0.5",
-                          [](double v) { return v >= 0 && v < 0.5; });
-  constexpr std::string_view packing_allowed =
-      "\"\" (generate) or a readable file, relative to the scene file's directory";
-  g.packing = r.string("sample.grains.packing", g.packing, packing_allowed);
-  if (!g.packing.empty()) {
-    const fs::path p = fs::absolute(packingBase(source_name, r.fromOverride("sample.grains.packing")) /
-                                    fs::path(g.packing))
-                           .lexically_normal();
-    std::error_code ec;
-    if (!fs::exists(p, ec))
-      r.fail("sample.grains.packing",
-             fmt::format("sample.grains.packing: file '{}' does not exist; allowed {}", p.string(), packing_allowed));
-    if (!fs::is_regular_file(p, ec) || !std::ifstream(p).good())
-      r.fail("sample.grains.packing", fmt::format("sample.grains.packing: '{}' is not a readable file; allowed {}",
-                                                  p.string(), packing_allowed));
-    g.packing = p.string();
+// The value of row `k` as the scene gives it (file or --set), typed by the row's
+// kind and checked against its choices and range; nullopt if the scene leaves it out.
+std::optional<SceneValue> readKey(const SceneReader& r, const SceneKey& k, const Scene& so_far) {
+  const std::string allowed = k.choices.empty() ? k.allowedFor(so_far) : choiceText(k.choices);
+  std::optional<SceneValue> v;
+  switch (k.kind) {
+    case Kind::Number:
+      if (auto x = r.number(k.key, allowed)) v = *x;
+      break;
+    case Kind::Integer:
+      if (auto x = r.integer(k.key, allowed)) v = *x;
+      break;
+    case Kind::String:
+      if (auto x = r.string(k.key, allowed)) v = *x;
+      break;
+    case Kind::Boolean:
+      if (auto x = r.boolean(k.key)) v = *x;
+      break;
   }
+  if (!v) {
+    // A default can fall out of a range that depends on keys given (the default
+    // notch in a narrow sample): reported at the key, with the default's value.
+    if (const auto def = k.get(so_far); def && k.ok && !k.ok(*def, so_far))
+      r.failRange(k.key, sceneValueText(*def), allowed);
+    return v;
+  }
+  const bool in_range = k.choices.empty() ? (!k.ok || k.ok(*v, so_far)) : isChoice(k.choices, std::get<std::string>(*v));
+  if (!in_range) r.failRange(k.key, r.shown(k.key, sceneValueText(*v)), allowed);
+  return v;
+}
 
+// A packing path is relative to the scene file (or the cwd for --set and "<...>"
+// sources); it must name a readable file. Returns the absolute, normalised path.
+std::string resolvePacking(const SceneReader& r, const std::string& source_name, const std::string& packing) {
+  const SceneKey& k = *findKey("sample.grains.packing");
+  const fs::path p =
+      fs::absolute(packingBase(source_name, r.fromOverride(k.key)) / fs::path(packing)).lexically_normal();
+  std::error_code ec;
+  if (!fs::exists(p, ec))
+    r.fail(k.key, fmt::format("sample.grains.packing: file '{}' does not exist; allowed {}", p.string(), k.allowed));
+  if (!fs::is_regular_file(p, ec) || !std::ifstream(p).good())
+    r.fail(k.key,
+           fmt::format("sample.grains.packing: '{}' is not a readable file; allowed {}", p.string(), k.allowed));
+  return p.string();
+}
+
+// psi and materials.grain.G exclude each other: psi derives G (K = sqrt(E G) and
+// Kg = psi Km  =>  Gg = psi^2 Em Gm / Eg); a scene that gives G has no psi.
+void resolvePsi(const SceneReader& r, Scene& s) {
   auto& m = s.materials;
-  constexpr std::string_view positive = "> 0 (finite)";
-  auto phase = [&](std::string_view name, PhaseSpec& ph, bool read_g) {
-    ph.E = r.number(join(join("materials", name), "E"), ph.E, fmt::format("E {}", positive), positiveFinite);
-    if (read_g)
-      ph.G = r.number(join(join("materials", name), "G"), ph.G, fmt::format("G {}", positive), positiveFinite);
-    ph.density = r.number(join(join("materials", name), "density"), ph.density,
-                          fmt::format("density {}", positive), positiveFinite);
-  };
-  phase("matrix", m.matrix, true);
-  phase("grain", m.grain, true);
-  for (auto [name, pair] : {std::pair{"interface", &m.interface}, std::pair{"inter_grain", &m.inter_grain}}) {
-    for (auto [leaf, field] : {std::pair{"E", &pair->E}, std::pair{"G", &pair->G}}) {
-      const std::string key = join(join("materials", name), leaf);
-      const std::string allowed = fmt::format("{} {} (absent: the mixing rule)", leaf, positive);
-      *field = r.number(key, allowed);
-      if (*field && !positiveFinite(**field)) r.failRange(key, r.shown(key, ""), allowed);
-    }
-  }
-
-  constexpr std::string_view psi_allowed = "0 < psi <= 100";
   if (r.has(kPsiKey) && r.has(kGrainGKey))
     r.fail(kGrainGKey, fmt::format("{} and {} are both given: psi derives the grain fracture energy "
                                    "(G = psi^2 Em Gm / Eg, so that Kg = psi Km); allowed: one of the two",
                                    kPsiKey, kGrainGKey));
   if (r.has(kGrainGKey)) {
     m.psi.reset();
-  } else {
-    const double psi = r.number(kPsiKey, m.psi.value_or(0.25), psi_allowed,
-                                [](double v) { return v > 0 && v <= 100; });
-    m.psi = psi;
-    // K = sqrt(E G) and Kg = psi Km  =>  Gg = psi^2 Em Gm / Eg.
-    m.grain.G = psi * psi * m.matrix.E * m.matrix.G / m.grain.E;
-    if (!positiveFinite(m.grain.G))
-      r.fail(kPsiKey, fmt::format("materials.psi = {} derives grain G = {} from the phase moduli; allowed: "
-                                  "a derived G > 0 (finite)",
-                                  tomlDouble(psi), tomlDouble(m.grain.G)));
+    return;
   }
+  const double psi = *m.psi;
+  m.grain.G = psi * psi * m.matrix.E * m.matrix.G / m.grain.E;
+  if (!(m.grain.G > 0 && std::isfinite(m.grain.G)))
+    r.fail(kPsiKey, fmt::format("materials.psi = {} derives grain G = {} from the phase moduli; allowed: "
+                                "a derived G > 0 (finite)",
+                                tomlDouble(psi), tomlDouble(m.grain.G)));
+}
 
-  // The units and the accuracy preset first: the preset gives the defaults of
-  // loading.strain_rate, solver.kappa_fraction and solver.damping (a key the
-  // scene gives wins), and its strain rate is in solver units (SI: 1/s here).
-  auto& u = s.units;
-  u.system = r.choice("units.system", u.system, {"nondimensional", "SI"});
-  u.mean_diameter = r.number("units.mean_diameter", u.mean_diameter, "mean_diameter > 0 (finite, metres)",
-                             positiveFinite);
-  auto& v = s.solver;
-  v.accuracy = r.choice("solver.accuracy", v.accuracy, {"fast", "default", "fine"});
-  const AccuracyPreset& preset = *findAccuracyPreset(v.accuracy);
-  const double preset_rate = preset.strain_rate / presetTimeUnit(s);
+}  // namespace
 
-  auto& l = s.loading;
-  l.strain_rate = r.number("loading.strain_rate", preset_rate, "strain_rate > 0 (finite)", positiveFinite);
-  l.max_strain = r.number("loading.max_strain", l.max_strain, "0 < max_strain <= 1",
-                          [](double v) { return v > 0 && v <= 1; });
-  l.elastic_jump = r.boolean("loading.elastic_jump", l.elastic_jump);
+Scene parseScene(std::string_view toml_text, const std::string& source_name,
+                 const std::vector<std::string>& overrides) {
+  toml::table tree = parseToml(toml_text, source_name);
+  OverrideMap origins;
+  for (const auto& o : overrides) applyOverride(tree, o, origins);
 
-  v.method = r.choice("solver.method", v.method, {"snapback", "event"});
-  v.kappa_fraction = r.number("solver.kappa_fraction", preset.kappa_fraction, "0 < kappa_fraction <= 1",
-                              [](double x) { return x > 0 && x <= 1; });
-  v.damping = r.number("solver.damping", preset.damping, "0 <= damping <= 100 (fraction of critical)",
-                       [](double x) { return x >= 0 && x <= 100; });
-  v.relax_fraction = r.number("solver.relax_fraction", v.relax_fraction, "0 < relax_fraction < 1",
-                              [](double x) { return x > 0 && x < 1; });
-  v.equilibrium_tolerance = r.number("solver.equilibrium_tolerance", v.equilibrium_tolerance,
-                                     "0 < equilibrium_tolerance <= 0.1", [](double x) { return x > 0 && x <= 0.1; });
-  v.force_dt = r.boolean("solver.force_dt", v.force_dt);
-  const double dt_max = v.force_dt ? 2.0 : 1.0;
-  v.dt_factor = r.number("solver.dt_factor", v.dt_factor,
-                         v.force_dt ? "0 < dt_factor <= 2 (with force_dt = true)"
-                                    : "0 < dt_factor <= 1 (up to 2 with solver.force_dt = true)",
-                         [&](double x) { return x > 0 && x <= dt_max; });
-  v.max_steps = r.integer("solver.max_steps", v.max_steps, "max_steps >= 1", [](std::int64_t x) { return x >= 1; });
-  v.layout = r.choice("solver.layout", v.layout, {"csr", "stencil", "mask"});
-  v.precision = r.choice("solver.precision", v.precision, {"exact", "fast"});
-  v.cg_tolerance = r.number("solver.cg_tolerance", v.cg_tolerance, "1e-14 <= cg_tolerance <= 1e-3",
-                            [](double x) { return x >= 1e-14 && x <= 1e-3; });
-  v.event_preconditioner = r.choice("solver.event_preconditioner", v.event_preconditioner, {"cholesky", "ic", "jacobi"});
-  v.event_operator = r.choice("solver.event_operator", v.event_operator, {"assembled", "matrix_free"});
+  const SceneReader r(tree, source_name, origins);
+  Scene s;
+  s.source = source_name;
+  // Every row in table order; the preset's keys last, once the units and the
+  // preset they depend on are known (a key the scene gives wins over the preset).
+  for (const SceneKey& k : sceneKeys())
+    if (k.default_from != SceneDefault::kPreset)
+      if (const auto v = readKey(r, k, s)) k.set(s, *v);
+  if (!s.sample.grains.packing.empty()) s.sample.grains.packing = resolvePacking(r, source_name, s.sample.grains.packing);
+  resolvePsi(r, s);
+  const AccuracyPreset& preset = *findAccuracyPreset(s.solver.accuracy);
+  for (const SceneKey& k : sceneKeys())
+    if (k.default_from == SceneDefault::kPreset) k.set(s, readKey(r, k, s).value_or(SceneValue(k.preset(preset, s))));
   // The event solver's static solves are linear algebra on the assembled (or
   // matrix-free exact) stiffness: the fast force pass is not used there, so the
   // key would be silently ignored. Refused instead.
-  if (v.method == "event" && v.precision == "fast")
+  if (s.solver.method == "event" && s.solver.precision == "fast")
     r.fail("solver.precision",
            "solver.precision = \"fast\" applies to the snap-back solver only (solver.method = \"snapback\"); "
            "allowed with solver.method = \"event\": \"exact\"");
-
-  auto& o = s.output;
-  o.snapshots = static_cast<int>(r.integer("output.snapshots", o.snapshots, "0 <= snapshots <= 10000",
-                                           [](std::int64_t x) { return x >= 0 && x <= 10000; }));
-  o.history_every = static_cast<int>(r.integer("output.history_every", o.history_every,
-                                               fmt::format("1 <= history_every <= {}", INT_MAX),
-                                               [](std::int64_t x) { return x >= 1 && x <= INT_MAX; }));
-  o.checkpoint_every = r.integer("output.checkpoint_every", o.checkpoint_every,
-                                 "0 <= checkpoint_every <= 9223372036854775807 (0 = off)",
-                                 [](std::int64_t x) { return x >= 0; });
-  o.checkpoint_minutes = r.number("output.checkpoint_minutes", o.checkpoint_minutes,
-                                  "0 <= checkpoint_minutes <= 1e6 (finite; 0 = off)",
-                                  [](double x) { return std::isfinite(x) && x >= 0 && x <= 1e6; });
   return s;
 }
 
@@ -939,120 +711,46 @@ Scene defaultScene(const std::vector<std::string>& overrides) {
 }
 
 std::string resolvedSceneToml(const Scene& s) {
-  const auto& m = s.materials;
   std::string out;
-  auto line = [&](std::string text) { out += text + "\n"; };
-  auto num = [&](std::string_view key, double v, std::string_view note = {}) {
-    line(note.empty() ? fmt::format("{} = {}", key, tomlDouble(v)) : fmt::format("{} = {}  # {}", key, tomlDouble(v), note));
-  };
+  auto line = [&](const std::string& text) { out += text + "\n"; };
   std::string src = s.source;
   std::replace_if(src.begin(), src.end(), [](char c) { return c == '\n' || c == '\r'; }, ' ');
-
   line("# PeriGrain resolved scene: every key with the value this run used, defaults filled in.");
   line(fmt::format("# Source: {}", src.empty() ? "(unnamed)" : src));
   line("# Parsing this file again gives the same scene.");
-  line("# Units: nondimensional. Lengths in mean grain diameters D; moduli in units of the matrix");
-  line("# modulus scale (Em = 1 by default), densities in units of rho (1), time in D / sqrt(E / rho);");
-  line("# fracture energies in E·D. Stresses in the outputs are divided by sigma_m (see README).");
-  line("");
-  line("[sample]");
-  num("width", s.sample.width);
-  num("height", s.sample.height);
-  line(fmt::format("nodes_per_diameter = {}  # dx = 1/{}", s.sample.nodes_per_diameter, s.sample.nodes_per_diameter));
-  num("horizon", s.sample.horizon, "m = h/dx");
-  num("notch_length", s.sample.notch_length);
-  line("");
-  line("[sample.grains]");
-  num("phi", s.sample.grains.phi);
-  line(fmt::format("seed = {}", s.sample.grains.seed));
-  line(fmt::format("packing = {}{}", tomlString(s.sample.grains.packing),
-                   s.sample.grains.packing.empty() ? "  # generated" : ""));
-  num("dispersion", s.sample.grains.dispersion);
-  line("");
-  line("[materials]");
-  if (m.psi)
-    num("psi", *m.psi, "Kg/Km; derives materials.grain.G");
-  else
-    line("# psi not set: materials.grain.G is given explicitly");
-  line("");
-  line("[materials.matrix]");
-  num("E", m.matrix.E);
-  num("G", m.matrix.G);
-  num("density", m.matrix.density);
-  line("");
-  line("[materials.grain]");
-  num("E", m.grain.E);
-  if (m.psi)  // a comment: writing it as a key would conflict with psi on re-parse
-    line(fmt::format("# G = {}  (derived from materials.psi: G = psi^2 * Em*Gm/Eg)", tomlDouble(m.grain.G)));
-  else
-    num("G", m.grain.G);
-  num("density", m.grain.density);
-
-  // Absent pair values are shown (commented) with what the paper's rule gives:
-  // E = min(Ea, Eb), K = (Ka + Kb)/2, G = K^2/E.
-  auto pair = [&](std::string_view name, const PairSpec& p, const PhaseSpec& a, const PhaseSpec& b,
-                  std::string_view what) {
-    line("");
-    line(fmt::format("[materials.{}]  # {}", name, what));
-    const double e = p.E.value_or(std::min(a.E, b.E));
-    if (p.E)
-      num("E", *p.E);
-    else
-      line(fmt::format("# E = {}  (rule: min of the two phases)", tomlDouble(e)));
-    if (p.G) {
-      num("G", *p.G);
-    } else {
-      const double k = 0.5 * (std::sqrt(a.E * a.G) + std::sqrt(b.E * b.G));
-      line(fmt::format("# G = {}  (rule: K = mean of the two phases' K, G = K^2/E)", tomlDouble(k * k / e)));
+  if (s.units.system == "SI") {
+    line("# Units: SI. E in Pa, G in J/m^2, density in kg/m^3, strain_rate in 1/s; sample lengths in mean");
+    line("# grain diameters D = units.mean_diameter metres. Stresses in the outputs are in Pa and over sigma_m.");
+  } else {
+    line("# Units: nondimensional. Lengths in mean grain diameters D; moduli in units of the matrix");
+    line("# modulus scale (Em = 1 by default), densities in units of rho (1), time in D / sqrt(E / rho);");
+    line("# fracture energies in E·D. Stresses in the outputs are divided by sigma_m (see README).");
+  }
+  // Sections in table order, each key as `leaf = value  # note`, or the note line
+  // that stands for a key given no value (a mixing rule, G derived from psi).
+  std::string_view section;
+  for (const SceneKey& k : sceneKeys()) {
+    const std::string_view parent = parentOf(k.key);
+    if (parent != section) {
+      for (std::string_view sec : sceneSections()) {
+        // Empty sections between the previous and this one (none today) and this one.
+        if (sec == parent) {
+          line("");
+          const std::string_view doc = sectionNote(sec);
+          line(doc.empty() ? fmt::format("[{}]", sec) : fmt::format("[{}]  # {}", sec, doc));
+        }
+      }
+      section = parent;
     }
-  };
-  pair("interface", m.interface, m.matrix, m.grain, "matrix-grain bonds");
-  pair("inter_grain", m.inter_grain, m.matrix, m.grain,
-       "bonds between two different grains (default: the interface values)");
-
-  line("");
-  line("[loading]");
-  // The keys solver.accuracy sets are written out (a re-parse then takes them as
-  // given, with the same values), marked when they are the preset's.
-  const AccuracyPreset* preset = findAccuracyPreset(s.solver.accuracy);
-  auto from_preset = [&](double value, double preset_value, std::string_view note) {
-    return preset && isPresetValue(value, preset_value)
-               ? fmt::format("from solver.accuracy = {}", tomlString(preset->name))
-               : std::string(note);
-  };
-  num("strain_rate", s.loading.strain_rate,
-      from_preset(s.loading.strain_rate, preset ? preset->strain_rate / presetTimeUnit(s) : 0, ""));
-  num("max_strain", s.loading.max_strain);
-  line(fmt::format("elastic_jump = {}", s.loading.elastic_jump ? "true" : "false"));
-  line("");
-  line("[solver]");
-  line(fmt::format("method = {}", tomlString(s.solver.method)));
-  num("kappa_fraction", s.solver.kappa_fraction,
-      from_preset(s.solver.kappa_fraction, preset ? preset->kappa_fraction : 0, "of the sample width"));
-  num("damping", s.solver.damping,
-      from_preset(s.solver.damping, preset ? preset->damping : 0,
-                  "fraction of the critical damping of the lowest mode"));
-  num("relax_fraction", s.solver.relax_fraction);
-  num("equilibrium_tolerance", s.solver.equilibrium_tolerance);
-  num("dt_factor", s.solver.dt_factor);
-  line(fmt::format("force_dt = {}", s.solver.force_dt ? "true" : "false"));
-  line(fmt::format("max_steps = {}", s.solver.max_steps));
-  line(fmt::format("accuracy = {}", tomlString(s.solver.accuracy)));
-  line(fmt::format("layout = {}", tomlString(s.solver.layout)));
-  line(fmt::format("precision = {}", tomlString(s.solver.precision)));
-  num("cg_tolerance", s.solver.cg_tolerance, "event solver: ||K u - f|| / ||f||");
-  line(fmt::format("event_preconditioner = {}", tomlString(s.solver.event_preconditioner)));
-  line(fmt::format("event_operator = {}", tomlString(s.solver.event_operator)));
-  line("");
-  line("[units]");
-  line(fmt::format("system = {}", tomlString(s.units.system)));
-  num("mean_diameter", s.units.mean_diameter, s.units.system == "SI" ? "metres" : "unused (nondimensional)");
-  line("");
-  line("[output]");
-  line(fmt::format("snapshots = {}", s.output.snapshots));
-  line(fmt::format("history_every = {}", s.output.history_every));
-  line(fmt::format("checkpoint_every = {}", s.output.checkpoint_every));
-  num("checkpoint_minutes", s.output.checkpoint_minutes);
+    const std::optional<SceneValue> v = k.get(s);
+    const std::string note = k.note ? k.note(s) : std::string();
+    if (v)
+      line(note.empty() || note.front() == '#'
+               ? fmt::format("{} = {}", leafOf(k.key), sceneValueText(*v))
+               : fmt::format("{} = {}  # {}", leafOf(k.key), sceneValueText(*v), note));
+    else if (!note.empty())
+      line(note);
+  }
   return out;
 }
 

@@ -31,6 +31,10 @@
 #include "harness/io/process.hpp"
 #include "harness/io/stop_signal.hpp"
 #include "kernel/horizon.hpp"
+#include "study_preset_medium.hpp"
+#include "study_preset_paper.hpp"
+#include "study_preset_quick.hpp"
+#include "study_preset_smoke.hpp"
 #include "harness/scene/scene.hpp"
 
 
@@ -40,87 +44,6 @@ namespace perigrain {
 
 namespace {
 
-// ---------------------------------------------------------------------------------------
-// Presets (the same text as examples/studies/<name>.toml; a test checks they agree).
-
-constexpr std::string_view kSmoke = R"(# smoke: a 2 x 2 x 1 study on tiny samples (24 x 24 nodes), for the test suite.
-[study]
-name = "smoke"
-scene = ""
-set = ["sample.width=3.0", "sample.height=3.0", "sample.nodes_per_diameter=8", "sample.notch_length=0.5",
-       "output.snapshots=0"]
-
-[[grid]]
-phi = [0.3, 0.5]
-psi = [0.25, 4.0]
-seeds = [1]
-)";
-
-constexpr std::string_view kQuick = R"(# quick: the paper's whole grid (Sec. 4-5: phi 0.3, 0.5, 0.7 x psi 0.25 ... 4 x six
-# packings = 108 runs) at reduced resolution: 8 x 8 mean diameters, 14 nodes per
-# diameter (112 x 112 = 12,544 nodes per run instead of the paper's ~500,000), plus
-# phi = 0.4 at psi = 0.5 and 2 (the fraction of the paper's Fig. 5 caption) and psi = 1
-# (no toughness contrast: the line-fraction check d ~ phi). 126 runs.
-[study]
-name = "quick"
-scene = ""
-set = ["sample.width=8.0", "sample.height=8.0", "sample.nodes_per_diameter=14", "output.snapshots=0"]
-
-[[grid]]
-phi = [0.3, 0.5, 0.7]
-psi = [0.25, 0.375, 0.5, 2.0, 3.0, 4.0]
-seeds = [1, 2, 3, 4, 5, 6]
-
-[[grid]]
-phi = [0.4]
-psi = [0.5, 2.0]
-seeds = [1, 2, 3, 4, 5, 6]
-
-[[grid]]
-phi = [0.3, 0.5, 0.7]
-psi = [1.0]
-seeds = [1, 2]
-)";
-
-constexpr std::string_view kMedium = R"(# medium: the paper's grid at 10 x 10 mean diameters and 24 nodes per diameter
-# (240 x 240 = 57,600 nodes per run), plus phi = 0.4 at psi = 0.5 and 2 (Fig. 5).
-[study]
-name = "medium"
-scene = ""
-set = ["sample.width=10.0", "sample.height=10.0", "sample.nodes_per_diameter=24", "output.snapshots=0",
-       "solver.max_steps=20000000"]
-
-[[grid]]
-phi = [0.3, 0.5, 0.7]
-psi = [0.25, 0.375, 0.5, 2.0, 3.0, 4.0]
-seeds = [1, 2, 3, 4, 5, 6]
-
-[[grid]]
-phi = [0.4]
-psi = [0.5, 2.0]
-seeds = [1, 2, 3, 4, 5, 6]
-)";
-
-constexpr std::string_view kPaper = R"(# paper: the paper's resolution (Sec. 4): 14 x 14 mean diameters at 50 nodes per
-# diameter = 700 x 700 = 490,000 nodes and about 6.9 million bonds per run, the
-# 108-run grid plus phi = 0.4 at psi = 0.5 and 2 (Fig. 5). A cluster job: see
-# `perigrain study --preset paper --emit-slurm`.
-[study]
-name = "paper"
-scene = ""
-set = ["sample.width=14.0", "sample.height=14.0", "sample.nodes_per_diameter=50", "output.snapshots=4",
-       "output.history_every=200", "solver.max_steps=50000000"]
-
-[[grid]]
-phi = [0.3, 0.5, 0.7]
-psi = [0.25, 0.375, 0.5, 2.0, 3.0, 4.0]
-seeds = [1, 2, 3, 4, 5, 6]
-
-[[grid]]
-phi = [0.4]
-psi = [0.5, 2.0]
-seeds = [1, 2, 3, 4, 5, 6]
-)";
 
 [[noreturn]] void studyError(const std::string& source, const toml::source_region& where, const std::string& key,
                              const std::string& detail) {
@@ -759,10 +682,10 @@ int runStudy(const StudyOptions& o) {
 std::vector<std::string> studyPresetNames() { return {"smoke", "quick", "medium", "paper"}; }
 
 std::string_view studyPresetText(const std::string& name) {
-  if (name == "smoke") return kSmoke;
-  if (name == "quick") return kQuick;
-  if (name == "medium") return kMedium;
-  if (name == "paper") return kPaper;
+  if (name == "smoke") return kPreset_smoke;
+  if (name == "quick") return kPreset_quick;
+  if (name == "medium") return kPreset_medium;
+  if (name == "paper") return kPreset_paper;
   throw std::out_of_range("unknown study preset " + name);
 }
 

@@ -6,14 +6,15 @@
 #    (under ASan/UBSan in the asan preset), so a crash once found stays fixed.
 set(_fuzz_dir ${CMAKE_CURRENT_SOURCE_DIR})
 set(_src ${PROJECT_SOURCE_DIR})
+set(_scene_sources ${_src}/harness/scene/scene.cpp ${_src}/harness/scene/scene_schema.cpp)
 
 # toml++ compiled from its headers into the target, so libFuzzer sees (and the
 # sanitizers check) the TOML parser's code too, not only scene.cpp.
 function(perigrain_fuzz_sources target kind)
   if(kind STREQUAL "scene")
-    target_sources(${target} PRIVATE ${_src}/harness/scene/scene.cpp)
+    target_sources(${target} PRIVATE ${_scene_sources})
   elseif(kind STREQUAL "packing")
-    target_sources(${target} PRIVATE ${_src}/harness/scene/scene.cpp ${_src}/harness/sample/packing.cpp
+    target_sources(${target} PRIVATE ${_scene_sources} ${_src}/harness/sample/packing.cpp
                    ${_src}/harness/io/image.cpp ${_src}/harness/sample/sample.cpp ${_src}/harness/sample/meshing.cpp)
   endif()
   if(kind STREQUAL "checkpoint")
@@ -22,6 +23,7 @@ function(perigrain_fuzz_sources target kind)
     get_target_property(_toml_inc tomlplusplus::tomlplusplus INTERFACE_INCLUDE_DIRECTORIES)
     target_include_directories(${target} PRIVATE ${_toml_inc})
     target_compile_definitions(${target} PRIVATE TOML_HEADER_ONLY=1)
+    target_include_directories(${target} PRIVATE ${PROJECT_BINARY_DIR}/harness/scene/embedded)
     target_link_libraries(${target} PRIVATE perigrain_layouts fmt::fmt stb)
   endif()
 endfunction()
