@@ -52,39 +52,50 @@ inline std::array<double, 256> inverseMassTable(const BondPhysics& physics) {
 }
 }  // namespace detail
 
+// Calls node(i, 1/m_i) for every node of `box` that has material (not void),
+// the rows shared among the OpenMP threads. Each thread runs its own copy of
+// `node`, so that the constants it holds stay in registers (read through a
+// pointer, a double could alias the fields the loop stores and be reloaded at
+// every node).
+template <class Node>
+void forEachMassiveNode(const NodeFields& n, const BondPhysics& physics, const Subdomain& sd, NodeBox box,
+                        const Node& node) {
+  const auto inv_mass = detail::inverseMassTable(physics);
+#pragma omp parallel
+  {
+    Node mine = node;
+#pragma omp for schedule(static)
+    for (int ly = box.ly0; ly < box.ly1; ++ly)
+      for (int lx = box.lx0; lx < box.lx1; ++lx) {
+        const std::size_t i = sd.index(lx, ly);
+        if (n.phase[i] != kPhaseVoid) mine(i, inv_mass[n.phase[i]]);
+      }
+  }
+}
+
 inline void verletFirstHalf(NodeFields& n, const BondPhysics& physics, const Subdomain& sd, NodeBox box,
                             const VerletParameters& p) {
-  const auto inv_mass = detail::inverseMassTable(physics);
-  const double h = 0.5 * p.dt;
-#pragma omp parallel for schedule(static)
-  for (int ly = box.ly0; ly < box.ly1; ++ly)
-    for (int lx = box.lx0; lx < box.lx1; ++lx) {
-      const std::size_t i = sd.index(lx, ly);
-      if (n.phase[i] == kPhaseVoid) continue;
-      const double im = inv_mass[n.phase[i]];
-      n.vx[i] = n.vx[i] + h * (n.fx[i] * im - p.damping * n.vx[i]);
-      n.ux[i] = n.ux[i] + p.dt * n.vx[i];
-      if (n.constraint[i] != kFree) continue;
-      n.vy[i] = n.vy[i] + h * (n.fy[i] * im - p.damping * n.vy[i]);
-      n.uy[i] = n.uy[i] + p.dt * n.vy[i];
-    }
+  // The constants by value (see forEachMassiveNode).
+  const double h = 0.5 * p.dt, dt = p.dt, damping = p.damping;
+  forEachMassiveNode(n, physics, sd, box, [&n, h, dt, damping](std::size_t i, double im) {
+    n.vx[i] = n.vx[i] + h * (n.fx[i] * im - damping * n.vx[i]);
+    n.ux[i] = n.ux[i] + dt * n.vx[i];
+    if (n.constraint[i] != kFree) return;
+    n.vy[i] = n.vy[i] + h * (n.fy[i] * im - damping * n.vy[i]);
+    n.uy[i] = n.uy[i] + dt * n.vy[i];
+  });
 }
 
 inline void verletSecondHalf(NodeFields& n, const BondPhysics& physics, const Subdomain& sd, NodeBox box,
                              const VerletParameters& p) {
-  const auto inv_mass = detail::inverseMassTable(physics);
   const double h = 0.5 * p.dt;
   const double inv_denominator = 1.0 / (1.0 + p.damping * h);
-#pragma omp parallel for schedule(static)
-  for (int ly = box.ly0; ly < box.ly1; ++ly)
-    for (int lx = box.lx0; lx < box.lx1; ++lx) {
-      const std::size_t i = sd.index(lx, ly);
-      if (n.phase[i] == kPhaseVoid) continue;
-      const double im = inv_mass[n.phase[i]];
-      n.vx[i] = (n.vx[i] + h * (n.fx[i] * im)) * inv_denominator;
-      if (n.constraint[i] != kFree) continue;
-      n.vy[i] = (n.vy[i] + h * (n.fy[i] * im)) * inv_denominator;
-    }
+  // The constants by value (see forEachMassiveNode).
+  forEachMassiveNode(n, physics, sd, box, [&n, h, inv_denominator](std::size_t i, double im) {
+    n.vx[i] = (n.vx[i] + h * (n.fx[i] * im)) * inv_denominator;
+    if (n.constraint[i] != kFree) return;
+    n.vy[i] = (n.vy[i] + h * (n.fy[i] * im)) * inv_denominator;
+  });
 }
 
 // Kinetic energy of the owned nodes, summed exactly.
