@@ -24,7 +24,6 @@ class HorizonStencil {
  public:
   HorizonStencil(double horizon_m, double dx);
 
-  double horizonFactor() const { return m_; }  // m = h/dx
   double dx() const { return dx_; }
   double horizon() const { return m_ * dx_; }
   int ghostWidth() const { return ghost_; }    // ceil(m): rows/columns a node reaches
@@ -35,7 +34,6 @@ class HorizonStencil {
   bool isForward(int k) const { return k >= forwardCount(); }
   int forwardIndex(int k) const { return isForward(k) ? k - forwardCount() : forwardCount() - 1 - k; }
   int canonicalOfForward(int f) const { return forwardCount() + f; }
-  int canonicalOfBackward(int f) const { return forwardCount() - 1 - f; }
   int opposite(int k) const { return size() - 1 - k; }
 
   // Reference bond vector xi (exact: an integer times dx) and 1/|xi|.
