@@ -12,8 +12,11 @@
 //   BM_ForceAndDamage  one force-and-damage pass (computeForcesAndDamage)
 //   BM_TimeStep        one explicit step: Verlet drift, the pass, kick (what
 //                      advanceOneStep does, with the precision chosen here)
-//   BM_HaloPack        pack the four send halos of ux, uy into buffers and unpack
-//                      them into the opposite ghosts (kernel/halo_pack.hpp)
+//   BM_HaloPack        the halo exchange of ux, uy as harness/ runs it
+//                      (kernel/halo_pack.hpp): pack towards the eight neighbours,
+//                      unpack from them; one subdomain, periodic (it exchanges
+//                      with itself), one thread; node fields are the same in
+//                      every layout, so it is not templated over them
 // Counters:
 //   ns_per_bond      wall nanoseconds per directed bond (28 per interior node at m = 3)
 //   bonds_per_second directed bonds per wall second
@@ -184,27 +187,27 @@ void BM_TimeStep(benchmark::State& bs) {
   omp_set_num_threads(1);
 }
 
-// Self-exchange: every send halo is unpacked into the opposite receive halo (a
-// periodic subdomain), in the two phases of kernel/halo_pack.hpp.
-template <class L>
+// The production exchange with one subdomain as its own neighbour on every side:
+// what is sent towards (dx, dy) fills the ghosts that face (-dx, -dy).
 void BM_HaloPack(benchmark::State& bs) {
   const int n = static_cast<int>(bs.range(0));
   BenchSample<Homogeneous> s(n, 3.0);
-  auto layout = makeLayout<L>(s);
-  std::vector<std::vector<double>> buf(4);
+  struct Link {
+    NodeBox send, recv;
+    std::vector<double> buf;
+  };
+  std::vector<Link> links;
   std::size_t doubles = 0;
-  for (int side = 0; side < 4; ++side) {
-    buf[side].resize(haloDoubles(haloSendBox(s.sd, static_cast<HaloSide>(side))));
-    doubles += buf[side].size();
-  }
-  const HaloSide opposite[4] = {HaloSide::Right, HaloSide::Left, HaloSide::Top, HaloSide::Bottom};
-  for (auto _ : bs) {
-    for (int phase = 0; phase < 2; ++phase) {
-      for (int side = 2 * phase; side < 2 * phase + 2; ++side)
-        packHalo(*layout, s.nodes, haloSendBox(s.sd, static_cast<HaloSide>(side)), buf[side].data());
-      for (int side = 2 * phase; side < 2 * phase + 2; ++side)
-        unpackHalo(*layout, s.nodes, haloRecvBox(s.sd, opposite[side]), buf[side].data());
+  for (int dy = -1; dy <= 1; ++dy)
+    for (int dx = -1; dx <= 1; ++dx) {
+      if (dx == 0 && dy == 0) continue;
+      const NodeBox send = haloBoxes(s.sd, dx, dy).send;
+      links.push_back({send, haloBoxes(s.sd, -dx, -dy).recv, std::vector<double>(haloDoubles(send))});
+      doubles += links.back().buf.size();
     }
+  for (auto _ : bs) {
+    for (Link& l : links) packHalo(s.sd, s.nodes, l.send, l.buf.data());
+    for (const Link& l : links) unpackHalo(s.sd, s.nodes, l.recv, l.buf.data());
     benchmark::ClobberMemory();
   }
   // Each double is read and written twice (pack, unpack).
@@ -245,10 +248,8 @@ BENCHMARK_TEMPLATE(BM_TimeStep, GridStencilLayout, FastMode, Homogeneous)->Apply
 // The LAMMPS deck (tools/lammps/run_side_by_side.sh): 500 x 500, 0.1% tension.
 BENCHMARK_TEMPLATE(BM_TimeStep, GridStencilLayout, ExactMode, Tensile)->Apply(lammpsGrid);
 BENCHMARK_TEMPLATE(BM_TimeStep, GridStencilLayout, FastMode, Tensile)->Apply(lammpsGrid);
-// Halo pack/unpack (one thread: each rank packs its own halo).
-BENCHMARK_TEMPLATE(BM_HaloPack, GridStencilLayout)->Arg(200)->Arg(700)->ArgName("n")->Unit(benchmark::kMicrosecond);
-BENCHMARK_TEMPLATE(BM_HaloPack, HorizonMaskLayout)->Arg(700)->ArgName("n")->Unit(benchmark::kMicrosecond);
-BENCHMARK_TEMPLATE(BM_HaloPack, CsrLayout)->Arg(700)->ArgName("n")->Unit(benchmark::kMicrosecond);
+// The halo exchange (one thread: each rank packs its own halo).
+BENCHMARK(BM_HaloPack)->Arg(200)->Arg(700)->ArgName("n")->Unit(benchmark::kMicrosecond);
 
 }  // namespace
 }  // namespace perigrain

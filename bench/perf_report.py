@@ -30,10 +30,10 @@ def parse(doc):
     for b in doc["benchmarks"]:
         if b.get("run_type", "iteration") != "iteration":
             continue
-        m = re.match(r"BM_(\w+)<([^>]*)>/(.*)", b["name"])
+        m = re.match(r"BM_(\w+)(?:<([^>]*)>)?/(.*)", b["name"])
         if not m:
             continue
-        targs = [t.strip() for t in m.group(2).split(",")]
+        targs = [t.strip() for t in (m.group(2) or "").split(",")]
         args = dict(re.findall(r"(\w+):(\d+)", m.group(3)))
         r = dict(bench=m.group(1), layout=targs[0].replace("Layout", ""),
                  mode=(targs[1].replace("Mode", "").lower() if len(targs) > 1 else ""),
@@ -98,11 +98,11 @@ def main(argv):
         print()
     sel = [r for r in rows if r["bench"] == "HaloPack"]
     if sel:
-        print("**Halo pack + unpack (ux, uy; four sides, two phases)**\n")
-        print("| layout | grid | ghost nodes | µs per exchange | ns per ghost node | GB/s |")
-        print("|---|---|---|---|---|---|")
-        for r in sorted(sel, key=lambda r: (r["layout"], r["n"])):
-            print(f"| {r['layout']} | {r['n']}×{r['n']} | {int(r['ghost_nodes'])} | {r['wall_ns'] / 1e3:.1f} | "
+        print("**Halo pack + unpack (ux, uy; eight neighbours, one message each)**\n")
+        print("| grid | ghost nodes | µs per exchange | ns per ghost node | GB/s |")
+        print("|---|---|---|---|---|")
+        for r in sorted(sel, key=lambda r: r["n"]):
+            print(f"| {r['n']}×{r['n']} | {int(r['ghost_nodes'])} | {r['wall_ns'] / 1e3:.1f} | "
                   f"{r['ns_per_ghost_node']:.2f} | {r['bytes_per_second'] / 1e9:.1f} |")
         print()
     if mach:

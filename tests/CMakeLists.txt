@@ -104,4 +104,4 @@ gtest_discover_tests(test_restart DISCOVERY_TIMEOUT 60
 perigrain_test(test_verify test_verify.cpp)
 add_test(NAME verify_quick COMMAND $<TARGET_FILE:perigrain> verify --quick --out ${CMAKE_BINARY_DIR}/verify_quick)
 set_tests_properties(verify_quick PROPERTIES TIMEOUT 600 ENVIRONMENT "OMP_NUM_THREADS=1")
-perigrain_kernel_test(test_layout_fast test_layout_fast.cpp)
+perigrain_kernel_test(test_halo_pack test_halo_pack.cpp)

@@ -1,13 +1,13 @@
 // kernel/halo_pack.hpp: the ghost rows/columns of ux, uy packed into one buffer
-// and unpacked on the other side. Two subdomains side by side (and one above
-// the other) of one global field: after the two-phase exchange every ghost of
-// each holds exactly the neighbour's owned value, corners included.
+// per neighbour and unpacked on the other side, as harness/ exchanges them. Four
+// subdomains in a 2 x 2 block of one global field: after one exchange with the
+// (up to) eight neighbours every ghost of each holds exactly the neighbour's
+// owned value, the corners (from the diagonal neighbour) included.
 #include <gtest/gtest.h>
 
 #include <vector>
 
 #include "kernel/halo_pack.hpp"
-#include "layouts/grid_stencil_layout.hpp"
 
 namespace perigrain {
 namespace {
@@ -20,12 +20,10 @@ TEST(HaloPack, FourBlocksExchangeEveryGhostIncludingCorners) {
   const HorizonStencil h(3.0, 0.1);
   const int g = h.ghostWidth();
   std::vector<Subdomain> sd;
-  std::vector<GridStencilLayout> layouts;
   std::vector<NodeFields> nodes;
   for (int j = 0; j < 2; ++j)
     for (int i = 0; i < 2; ++i) {
       sd.push_back(Subdomain{nxg, nyg, i * bx, j * by, bx, by, g, 0.1});
-      layouts.emplace_back(sd.back(), h);
       nodes.emplace_back(sd.back().paddedSize());
       NodeFields& n = nodes.back();
       for (std::size_t k = 0; k < n.size(); ++k) n.ux[k] = n.uy[k] = 1e300;  // stale ghosts
@@ -36,35 +34,32 @@ TEST(HaloPack, FourBlocksExchangeEveryGhostIncludingCorners) {
           n.uy[k] = fieldY(i * bx + lx, j * by + ly);
         }
     }
-  // Block b = 2j + i; the neighbour of b across `side` and the side it receives on.
-  auto neighbour = [](int b, HaloSide side) {
-    const int i = b % 2, j = b / 2;
-    switch (side) {
-      case HaloSide::Left: return i > 0 ? b - 1 : -1;
-      case HaloSide::Right: return i < 1 ? b + 1 : -1;
-      case HaloSide::Bottom: return j > 0 ? b - 2 : -1;
-      case HaloSide::Top: return j < 1 ? b + 2 : -1;
-    }
-    return -1;
+  // Block b = 2j + i; its neighbour in direction (dx, dy), or -1.
+  auto neighbour = [](int b, int dx, int dy) {
+    const int i = b % 2 + dx, j = b / 2 + dy;
+    return i < 0 || i > 1 || j < 0 || j > 1 ? -1 : 2 * j + i;
   };
-  const HaloSide opposite[4] = {HaloSide::Right, HaloSide::Left, HaloSide::Top, HaloSide::Bottom};
-  for (int phase = 0; phase < 2; ++phase) {
-    std::vector<std::vector<double>> sent(4 * 4);
-    for (int b = 0; b < 4; ++b)
-      for (int side = 2 * phase; side < 2 * phase + 2; ++side) {
-        const NodeBox box = haloSendBox(sd[b], static_cast<HaloSide>(side));
-        sent[4 * b + side].resize(haloDoubles(box));
-        EXPECT_EQ(packHalo(layouts[b], nodes[b], box, sent[4 * b + side].data()), haloDoubles(box));
+  // Every block packs towards each neighbour; the neighbour unpacks the buffer
+  // into its ghosts that face back (direction (-dx, -dy)).
+  int messages = 0;
+  std::vector<std::vector<double>> sent;
+  std::vector<std::pair<int, HaloBoxes>> receivers;
+  for (int b = 0; b < 4; ++b)
+    for (int dy = -1; dy <= 1; ++dy)
+      for (int dx = -1; dx <= 1; ++dx) {
+        const int nb = neighbour(b, dx, dy);
+        if ((dx == 0 && dy == 0) || nb < 0) continue;
+        const HaloBoxes mine = haloBoxes(sd[b], dx, dy), theirs = haloBoxes(sd[nb], -dx, -dy);
+        sent.emplace_back(haloDoubles(mine.send));
+        EXPECT_EQ(packHalo(sd[b], nodes[b], mine.send, sent.back().data()), haloDoubles(mine.send));
+        ASSERT_EQ(haloDoubles(theirs.recv), sent.back().size());
+        receivers.emplace_back(nb, theirs);
+        ++messages;
       }
-    for (int b = 0; b < 4; ++b)
-      for (int side = 2 * phase; side < 2 * phase + 2; ++side) {
-        const int nb = neighbour(b, static_cast<HaloSide>(side));
-        if (nb < 0) continue;
-        // b's send towards `side` fills nb's ghosts on the opposite side.
-        const NodeBox recv = haloRecvBox(sd[nb], opposite[side]);
-        ASSERT_EQ(haloDoubles(recv), sent[4 * b + side].size());
-        unpackHalo(layouts[nb], nodes[nb], recv, sent[4 * b + side].data());
-      }
+  EXPECT_EQ(messages, 4 * 3);  // each block of a 2 x 2 has three neighbours
+  for (std::size_t m = 0; m < sent.size(); ++m) {
+    const auto& [nb, boxes] = receivers[m];
+    EXPECT_EQ(unpackHalo(sd[nb], nodes[nb], boxes.recv, sent[m].data()), sent[m].size());
   }
   int checked = 0;
   for (int b = 0; b < 4; ++b)
