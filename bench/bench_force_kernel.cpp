@@ -124,10 +124,7 @@ struct CountVisitor {
 
 template <class L, class S>
 std::unique_ptr<L> makeLayout(const S& s) {
-  if constexpr (std::is_same_v<L, CsrLayout>)
-    return std::make_unique<L>(s.sd, s.h, s.nodes, s.notch);
-  else
-    return std::make_unique<L>(s.sd, s.h);
+  return std::make_unique<L>(LayoutInputs{s.sd, s.h, s.nodes, s.notch});
 }
 
 constexpr double kFieldBytes = 6 * sizeof(double) + sizeof(std::uint8_t) + sizeof(std::int32_t) +

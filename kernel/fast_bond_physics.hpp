@@ -1,4 +1,4 @@
-// The opt-in fast arithmetic of the force pass (issue 6, "fast mode").
+// The opt-in fast arithmetic of the force pass ("fast mode", KernelPrecision::Fast).
 //
 // Exact mode (the default) computes r = sqrt(y·y) and fm = k·s/r with double
 // IEEE sqrt and divide, whose issue rate bounds the pass. Fast mode gets 1/r
@@ -7,7 +7,7 @@
 // refined by two Newton steps in double:
 //   ir0 = 1.0f / sqrtf(float(r2))          (relative error ~ 2^-24)
 //   ir  = ir + ir·(1/2 − (r2/2)·ir·ir)     twice (~2^-48, then rounding level)
-//   r   = r2·ir,  s = (r − |xi|)/|xi|,  fm = k·s·ir
+//   r   = r2·ir,  s = (r − |xi|)/|xi|,  fm = k·s·ir   (bondResponse<Fast>, bond_physics.hpp)
 // Every operation is correctly rounded IEEE arithmetic written in the source
 // (explicit FMAs, -ffp-contract=off), so fast mode is deterministic: bitwise
 // identical across layouts, threads, ranks and vector/scalar code paths, like
@@ -20,29 +20,13 @@
 
 namespace perigrain {
 
-enum class KernelPrecision { Exact, Fast };
-
-struct FastBond {
-  double s, fm;  // stretch (Eq. 2) and force over deformed length (Eq. 1, 3, 7)
-};
-
 // 1/sqrt(r2): float estimate, two Newton steps in double with explicit FMAs.
-inline double fastInvSqrt(double r2) {
+[[gnu::always_inline]] inline double fastInvSqrt(double r2) {
   double ir = static_cast<double>(1.0f / std::sqrt(static_cast<float>(r2)));
   const double h = 0.5 * r2;
   ir = std::fma(ir, std::fma(-h * ir, ir, 0.5), ir);
   ir = std::fma(ir, std::fma(-h * ir, ir, 0.5), ir);
   return ir;
-}
-
-// The fast evaluation of a bond with deformed vector (yx, yy); the same
-// expression in the scalar paths and the vectorised loops.
-inline FastBond fastBond(double yx, double yy, double len0, double inv_len0, double k) {
-  const double r2 = std::fma(yx, yx, yy * yy);
-  const double ir = fastInvSqrt(r2);
-  const double r = r2 * ir;
-  const double s = (r - len0) * inv_len0;
-  return {s, k * s * ir};
 }
 
 }  // namespace perigrain

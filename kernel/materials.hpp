@@ -66,12 +66,15 @@ class BondPhysics {
   double horizon() const { return horizon_; }
   double nodeMassOf(std::uint8_t phase) const;
 
-  // The class of the bond between two present nodes.
-  static BondClass classify(std::uint8_t phase_i, std::int32_t grain_i, std::uint8_t phase_j, std::int32_t grain_j) {
-    if (phase_i == kPhaseMatrix && phase_j == kPhaseMatrix) return BondClass::Matrix;
-    if (phase_i != kPhaseMatrix && phase_j != kPhaseMatrix)
-      return grain_i == grain_j ? BondClass::Grain : BondClass::InterGrain;
-    return BondClass::Interface;
+  // The class of the bond between two present nodes. Symmetric in (i, j), and
+  // written without branches (selects only), so that the force passes can
+  // vectorise it over a row of bonds.
+  static constexpr BondClass classify(std::uint8_t phase_i, std::int32_t grain_i, std::uint8_t phase_j,
+                                      std::int32_t grain_j) {
+    const bool matrix_i = phase_i == kPhaseMatrix, matrix_j = phase_j == kPhaseMatrix;
+    return matrix_i && matrix_j     ? BondClass::Matrix
+           : !matrix_i && !matrix_j ? (grain_i == grain_j ? BondClass::Grain : BondClass::InterGrain)
+                                    : BondClass::Interface;
   }
 
   // k and s0 of the class, laid out for the kernel's inner loop.

@@ -1,16 +1,20 @@
 #include "layouts/csr_layout.hpp"
 
 #include <algorithm>
+#include <bit>
 #include <limits>
 #include <stdexcept>
 
 namespace perigrain {
 
 CsrLayout::CsrLayout(const Subdomain& sd, const HorizonStencil& h, const NodeFields& nodes, const Notch& notch)
-    : sd_(sd), h_(h) {
+    : sd_(sd), h_(h), plan_(sd, h) {
   if (sd.paddedSize() >= std::numeric_limits<std::uint32_t>::max() / 2 || h.size() > 255)
     throw std::invalid_argument("CsrLayout: subdomain too large for 32-bit indices");
   const int nf = h.forwardCount();
+  // The sweep's ring: the slots of the owners from ceil(m) + 1 padded rows back to the newest.
+  const std::size_t span = (static_cast<std::size_t>(h.ghostWidth() + 1) * sd.stride() + 1) * nf + nf;
+  ring_size_ = std::bit_ceil(span);
   // Pass 1: the bonds (owner, f) that touch an owned node, in key order.
   for (int ly = -sd.ghost; ly < sd.ny; ++ly)
     for (int lx = -sd.ghost; lx < sd.nx + sd.ghost; ++lx) {

@@ -4,28 +4,52 @@
 // reference vector and its length: an irregular cloud would store xi here) and
 // the bond's slot. Slots number the bonds (not the directed entries) compactly,
 // in order of (owner, forward index); both entries of a bond carry the same slot.
+//
+// Its evaluate-once pass (CsrSweep, below) is node-major: rows ly0 - ceil(m) ..
+// ly1 - 1 are walked in padded-index order over the columns whose bonds reach
+// the box. At each owner j (a node that owns slots, owned or ghost) its forward
+// bonds (slots in key order) are evaluated ONCE — y, the class, bondResponse,
+// the break test — and fm goes into a ring indexed by slot; then, if j is an
+// owned node of the box, its CSR row is accumulated in canonical k order with
+// the visitor's own y (xi_k + (u_q - u_j)) and the ring's fm. A backward entry's
+// fm was written by its owner (an earlier node: lower row, or same row further
+// left) and is the visitor's fm from this end too: the y seen from the two ends
+// are exact negations (deformedComponent, kernel/bond_physics.hpp), so r, s, the
+// class, the break decision and fm are the same bits. A broken or breaking bond
+// is stored as fm = +0 and skipped by a select (sweptBond); breaks go to the
+// BreakLog. The ring (8 bytes per slot, L2-resident) holds every slot between
+// the oldest still-needed owner (ceil(m) padded rows back) and the newest, so
+// slot % ring size never collides. tests/test_stencil_fast.cpp checks it bit for
+// bit against ForceAndDamageVisitor over traverse().
 #pragma once
+#include <algorithm>
 #include <array>
+#include <bit>
 #include <cstddef>
 #include <cstdint>
+#include <span>
 #include <string_view>
 #include <vector>
 
-#include <algorithm>
-#include <bit>
-#include <cmath>
-
 #include "kernel/bond_layout.hpp"
 #include "kernel/bond_physics.hpp"
-#include "kernel/fast_bond_physics.hpp"
+#include "kernel/kernel_view.hpp"
 #include "kernel/materials.hpp"
+#include "kernel/per_thread.hpp"
+#include "layouts/sweep_plan.hpp"
 
 namespace perigrain {
+
+// Per-thread scratch of the CSR sweep: the fm of the recent slots.
+struct CsrSweepScratch {
+  std::vector<double> ring;
+};
 
 class CsrLayout {
  public:
   static constexpr std::string_view kName = "csr";
 
+  explicit CsrLayout(const LayoutInputs& in) : CsrLayout(in.subdomain, in.horizon, in.nodes, in.notch) {}
   CsrLayout(const Subdomain& sd, const HorizonStencil& h, const NodeFields& nodes, const Notch& notch);
 
   const Subdomain& subdomain() const { return sd_; }
@@ -33,177 +57,6 @@ class CsrLayout {
   std::size_t slotCount() const { return slot_keys_.size(); }
   std::size_t slotOf(std::size_t owner, int f) const;
   double bytesPerNode() const;
-  std::size_t directedBondCount() const { return partner_.size(); }
-
-  // Node-major evaluate-once capability (computeForcesAndDamage, via
-  // layoutSweepForces in kernel/stencil_sweep.hpp): the forces and damage of the
-  // owned nodes of `box`, bitwise those of ForceAndDamageVisitor over
-  // traverse(box) (tests/test_stencil_fast.cpp).
-  //
-  // Rows ly0 - ceil(m) .. ly1 - 1 are walked in padded-index order over the
-  // columns whose bonds reach the box. At each owner j (a node that owns slots,
-  // owned or ghost) its forward bonds (slots in key order) are evaluated ONCE
-  // — y, r, s, the class, the break test — and fm goes into a ring indexed by
-  // slot; then, if j is an owned node of the box, its CSR row is accumulated in
-  // canonical k order with the visitor's own y (xi_k + (u_q - u_j)) and the
-  // ring's fm. A backward entry's fm was written by its owner (an earlier node:
-  // lower row, or same row further left) and is the visitor's fm from this end
-  // too: the y seen from the two ends are exact negations (the argument of
-  // kernel/stencil_sweep.hpp: -(xi + (u_p - u_j)) == -xi + (u_j - u_p)), so r,
-  // s, the class, the break decision and fm are the same bits. A broken or
-  // breaking bond is stored as fm = +0 and skipped by a select. Break
-  // bookkeeping is the stencil sweep's onBreak. The ring (8 bytes per slot,
-  // L2-resident) holds every slot between the oldest still-needed owner
-  // (ceil(m) padded rows back) and the newest, so slot % ring size never collides.
-  static constexpr bool kNodeMajorSweep = true;
-
-  template <KernelPrecision P, class View, class Counts>
-  bool sweepForces(const View& v, NodeBox box, std::vector<std::size_t>& broken, Counts& counts) const {
-    if (box.empty()) return true;
-    const int F = h_.forwardCount(), g = sd_.ghost, reach = h_.ghostWidth();
-    if (g < reach || F > 128) return false;
-    const std::size_t span = (static_cast<std::size_t>(reach + 1) * sd_.stride() + 1) * F + F;
-    const std::size_t ring_size = std::bit_ceil(span), ring_mask = ring_size - 1;
-    static thread_local std::vector<double> ring;  // fm per slot (y is recomputed: 8 bytes, L2-resident)
-    if (ring.size() < ring_size) ring.resize(ring_size);
-    double* const R = ring.data();
-    std::array<std::ptrdiff_t, 128> delta{};
-    std::array<double, 128> xix{}, xiy{}, l0{}, il0{};
-    std::array<int, 128> shell{}, ox{}, oy{};
-    std::array<double, 256> kxix{}, kxiy{};  // per canonical k, for the accumulation
-    for (int k = 0; k < h_.size(); ++k) {
-      kxix[k] = h_.xiX(k);
-      kxiy[k] = h_.xiY(k);
-    }
-    for (int f = 0; f < F; ++f) {
-      const int k = h_.canonicalOfForward(f);
-      delta[f] = sd_.delta(h_.offset(k));
-      xix[f] = h_.xiX(k);
-      xiy[f] = h_.xiY(k);
-      l0[f] = h_.length(k);
-      il0[f] = h_.invLength(k);
-      shell[f] = h_.shell(k);
-      ox[f] = h_.offset(k).ox;
-      oy[f] = h_.offset(k).oy;
-    }
-    const std::uint64_t* words = v.state->words();
-    auto inBox = [&](int lx, int ly) { return lx >= box.lx0 && lx < box.lx1 && ly >= box.ly0 && ly < box.ly1; };
-    const int c0 = std::max(box.lx0 - reach, -g), c1 = std::min(box.lx1 + reach, sd_.nx + g);
-    for (int ly = std::max(box.ly0 - reach, -g); ly < box.ly1; ++ly) {
-      const std::size_t first = sd_.index(c0, ly);
-      std::size_t p = static_cast<std::size_t>(
-          std::lower_bound(slot_keys_.begin(), slot_keys_.end(), static_cast<std::uint64_t>(first) * F) -
-          slot_keys_.begin());
-      const bool accumulate_row = ly >= box.ly0;
-      for (int lx = c0; lx < c1; ++lx) {
-        const std::size_t j = first + static_cast<std::size_t>(lx - c0);
-        const std::uint64_t key0 = static_cast<std::uint64_t>(j) * F, key1 = key0 + F;
-        // Evaluate the bonds j owns. An owner with all F bonds (the interior)
-        // takes a fixed-trip loop over f that gcc vectorises (gathers); the same
-        // arithmetic per bond, so the same bits.
-        if (p + F <= slot_keys_.size() && slot_keys_[p] == key0 && slot_keys_[p + F - 1] == key1 - 1) {
-          const std::uint8_t phj = v.phase[j];
-          const std::int32_t grj = v.grain[j];
-          const double uxj = v.ux[j], uyj = v.uy[j];
-          alignas(64) std::array<double, 128> s_of, fm_of;
-          alignas(64) std::array<std::int32_t, 128> cls_of;
-#pragma GCC ivdep
-          for (int f = 0; f < F; ++f) {
-            const std::size_t q = static_cast<std::size_t>(static_cast<std::ptrdiff_t>(j) + delta[f]);
-            const double yx = xix[f] + (v.ux[q] - uxj);
-            const double yy = xiy[f] + (v.uy[q] - uyj);
-            const std::uint8_t phq = v.phase[q];
-            const std::int32_t grq = v.grain[q];
-            // BondPhysics::classify, branch-free
-            const bool mj = phj == kPhaseMatrix, mq = phq == kPhaseMatrix;
-            const std::int32_t cls = mj && mq ? 0 : (!mj && !mq ? (grj == grq ? 1 : 3) : 2);
-            const double r = deformedLength(yx, yy);
-            double sv, fmv;  // (r below is unused in fast mode; the compiler drops it)
-            if constexpr (P == KernelPrecision::Fast) {
-              const FastBond b = fastBond(yx, yy, l0[f], il0[f], v.k_of_class[cls]);
-              sv = b.s;
-              fmv = b.fm;
-            } else {
-              sv = bondStretch(r, l0[f], il0[f]);
-              fmv = bondForceOverLength(v.k_of_class[cls], sv, r);
-            }
-            s_of[f] = sv;
-            fm_of[f] = fmv;
-            cls_of[f] = cls;
-          }
-          for (int f = 0; f < F; ++f, ++p) {
-            const int cls = cls_of[f];
-            const bool intact = (words[p >> 6] >> (p & 63)) & 1u;
-            const bool breaks = intact && bondBreaks(s_of[f], v.s0_of_class[cls]);
-            R[p & ring_mask] = intact && !breaks ? fm_of[f] : 0.0;
-            if (breaks) [[unlikely]] {
-              const std::size_t q = static_cast<std::size_t>(static_cast<std::ptrdiff_t>(j) + delta[f]);
-              const int px = lx + ox[f], py = ly + oy[f];
-              if (inBox(lx, ly)) {
-                ++v.damage[j];
-                broken.push_back(p);
-                ++counts.by_class_shell[cls][shell[f]];
-              }
-              if (inBox(px, py)) {
-                ++v.damage[q];
-                if (!sd_.isOwned(j)) broken.push_back(p);
-              }
-            }
-          }
-        }
-        for (; p < slot_keys_.size() && slot_keys_[p] < key1; ++p) {
-          const int f = static_cast<int>(slot_keys_[p] - key0);
-          const std::size_t q = static_cast<std::size_t>(static_cast<std::ptrdiff_t>(j) + delta[f]);
-          const double yx = xix[f] + (v.ux[q] - v.ux[j]);
-          const double yy = xiy[f] + (v.uy[q] - v.uy[j]);
-          const int cls = static_cast<int>(BondPhysics::classify(v.phase[j], v.grain[j], v.phase[q], v.grain[q]));
-          double s, fm;
-          if constexpr (P == KernelPrecision::Fast) {
-            const FastBond b = fastBond(yx, yy, l0[f], il0[f], v.k_of_class[cls]);
-            s = b.s;
-            fm = b.fm;
-          } else {
-            const double r = deformedLength(yx, yy);
-            s = bondStretch(r, l0[f], il0[f]);
-            fm = bondForceOverLength(v.k_of_class[cls], s, r);
-          }
-          const bool intact = (words[p >> 6] >> (p & 63)) & 1u;
-          const bool breaks = intact && bondBreaks(s, v.s0_of_class[cls]);
-          R[p & ring_mask] = intact && !breaks ? fm : 0.0;
-          if (breaks) [[unlikely]] {
-            const int px = lx + ox[f], py = ly + oy[f];
-            if (inBox(lx, ly)) {  // the owner's (forward) visit
-              ++v.damage[j];
-              broken.push_back(p);
-              ++counts.by_class_shell[cls][shell[f]];
-            }
-            if (inBox(px, py)) {  // the partner's (backward) visit
-              ++v.damage[q];
-              if (!sd_.isOwned(j)) broken.push_back(p);
-            }
-          }
-        }
-        // Accumulate j's row, in canonical order, if j is a node of the box.
-        if (!accumulate_row || lx < box.lx0 || lx >= box.lx1) continue;
-        const std::size_t row = static_cast<std::size_t>(ly) * sd_.nx + lx;
-        // y from this end, as the visitor computes it (KernelView::bondOf); fm
-        // from the ring (the same bits at both ends).
-        double sx = 0.0, sy = 0.0;
-        const double uxi = v.ux[j], uyi = v.uy[j];
-        for (std::uint32_t b = row_begin_[row]; b < row_begin_[row + 1]; ++b) {
-          const double fm = R[slot_[b] & ring_mask];
-          const int k = offset_[b];
-          const std::size_t q = partner_[b];
-          const double yx = kxix[k] + (v.ux[q] - uxi), yy = kxiy[k] + (v.uy[q] - uyi);
-          sx = fm != 0.0 ? std::fma(fm, yx, sx) : sx;
-          sy = fm != 0.0 ? std::fma(fm, yy, sy) : sy;
-        }
-        v.fx[j] = sx;
-        v.fy[j] = sy;
-      }
-    }
-    return true;
-  }
 
   template <class Visitor>
   void traverse(NodeBox box, Visitor& v) const {
@@ -215,7 +68,16 @@ class CsrLayout {
       }
   }
 
+  // Evaluate-once pass (EvaluateOnceLayout, kernel/bond_layout.hpp).
+  using SweepScratch = CsrSweepScratch;
+  std::span<SweepScratch> sweepScratch(int threads) const { return scratch_.forThreads(threads); }
+  template <KernelPrecision P>
+  void sweepForces(const KernelView& v, NodeBox box, SweepScratch& scratch, BreakLog& log) const;
+
  private:
+  template <KernelPrecision P>
+  friend class CsrSweep;
+
   Subdomain sd_;
   HorizonStencil h_;
   std::vector<std::uint32_t> row_begin_;  // per owned node (row-major over the owned box) + 1
@@ -223,8 +85,135 @@ class CsrLayout {
   std::vector<std::uint8_t> offset_;      // canonical offset index k
   std::vector<std::uint32_t> slot_;       // bond slot
   std::vector<std::uint64_t> slot_keys_;  // owner·F + f for each slot, sorted (slotOf lookups)
+  SweepPlan plan_;
+  std::size_t ring_size_ = 0;  // a power of two above the slots of ceil(m) + 1 padded rows
+  mutable PerThread<SweepScratch> scratch_;
 };
 
-static_assert(BondLayout<CsrLayout>);
+static_assert(EvaluateOnceLayout<CsrLayout>);
+
+// One thread's CSR sweep over one box (the pass described above).
+template <KernelPrecision P>
+class CsrSweep {
+ public:
+  CsrSweep(const CsrLayout& layout, const KernelView& v, NodeBox box, CsrSweepScratch& scratch, BreakLog& log)
+      : c_(layout), plan_(layout.plan_), v_(v), box_(box), log_(log), F_(plan_.F) {
+    if (scratch.ring.size() < layout.ring_size_) scratch.ring.resize(layout.ring_size_);
+    ring_ = scratch.ring.data();
+    ring_mask_ = layout.ring_size_ - 1;
+  }
+
+  // Inlined (with the helpers below) into sweepForces, where the sweep object is
+  // a local that nothing else sees: its members then stay in registers across
+  // the loops (a member of an object whose address escapes is reloaded after
+  // every call the break bookkeeping might make; 4% of the pass here).
+  [[gnu::always_inline]] void run() {
+    const Subdomain& sd = c_.sd_;
+    const int g = sd.ghost, reach = plan_.reach;
+    const int c0 = std::max(box_.lx0 - reach, -g), c1 = std::min(box_.lx1 + reach, sd.nx + g);
+    for (int ly = std::max(box_.ly0 - reach, -g); ly < box_.ly1; ++ly) {
+      const std::size_t first = sd.index(c0, ly);
+      const auto& keys = c_.slot_keys_;
+      std::size_t p = static_cast<std::size_t>(
+          std::lower_bound(keys.begin(), keys.end(), static_cast<std::uint64_t>(first) * F_) - keys.begin());
+      for (int lx = c0; lx < c1; ++lx) {
+        const std::size_t j = first + static_cast<std::size_t>(lx - c0);
+        p = evaluateOwner(j, lx, ly, p);
+        if (ly >= box_.ly0 && lx >= box_.lx0 && lx < box_.lx1) accumulateRow(j, lx, ly);
+      }
+    }
+  }
+
+ private:
+  std::size_t partnerOf(std::size_t j, int f) const {
+    return static_cast<std::size_t>(static_cast<std::ptrdiff_t>(j) + plan_.delta[f]);
+  }
+
+  // The bonds j owns, slots p.. in key order: each evaluated, its fm kept in the
+  // ring. Returns the first slot of the next owner.
+  [[gnu::always_inline]] std::size_t evaluateOwner(std::size_t j, int lx, int ly, std::size_t p) {
+    const auto& keys = c_.slot_keys_;
+    const std::uint64_t key0 = static_cast<std::uint64_t>(j) * F_, key1 = key0 + F_;
+    if (p + F_ <= keys.size() && keys[p] == key0 && keys[p + F_ - 1] == key1 - 1)
+      return evaluateAllForward(j, lx, ly, p);
+    for (; p < keys.size() && keys[p] < key1; ++p) {
+      const int f = static_cast<int>(keys[p] - key0);
+      const std::size_t q = partnerOf(j, f);
+      const int cls = v_.classOf(j, q);
+      keep(j, lx, ly, f, p, cls, response(q, f, v_.ux[j], v_.uy[j], v_.k_of_class[cls]));
+    }
+    return p;
+  }
+
+  BondResponse response(std::size_t q, int f, double uxj, double uyj, double k) const {
+    const double yx = deformedComponent(plan_.xi_x[f], uxj, v_.ux[q]);
+    const double yy = deformedComponent(plan_.xi_y[f], uyj, v_.uy[q]);
+    return bondResponse<P>(yx, yy, plan_.len[f], plan_.inv_len[f], k);
+  }
+
+  // An owner with all F bonds (the interior): a fixed-trip loop over f that gcc
+  // vectorises (gathers), then the state bits and the ring; the same arithmetic
+  // per bond as the scalar path, so the same bits.
+  [[gnu::always_inline]] std::size_t evaluateAllForward(std::size_t j, int lx, int ly, std::size_t p) {
+    const std::uint8_t phj = v_.phase[j];
+    const std::int32_t grj = v_.grain[j];
+    const double uxj = v_.ux[j], uyj = v_.uy[j];
+    alignas(64) std::array<double, SweepPlan::kMaxForward> s_of, fm_of;
+    alignas(64) std::array<std::int32_t, SweepPlan::kMaxForward> cls_of;
+#pragma GCC ivdep
+    for (int f = 0; f < F_; ++f) {
+      const std::size_t q = partnerOf(j, f);
+      const std::int32_t cls = static_cast<std::int32_t>(BondPhysics::classify(phj, grj, v_.phase[q], v_.grain[q]));
+      const BondResponse b = response(q, f, uxj, uyj, v_.k_of_class[cls]);
+      s_of[f] = b.s;
+      fm_of[f] = b.fm;
+      cls_of[f] = cls;
+    }
+    for (int f = 0; f < F_; ++f, ++p) keep(j, lx, ly, f, p, cls_of[f], {s_of[f], fm_of[f]});
+    return p;
+  }
+
+  // What the ring keeps of bond slot p (owner j at (lx, ly), forward index f),
+  // and its bookkeeping if it breaks now.
+  void keep(std::size_t j, int lx, int ly, int f, std::size_t p, int cls, const BondResponse& b) {
+    const SweptBond kept = sweptBond(b, v_.s0_of_class[cls], v_.state->intact(p));
+    ring_[p & ring_mask_] = kept.fm;
+    if (kept.breaks) [[unlikely]]
+      log_.record(j, partnerOf(j, f), p, cls, plan_.shell[f], box_.contains(lx, ly),
+                  box_.contains(lx + plan_.ox[f], ly + plan_.oy[f]));
+  }
+
+  // j's CSR row, in canonical order: y from this end, as the visitor computes it
+  // (KernelView::bondOf); fm from the ring (the same bits at both ends).
+  void accumulateRow(std::size_t j, int lx, int ly) {
+    const std::size_t row = static_cast<std::size_t>(ly) * c_.sd_.nx + lx;
+    double sx = 0.0, sy = 0.0;
+    const double uxi = v_.ux[j], uyi = v_.uy[j];
+    for (std::uint32_t b = c_.row_begin_[row]; b < c_.row_begin_[row + 1]; ++b) {
+      const double fm = ring_[c_.slot_[b] & ring_mask_];
+      const int k = c_.offset_[b];
+      const std::size_t q = c_.partner_[b];
+      const double yx = deformedComponent(v_.xi_x[k], uxi, v_.ux[q]), yy = deformedComponent(v_.xi_y[k], uyi, v_.uy[q]);
+      sx = fm != 0.0 ? std::fma(fm, yx, sx) : sx;
+      sy = fm != 0.0 ? std::fma(fm, yy, sy) : sy;
+    }
+    v_.fx[j] = sx;
+    v_.fy[j] = sy;
+  }
+
+  const CsrLayout& c_;
+  const SweepPlan& plan_;
+  const KernelView& v_;
+  NodeBox box_;
+  BreakLog& log_;
+  int F_;
+  double* ring_ = nullptr;
+  std::size_t ring_mask_ = 0;
+};
+
+template <KernelPrecision P>
+void CsrLayout::sweepForces(const KernelView& v, NodeBox box, SweepScratch& scratch, BreakLog& log) const {
+  if (!box.empty()) CsrSweep<P>(*this, v, box, scratch, log).run();
+}
 
 }  // namespace perigrain

@@ -1,22 +1,27 @@
 // GridStencilLayout: structure-of-arrays node fields, bonds visited as sweeps
 // over the fixed offsets of the regular grid, bond state in one bit array per
 // forward offset (slot = f·N + owner): a sweep over offset k reads a contiguous
-// run of state bits.
+// run of state bits. The force pass is the offset-major evaluate-once sweep
+// (OffsetMajorSweepPass, layouts/offset_major_sweep.hpp) over RowBits below;
+// traverse() is the generic path.
 #pragma once
 #include <cstddef>
+#include <cstdint>
 #include <string_view>
 #include <vector>
 
 #include "kernel/bond_layout.hpp"
-#include "kernel/stencil_sweep.hpp"
+#include "layouts/offset_major_sweep.hpp"
 
 namespace perigrain {
 
-class GridStencilLayout {
+class GridStencilLayout : public OffsetMajorSweepPass<GridStencilLayout> {
  public:
   static constexpr std::string_view kName = "stencil";
 
-  GridStencilLayout(const Subdomain& sd, const HorizonStencil& h) : sd_(sd), h_(h), n_(sd.paddedSize()) {
+  explicit GridStencilLayout(const LayoutInputs& in) : GridStencilLayout(in.subdomain, in.horizon) {}
+  GridStencilLayout(const Subdomain& sd, const HorizonStencil& h)
+      : OffsetMajorSweepPass(sd, h), sd_(sd), h_(h), n_(sd.paddedSize()) {
     for (int k = 0; k < h.size(); ++k) {
       const std::ptrdiff_t d = sd.delta(h.offset(k));
       delta_.push_back(d);
@@ -29,11 +34,6 @@ class GridStencilLayout {
   const HorizonStencil& horizon() const { return h_; }
   std::size_t slotCount() const { return n_ * h_.forwardCount(); }
   std::size_t slotOf(std::size_t owner, int f) const { return f * n_ + owner; }
-  // Offset-major sweep capability (kernel/stencil_sweep.hpp): slotOf(owner, f) ==
-  // forwardSlotBase(f) + owner, contiguous along a row.
-  static constexpr bool kOffsetMajorSweep = true;
-  std::size_t forwardSlotBase(int f) const { return f * n_; }
-  std::size_t sweepOwnerStride() const { return 1; }
   double bytesPerNode() const { return h_.forwardCount() / 8.0; }  // state bits only; no per-bond data
 
   // Row by row; inside a row, offset by offset over the row's nodes: each node
@@ -54,6 +54,34 @@ class GridStencilLayout {
     }
   }
 
+  // The state bits of a row of owners along f: one contiguous run of the bit array.
+  class RowBits {
+   public:
+    RowBits(const std::uint64_t* words, std::size_t n, int forward) : words_(words), n_(n), forward_(forward) {}
+    std::size_t slot(int f, std::size_t owner) const { return static_cast<std::size_t>(f) * n_ + owner; }
+    void startRow(std::size_t /*jrow*/, int /*n*/) {}
+    // The next row's bits, one stretch of n bits per forward offset in F places
+    // of the bit array (F·N bits, ~0.9 MB at 700 x 700), are requested while this
+    // row's loops run, since the sweep's segmentation reads them on its critical
+    // path (its profile peaks at those loads: 13-15% of the pass at 700 x 700; the
+    // prefetch's own gain was within the noise of a loaded machine,
+    // docs/performance.md).
+    void prefetchRow(std::size_t jrow, int n) const {
+      constexpr unsigned kBitsPerLineShift = 9;  // 512 bits per 64-byte line
+      for (int f = 0; f < forward_; ++f) {
+        const std::size_t first = slot(f, jrow) >> kBitsPerLineShift, last = slot(f, jrow + n - 1) >> kBitsPerLineShift;
+        for (std::size_t line = first; line <= last; ++line) __builtin_prefetch(words_ + 8 * line, 0, 2);
+      }
+    }
+    std::uint64_t bits(int f, std::size_t j0, int n, int /*block*/) const { return stateBits(words_, slot(f, j0), n); }
+
+   private:
+    const std::uint64_t* words_;
+    std::size_t n_;
+    int forward_;
+  };
+  RowBits rowBits(const BondState& state) const { return {state.words(), n_, h_.forwardCount()}; }
+
  private:
   Subdomain sd_;
   HorizonStencil h_;
@@ -61,7 +89,6 @@ class GridStencilLayout {
   std::vector<std::ptrdiff_t> delta_, slot_shift_;
 };
 
-static_assert(BondLayout<GridStencilLayout>);
-static_assert(OffsetMajorSweepLayout<GridStencilLayout>);
+static_assert(OffsetMajorLayout<GridStencilLayout>);
 
 }  // namespace perigrain

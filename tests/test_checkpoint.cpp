@@ -29,13 +29,8 @@ namespace {
 
 namespace fs = std::filesystem;
 
-// Layouts whose constructor takes (sd, h) only get the extra arguments dropped.
-struct Stencil : GridStencilLayout {
-  Stencil(const Subdomain& sd, const HorizonStencil& h, const NodeFields&, const Notch&) : GridStencilLayout(sd, h) {}
-};
-struct Mask : HorizonMaskLayout {
-  Mask(const Subdomain& sd, const HorizonStencil& h, const NodeFields&, const Notch&) : HorizonMaskLayout(sd, h) {}
-};
+using Stencil = GridStencilLayout;
+using Mask = HorizonMaskLayout;
 
 testing::TestSampleOptions pullOptions() {
   return {.nx = 40, .ny = 32, .dx = 0.05, .m = 3.0, .disks = 5, .notch_fraction = 0.3, .grips = true, .holes = 4,
@@ -50,7 +45,7 @@ template <class Layout>
 struct Pull {
   testing::TestSample s = testing::makeTestSample(pullOptions());
   BondPhysics physics{testing::testMaterials(0.5, 2.0), s.sd.dx, s.horizon.horizon()};
-  Layout layout{s.sd, s.horizon, s.nodes, s.notch};
+  Layout layout{LayoutInputs{s.sd, s.horizon, s.nodes, s.notch}};
   BondState state = makeInitialBondState(layout, s.nodes, s.notch);
   double s0 = physics.constants(BondClass::Matrix).s0;
   double height = s.sd.ny * s.sd.dx;

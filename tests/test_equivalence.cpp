@@ -32,12 +32,12 @@ testing::TestSampleOptions sampleOptions() {
 
 // Pull the top grip up at a constant rate from a pre-strain near the matrix's
 // critical stretch, so that bonds of every class break within a few hundred steps.
-template <class Layout, class... Extra>
-RunResult runPull(int threads, int steps, Extra&&... extra) {
+template <class Layout>
+RunResult runPull(int threads, int steps) {
   omp_set_num_threads(threads);
   auto s = testing::makeTestSample(sampleOptions());
   BondPhysics physics(testing::testMaterials(0.5, 2.0), s.sd.dx, s.horizon.horizon());
-  Layout layout(s.sd, s.horizon, extra..., s.nodes, s.notch);
+  const Layout layout(LayoutInputs{s.sd, s.horizon, s.nodes, s.notch});
   BondState state = makeInitialBondState(layout, s.nodes, s.notch);
   const double s0 = physics.constants(BondClass::Matrix).s0;
   const double height = s.sd.ny * s.sd.dx;
@@ -74,13 +74,8 @@ RunResult runPull(int threads, int steps, Extra&&... extra) {
   return r;
 }
 
-// Layouts whose constructor takes (sd, h) only get the extra arguments dropped.
-struct Stencil : GridStencilLayout {
-  Stencil(const Subdomain& sd, const HorizonStencil& h, const NodeFields&, const Notch&) : GridStencilLayout(sd, h) {}
-};
-struct Mask : HorizonMaskLayout {
-  Mask(const Subdomain& sd, const HorizonStencil& h, const NodeFields&, const Notch&) : HorizonMaskLayout(sd, h) {}
-};
+using Stencil = GridStencilLayout;
+using Mask = HorizonMaskLayout;
 
 template <class T>
 bool bitwiseEqual(const std::vector<T>& a, const std::vector<T>& b) {
@@ -132,7 +127,7 @@ TEST_F(Equivalence, ChecksumSeesASingleFlippedBit) {
   // Guard against a checksum that cannot fail: one ulp in one displacement changes it.
   RunResult r = runPull<Stencil>(1, 20);
   auto s = testing::makeTestSample(sampleOptions());
-  GridStencilLayout layout(s.sd, s.horizon);
+  const GridStencilLayout layout(LayoutInputs{s.sd, s.horizon, s.nodes, s.notch});
   BondState state = makeInitialBondState(layout, s.nodes, s.notch);
   s.nodes = r.nodes;
   const std::uint64_t a = stateChecksum(layout, s.nodes, state);

@@ -298,12 +298,7 @@ TEST(EventSolver, LayoutsAndThreadsBitwiseIdentical) {
     Scene scene = b.scene;
     scene.solver.event_operator = op;
     const Sample& s = b.sample;
-    L layout = [&] {
-      if constexpr (std::is_same_v<L, CsrLayout>)
-        return CsrLayout(s.sd, s.horizon, s.nodes, s.notch);
-      else
-        return L(s.sd, s.horizon);
-    }();
+    const L layout(LayoutInputs{s.sd, s.horizon, s.nodes, s.notch});
     BondState state = makeInitialBondState(layout, s.nodes, s.notch);
     NodeFields nodes = s.nodes;
     NullObserver obs;

@@ -1,4 +1,4 @@
-// The opt-in fast mode (kernel/fast_bond_physics.hpp,
+// The opt-in fast mode (kernel/fast_bond_physics.hpp, bondResponse<Fast>,
 // computeForcesAndDamage<KernelPrecision::Fast>):
 //  - one bond against a closed form computed in long double: the error of s and
 //    fm stays at rounding level, amplified by 1/s only;
@@ -23,7 +23,7 @@
 #include <string>
 #include <vector>
 
-#include "kernel/fast_bond_physics.hpp"
+#include "kernel/bond_physics.hpp"
 #include "kernel/force_kernel.hpp"
 #include "kernel/integrator.hpp"
 #include "layouts/csr_layout.hpp"
@@ -47,7 +47,7 @@ TEST(FastMode, OneBondAgainstLongDoubleClosedForm) {
     const double len0 = std::sqrt(std::fma(xx, xx, xy * xy)), inv_len0 = 1.0 / len0;
     const double strain = 1e-3 * (1.0 + u(rng));  // s in (0, 2e-3): the brittle regime
     const double yx = xx * (1.0 + strain) + 1e-6 * dx * u(rng), yy = xy * (1.0 + strain) + 1e-6 * dx * u(rng);
-    const FastBond b = fastBond(yx, yy, len0, inv_len0, k);
+    const BondResponse b = bondResponse<KernelPrecision::Fast>(yx, yy, len0, inv_len0, k);
     const long double r = std::sqrt(static_cast<long double>(yx) * yx + static_cast<long double>(yy) * yy);
     const long double s = (r - len0) / static_cast<long double>(len0);
     const long double fm = k * s / r;
@@ -84,10 +84,7 @@ Pulled makePulled(std::uint64_t seed) {
 
 template <class L>
 L build(const testing::TestSample& s) {
-  if constexpr (std::is_same_v<L, CsrLayout>)
-    return L(s.sd, s.horizon, s.nodes, s.notch);
-  else
-    return L(s.sd, s.horizon);
+  return L(LayoutInputs{s.sd, s.horizon, s.nodes, s.notch});
 }
 
 struct PassResult {

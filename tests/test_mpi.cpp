@@ -10,7 +10,6 @@
 #include <algorithm>
 #include <bit>
 #include <string>
-#include <type_traits>
 #include <vector>
 
 #include "harness/parallel/decomposition.hpp"
@@ -68,10 +67,7 @@ testing::TestSampleOptions sampleOptions() {
 
 template <class Layout>
 Layout makeLayoutFor(const Subdomain& sd, const HorizonStencil& h, const NodeFields& nodes, const Notch& notch) {
-  if constexpr (std::is_same_v<Layout, CsrLayout>)
-    return CsrLayout(sd, h, nodes, notch);
-  else
-    return Layout(sd, h);
+  return Layout(LayoutInputs{sd, h, nodes, notch});
 }
 
 struct PullResult {

@@ -1,11 +1,11 @@
 // The evaluate-once passes that computeForcesAndDamage runs for every layout —
-// the offset-major sweep of kernel/stencil_sweep.hpp (GridStencilLayout,
-// HorizonMaskLayout) and CsrLayout::sweepForces — against the generic
+// the offset-major sweep of layouts/offset_major_sweep.hpp (GridStencilLayout,
+// HorizonMaskLayout) and CsrLayout's CsrSweep — against the generic
 // ForceAndDamageVisitor driven through the same layout's traverse(): bit for
 // bit in fx, fy, n(x), the bond state after the pass and the break counts, on
 // random heterogeneous samples where bonds of every class break during the
-// pass, for arbitrary sub-boxes, m = 3, 2.5, 4, with and without real (halo)
-// ghost nodes, and 1, 2, 3 threads.
+// pass, for arbitrary sub-boxes, m = 3, 2.5, 4 (and 7 for the mask layout), with
+// and without real (halo) ghost nodes, 1, 2, 3 threads, exact and fast arithmetic.
 #include <gtest/gtest.h>
 #include <omp.h>
 
@@ -14,7 +14,6 @@
 #include <limits>
 #include <random>
 #include <string>
-#include <type_traits>
 #include <vector>
 
 #include "kernel/force_kernel.hpp"
@@ -26,9 +25,9 @@
 namespace perigrain {
 namespace {
 
-static_assert(OffsetMajorSweepLayout<GridStencilLayout>, "the stencil layout takes the offset-major sweep");
-static_assert(OffsetMajorSweepLayout<HorizonMaskLayout>, "the mask layout takes the offset-major sweep");
-static_assert(NodeMajorSweepLayout<CsrLayout> && !OffsetMajorSweepLayout<CsrLayout>, "CSR takes its node-major sweep");
+static_assert(OffsetMajorLayout<GridStencilLayout>, "the stencil layout takes the offset-major sweep");
+static_assert(OffsetMajorLayout<HorizonMaskLayout>, "the mask layout takes the offset-major sweep");
+static_assert(EvaluateOnceLayout<CsrLayout> && !OffsetMajorLayout<CsrLayout>, "CSR takes its node-major sweep");
 
 struct Sample {
   Subdomain sd;
@@ -96,13 +95,10 @@ void perturb(Sample& s, std::uint64_t seed) {
     }
 }
 
-// Layouts built from a sample (CSR needs the nodes and the notch).
+// Layouts built from a sample.
 template <class L>
 L makeLayout(const Sample& s) {
-  if constexpr (std::is_same_v<L, CsrLayout>)
-    return L(s.sd, s.h, s.nodes, s.notch);
-  else
-    return L(s.sd, s.h);
+  return L(LayoutInputs{s.sd, s.h, s.nodes, s.notch});
 }
 
 // Bonds that exist, with a few per cent broken before the pass.
@@ -116,21 +112,16 @@ BondState initialState(const Layout& layout, const Sample& s, std::uint64_t seed
 }
 
 // The generic path: the visitor through layout.traverse, one thread, breaks
-// applied after the pass, exactly as computeForcesAndDamage does for every
-// other layout.
-template <class Layout>
+// applied after the pass, exactly as computeForcesAndDamage does for a layout
+// without an evaluate-once sweep.
+template <KernelPrecision P, class Layout>
 BreakCounts genericPass(const Layout& layout, const BondPhysics& physics, NodeFields& nodes, BondState& state,
                         NodeBox box) {
-  const Subdomain& sd = layout.subdomain();
-  const KernelView view(nodes, physics, layout.horizon(), sd, state);
-  for (int ly = box.ly0; ly < box.ly1; ++ly) {
-    std::fill_n(nodes.fx.data() + sd.index(box.lx0, ly), box.lx1 - box.lx0, 0.0);
-    std::fill_n(nodes.fy.data() + sd.index(box.lx0, ly), box.lx1 - box.lx0, 0.0);
-  }
-  ForceAndDamageVisitor visitor(view);
-  if (!box.empty()) layout.traverse(box, visitor);
-  for (std::size_t slot : visitor.brokenSlots()) state.breakBond(slot);
-  return visitor.counts();
+  const KernelView view(nodes, physics, layout.horizon(), layout.subdomain(), state);
+  BreakLog log(view);
+  genericForcesAndDamage<P>(layout, view, box, log);
+  for (std::size_t slot : log.brokenSlots()) state.breakBond(slot);
+  return log.counts();
 }
 
 template <class T>
@@ -166,8 +157,9 @@ std::string describe(double m, bool halo, int threads, const NodeBox& b) {
          std::to_string(b.ly1) + ")";
 }
 
-// One pass of each path from the same start; everything they write must agree.
-template <class Layout>
+// One pass of each path from the same start, in precision P; everything they
+// write must agree.
+template <class Layout, KernelPrecision P = KernelPrecision::Exact>
 void expectPassIdentical(const Sample& s, const Layout& layout, const BondState& start, NodeBox box, int threads,
                          const std::string& what, BreakCounts* total = nullptr) {
   NodeFields ref_nodes = s.nodes, fast_nodes = s.nodes;
@@ -178,9 +170,9 @@ void expectPassIdentical(const Sample& s, const Layout& layout, const BondState&
   fast_nodes.fy = ref_nodes.fy;
   BondState ref_state = start, fast_state = start;
   omp_set_num_threads(1);
-  const BreakCounts ref = genericPass(layout, s.physics, ref_nodes, ref_state, box);
+  const BreakCounts ref = genericPass<P>(layout, s.physics, ref_nodes, ref_state, box);
   omp_set_num_threads(threads);
-  const BreakCounts fast = computeForcesAndDamage(layout, s.physics, fast_nodes, fast_state, box);
+  const BreakCounts fast = computeForcesAndDamage<P>(layout, s.physics, fast_nodes, fast_state, box);
   omp_set_num_threads(1);
   EXPECT_TRUE(bitwiseEqual(ref_nodes.fx, fast_nodes.fx)) << what << ": fx differs";
   EXPECT_TRUE(bitwiseEqual(ref_nodes.fy, fast_nodes.fy)) << what << ": fy differs";
@@ -190,7 +182,7 @@ void expectPassIdentical(const Sample& s, const Layout& layout, const BondState&
   if (total != nullptr) *total += ref;
 }
 
-template <class Layout>
+template <class Layout, KernelPrecision P = KernelPrecision::Exact>
 void everyBox(double m) {
   for (bool halo : {false, true}) {
     Sample s = makeSample(m, 70, 40, halo, 11 + static_cast<std::uint64_t>(4 * m) + halo);
@@ -200,8 +192,9 @@ void everyBox(double m) {
     BreakCounts broken;
     for (const NodeBox& box : boxesOf(s.sd))
       for (int threads : {1, 2, 3})
-        expectPassIdentical(s, layout, start, box, threads,
-                            std::string(Layout::kName) + " " + describe(m, halo, threads, box),
+        expectPassIdentical<Layout, P>(s, layout, start, box, threads,
+                                       std::string(Layout::kName) + (P == KernelPrecision::Fast ? " fast " : " ") +
+                                           describe(m, halo, threads, box),
                             box.lx1 - box.lx0 == s.sd.nx && box.ly1 - box.ly0 == s.sd.ny && threads == 1 ? &broken
                                                                                                         : nullptr);
     // The full-box pass broke bonds of every class, so every branch of the
@@ -216,8 +209,19 @@ class StencilFast : public ::testing::TestWithParam<double> {};
 TEST_P(StencilFast, MatchesGenericVisitorBitwiseOnEveryBox) { everyBox<GridStencilLayout>(GetParam()); }
 TEST_P(StencilFast, MaskMatchesGenericVisitorBitwiseOnEveryBox) { everyBox<HorizonMaskLayout>(GetParam()); }
 TEST_P(StencilFast, CsrMatchesGenericVisitorBitwiseOnEveryBox) { everyBox<CsrLayout>(GetParam()); }
+// Fast arithmetic: every sweep against the visitor in fast arithmetic too.
+TEST_P(StencilFast, FastPrecisionMatchesGenericVisitorBitwiseOnEveryBox) {
+  everyBox<GridStencilLayout, KernelPrecision::Fast>(GetParam());
+  everyBox<HorizonMaskLayout, KernelPrecision::Fast>(GetParam());
+  everyBox<CsrLayout, KernelPrecision::Fast>(GetParam());
+}
 
 INSTANTIATE_TEST_SUITE_P(HorizonFactors, StencilFast, ::testing::Values(3.0, 2.5, 4.0));
+
+// m = 7: 74 forward offsets, so the masks are 128 bits wide, wider than a state
+// word; the mask sweep took 64/W = 0 owners per word and stopped on a division
+// by zero (SIGFPE) at the first block with a broken or absent bond.
+TEST(StencilFastPasses, MaskWiderThanOneWordMatchesGenericVisitor) { everyBox<HorizonMaskLayout>(7.0); }
 
 // Several passes in a row on the same fields: damage accumulates and broken
 // bonds stay broken the same way on both paths.
@@ -232,7 +236,8 @@ void consecutivePasses() {
     ref_nodes.ux = fast_nodes.ux = s.nodes.ux;
     ref_nodes.uy = fast_nodes.uy = s.nodes.uy;
     omp_set_num_threads(1);
-    const BreakCounts ref = genericPass(layout, s.physics, ref_nodes, ref_state, NodeBox::owned(s.sd));
+    const BreakCounts ref =
+        genericPass<KernelPrecision::Exact>(layout, s.physics, ref_nodes, ref_state, NodeBox::owned(s.sd));
     omp_set_num_threads(2);
     const BreakCounts fast = computeForcesAndDamage(layout, s.physics, fast_nodes, fast_state, NodeBox::owned(s.sd));
     omp_set_num_threads(1);
@@ -254,11 +259,11 @@ TEST(StencilFastPasses, WideRowsCutIntoStrips) {
   const int nx = kStencilStripWidth + 150;
   Sample s = makeSample(3.0, nx, 12, true, 42);
   perturb(s, 43);
-  GridStencilLayout layout(s.sd, s.h);
+  const auto layout = makeLayout<GridStencilLayout>(s);
   const BondState start = initialState(layout, s, 44);
   for (const NodeBox& box : {NodeBox::owned(s.sd), NodeBox{5, nx - 1, 1, 11}})
     for (int threads : {1, 2}) expectPassIdentical(s, layout, start, box, threads, describe(3.0, true, threads, box));
-  HorizonMaskLayout mask(s.sd, s.h);
+  const auto mask = makeLayout<HorizonMaskLayout>(s);
   const BondState mask_start = initialState(mask, s, 45);
   expectPassIdentical(s, mask, mask_start, NodeBox{5, nx - 1, 1, 11}, 2, "mask " + describe(3.0, true, 2, {}));
 }
@@ -279,7 +284,7 @@ TEST(StencilFastPasses, LayeredGrainsWithLongInterfaces) {
         s.nodes.grain[i] = band % 3 == 0 ? -1 : band % 3;
       }
     perturb(s, 8);
-    GridStencilLayout layout(s.sd, s.h);
+    const auto layout = makeLayout<GridStencilLayout>(s);
     BondState start = makeInitialBondState(layout, s.nodes, s.notch);  // all intact: whole blocks are
     BreakCounts broken;
     for (int threads : {1, 2})
@@ -289,10 +294,10 @@ TEST(StencilFastPasses, LayeredGrainsWithLongInterfaces) {
     EXPECT_GT(broken.ofClass(BondClass::InterGrain), 0);
     expectPassIdentical(s, layout, initialState(layout, s, 9), NodeBox{2, 140, 3, 27}, 2,
                         describe(3.0, halo, 2, NodeBox{2, 140, 3, 27}));
-    HorizonMaskLayout mask(s.sd, s.h);
+    const auto mask = makeLayout<HorizonMaskLayout>(s);
     expectPassIdentical(s, mask, makeInitialBondState(mask, s.nodes, s.notch), NodeBox::owned(s.sd), 2,
                         "mask " + describe(3.0, halo, 2, NodeBox::owned(s.sd)));
-    CsrLayout csr(s.sd, s.h, s.nodes, s.notch);
+    const auto csr = makeLayout<CsrLayout>(s);
     expectPassIdentical(s, csr, initialState(csr, s, 9), NodeBox{2, 140, 3, 27}, 2,
                         "csr " + describe(3.0, halo, 2, NodeBox{2, 140, 3, 27}));
   }
@@ -303,7 +308,7 @@ TEST(StencilFastPasses, LayeredGrainsWithLongInterfaces) {
 TEST(StencilFastPasses, RestStateGivesPositiveZeroForces) {
   auto t = testing::makeTestSample({.nx = 80, .ny = 20, .dx = 0.1, .m = 3.0, .disks = 3, .holes = 4, .seed = 5});
   BondPhysics physics(testing::testMaterials(), t.sd.dx, t.horizon.horizon());
-  GridStencilLayout layout(t.sd, t.horizon);
+  const GridStencilLayout layout(LayoutInputs{t.sd, t.horizon, t.nodes, t.notch});
   BondState state = makeInitialBondState(layout, t.nodes, t.notch);
   omp_set_num_threads(2);
   EXPECT_EQ(computeForcesAndDamage(layout, physics, t.nodes, state, NodeBox::owned(t.sd)).total(), 0);
