@@ -1,6 +1,7 @@
-// Kernel benchmarks, templated over the layouts (GridStencilLayout,
-// HorizonMaskLayout, CsrLayout), the precision (exact, the default, or the
-// opt-in fast mode of kernel/fast_bond_physics.hpp) and the sample:
+// Kernel benchmarks, templated over the layouts (every one registered in
+// layouts/layout_registry.hpp: GridStencilLayout, HorizonMaskLayout, CsrLayout),
+// the precision (exact, the default, or the opt-in fast mode of
+// kernel/fast_bond_physics.hpp) and the sample:
 //   Homogeneous  one material under a homogeneous stretch below s0: every bond
 //                evaluated, none breaking
 //   Grains       grains of 50 nodes per mean diameter at phi ~ 0.5 in a matrix
@@ -27,15 +28,15 @@
 #include <cmath>
 #include <memory>
 #include <random>
+#include <string>
+#include <string_view>
 #include <type_traits>
 #include <vector>
 
 #include "kernel/force_kernel.hpp"
 #include "kernel/halo_pack.hpp"
 #include "kernel/integrator.hpp"
-#include "layouts/csr_layout.hpp"
-#include "layouts/grid_stencil_layout.hpp"
-#include "layouts/horizon_mask_layout.hpp"
+#include "layouts/layout_registry.hpp"
 
 namespace perigrain {
 namespace {
@@ -225,30 +226,63 @@ void lammpsGrid(benchmark::internal::Benchmark* b) {
   b->ArgsProduct({{500}, {1, 2}})->ArgNames({"n", "threads"})->UseRealTime()->Unit(benchmark::kMillisecond);
 }
 
-// The pass over grid sizes, every layout, both precisions.
-BENCHMARK_TEMPLATE(BM_ForceAndDamage, GridStencilLayout, ExactMode, Homogeneous)->Apply(gridSizes);
-BENCHMARK_TEMPLATE(BM_ForceAndDamage, HorizonMaskLayout, ExactMode, Homogeneous)->Apply(gridSizes);
-BENCHMARK_TEMPLATE(BM_ForceAndDamage, CsrLayout, ExactMode, Homogeneous)->Apply(gridSizes);
-BENCHMARK_TEMPLATE(BM_ForceAndDamage, GridStencilLayout, FastMode, Homogeneous)->Apply(gridSizes);
-BENCHMARK_TEMPLATE(BM_ForceAndDamage, HorizonMaskLayout, FastMode, Homogeneous)->Apply(gridSizes);
-BENCHMARK_TEMPLATE(BM_ForceAndDamage, CsrLayout, FastMode, Homogeneous)->Apply(gridSizes);
-// Heterogeneous sample: grains, four bond classes.
-BENCHMARK_TEMPLATE(BM_ForceAndDamage, GridStencilLayout, ExactMode, Grains)->Apply(bigGrid);
-BENCHMARK_TEMPLATE(BM_ForceAndDamage, HorizonMaskLayout, ExactMode, Grains)->Apply(bigGrid);
-BENCHMARK_TEMPLATE(BM_ForceAndDamage, CsrLayout, ExactMode, Grains)->Apply(bigGrid);
-BENCHMARK_TEMPLATE(BM_ForceAndDamage, GridStencilLayout, FastMode, Grains)->Apply(bigGrid);
-// A full time step.
-BENCHMARK_TEMPLATE(BM_TimeStep, GridStencilLayout, ExactMode, Homogeneous)->Apply(bigGrid);
-BENCHMARK_TEMPLATE(BM_TimeStep, HorizonMaskLayout, ExactMode, Homogeneous)->Apply(bigGrid);
-BENCHMARK_TEMPLATE(BM_TimeStep, CsrLayout, ExactMode, Homogeneous)->Apply(bigGrid);
-BENCHMARK_TEMPLATE(BM_TimeStep, GridStencilLayout, FastMode, Homogeneous)->Apply(bigGrid);
-// The LAMMPS deck (tools/lammps/run_side_by_side.sh): 500 x 500, 0.1% tension.
-BENCHMARK_TEMPLATE(BM_TimeStep, GridStencilLayout, ExactMode, Tensile)->Apply(lammpsGrid);
-BENCHMARK_TEMPLATE(BM_TimeStep, GridStencilLayout, FastMode, Tensile)->Apply(lammpsGrid);
-// The halo exchange (one thread: each rank packs its own halo).
-BENCHMARK(BM_HaloPack)->Arg(200)->Arg(700)->ArgName("n")->Unit(benchmark::kMicrosecond);
+// The unqualified C++ name of T (gcc and clang spell T in __PRETTY_FUNCTION__),
+// so that the names read as BENCHMARK_TEMPLATE's: BM_TimeStep<GridStencilLayout, ExactMode, Homogeneous>.
+template <class T>
+std::string_view typeName() {
+  const std::string_view f = __PRETTY_FUNCTION__;
+  const std::size_t begin = f.find("T = ") + 4, end = f.find_first_of(";]", begin);
+  const std::string_view name = f.substr(begin, end - begin);
+  const std::size_t colons = name.rfind("::");
+  return colons == std::string_view::npos ? name : name.substr(colons + 2);
+}
+
+template <class L, class Mode, class Kind>
+std::string benchName(std::string_view bench) {
+  return std::string(bench) + "<" + std::string(typeName<L>()) + ", " + std::string(typeName<Mode>()) + ", " +
+         std::string(typeName<Kind>()) + ">";
+}
+
+template <class L, class Mode, class Kind>
+void addPass(void (*sizes)(benchmark::internal::Benchmark*)) {
+  benchmark::RegisterBenchmark(benchName<L, Mode, Kind>("BM_ForceAndDamage").c_str(), BM_ForceAndDamage<L, Mode, Kind>)
+      ->Apply(sizes);
+}
+template <class L, class Mode, class Kind>
+void addStep(void (*sizes)(benchmark::internal::Benchmark*)) {
+  benchmark::RegisterBenchmark(benchName<L, Mode, Kind>("BM_TimeStep").c_str(), BM_TimeStep<L, Mode, Kind>)
+      ->Apply(sizes);
+}
+
+void registerBenchmarks() {
+  // The pass over grid sizes, every layout, both precisions.
+  RegisteredLayouts::forEach([](auto l) { addPass<typename decltype(l)::type, ExactMode, Homogeneous>(gridSizes); });
+  RegisteredLayouts::forEach([](auto l) { addPass<typename decltype(l)::type, FastMode, Homogeneous>(gridSizes); });
+  // Heterogeneous sample: grains, four bond classes.
+  RegisteredLayouts::forEach([](auto l) { addPass<typename decltype(l)::type, ExactMode, Grains>(bigGrid); });
+  addPass<GridStencilLayout, FastMode, Grains>(bigGrid);
+  // A full time step.
+  RegisteredLayouts::forEach([](auto l) { addStep<typename decltype(l)::type, ExactMode, Homogeneous>(bigGrid); });
+  addStep<GridStencilLayout, FastMode, Homogeneous>(bigGrid);
+  // The LAMMPS deck (tools/lammps/run_side_by_side.sh): 500 x 500, 0.1% tension.
+  addStep<GridStencilLayout, ExactMode, Tensile>(lammpsGrid);
+  addStep<GridStencilLayout, FastMode, Tensile>(lammpsGrid);
+  // The halo exchange (one thread: each rank packs its own halo).
+  benchmark::RegisterBenchmark("BM_HaloPack", BM_HaloPack)
+      ->Arg(200)
+      ->Arg(700)
+      ->ArgName("n")
+      ->Unit(benchmark::kMicrosecond);
+}
 
 }  // namespace
 }  // namespace perigrain
 
-BENCHMARK_MAIN();
+int main(int argc, char** argv) {
+  perigrain::registerBenchmarks();
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}

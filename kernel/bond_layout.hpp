@@ -4,7 +4,8 @@
 // A layout decides only WHERE bonds live and HOW they are traversed; the
 // physics of a bond (kernel/bond_physics.hpp), the bond state
 // (kernel/bond_state.hpp) and the break bookkeeping (kernel/kernel_view.hpp)
-// are the same for every layout. Every layout is built from LayoutInputs.
+// are the same for every layout. Every layout is built from LayoutInputs
+// (layouts/layout_registry.hpp names them).
 #pragma once
 #include <concepts>
 #include <cstddef>
