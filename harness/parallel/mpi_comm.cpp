@@ -6,6 +6,8 @@
 #include <cstdlib>
 #include <stdexcept>
 
+#include "kernel/halo_pack.hpp"
+
 namespace perigrain {
 
 namespace {
@@ -19,7 +21,8 @@ bool launchedByMpi() {
 }
 
 // The halo of one neighbour (dx, dy in {-1, 0, 1}): the owned strip sent to it and
-// the ghost strip filled from it, both as boxes in local coordinates.
+// the ghost strip filled from it (kernel/halo_pack.hpp: haloBoxes, and the
+// buffer format of packHalo / unpackHalo).
 struct HaloLink {
   int peer = MPI_PROC_NULL;
   int send_tag = 0, recv_tag = 0;
@@ -56,12 +59,6 @@ class MpiComm final : public DomainComm {
     if (decomposition_.coordsOf(rank_) != std::array<int, 2>{coords[0], coords[1]})
       throw std::logic_error("MPI_Cart_create numbered the ranks unlike Decomposition::rankOf");
     const Subdomain sd = decomposition_.subdomain(rank_);
-    const int g = sd.ghost;
-    auto range = [g](int d, int n, bool send) -> std::pair<int, int> {
-      if (d < 0) return send ? std::pair{0, g} : std::pair{-g, 0};
-      if (d > 0) return send ? std::pair{n - g, n} : std::pair{n, n + g};
-      return {0, n};
-    };
     for (int ddy = -1; ddy <= 1; ++ddy)
       for (int ddx = -1; ddx <= 1; ++ddx) {
         if (ddx == 0 && ddy == 0) continue;
@@ -71,14 +68,11 @@ class MpiComm final : public DomainComm {
         l.peer = decomposition_.rankOf(cx, cy);
         l.send_tag = directionIndex(ddx, ddy);    // "sent towards (ddx, ddy)"
         l.recv_tag = directionIndex(-ddx, -ddy);  // the peer sends towards us
-        auto [sx0, sx1] = range(ddx, sd.nx, true);
-        auto [sy0, sy1] = range(ddy, sd.ny, true);
-        auto [rx0, rx1] = range(ddx, sd.nx, false);
-        auto [ry0, ry1] = range(ddy, sd.ny, false);
-        l.send = NodeBox{sx0, sx1, sy0, sy1};
-        l.recv = NodeBox{rx0, rx1, ry0, ry1};
-        l.send_buf.resize(2 * static_cast<std::size_t>(sx1 - sx0) * (sy1 - sy0));
-        l.recv_buf.resize(2 * static_cast<std::size_t>(rx1 - rx0) * (ry1 - ry0));
+        const HaloBoxes boxes = haloBoxes(sd, ddx, ddy);
+        l.send = boxes.send;
+        l.recv = boxes.recv;
+        l.send_buf.resize(haloDoubles(l.send));
+        l.recv_buf.resize(haloDoubles(l.recv));
         halo_bytes_ += l.send_buf.size() * sizeof(double);
         links_.push_back(std::move(l));
       }
@@ -145,13 +139,7 @@ class MpiComm final : public DomainComm {
                 &requests_.back());
     }
     for (HaloLink& l : links_) {
-      std::size_t q = 0;
-      for (int ly = l.send.ly0; ly < l.send.ly1; ++ly)
-        for (int lx = l.send.lx0; lx < l.send.lx1; ++lx) {
-          const std::size_t i = sd.index(lx, ly);
-          l.send_buf[q++] = n.ux[i];
-          l.send_buf[q++] = n.uy[i];
-        }
+      packHalo(sd, n, l.send, l.send_buf.data());
       requests_.emplace_back();
       MPI_Isend(l.send_buf.data(), static_cast<int>(l.send_buf.size()), MPI_DOUBLE, l.peer, l.send_tag, cart_,
                 &requests_.back());
@@ -161,15 +149,7 @@ class MpiComm final : public DomainComm {
     MPI_Waitall(static_cast<int>(requests_.size()), requests_.data(), MPI_STATUSES_IGNORE);
     requests_.clear();
     const Subdomain sd = subdomain();
-    for (HaloLink& l : links_) {
-      std::size_t q = 0;
-      for (int ly = l.recv.ly0; ly < l.recv.ly1; ++ly)
-        for (int lx = l.recv.lx0; lx < l.recv.lx1; ++lx) {
-          const std::size_t i = sd.index(lx, ly);
-          n.ux[i] = l.recv_buf[q++];
-          n.uy[i] = l.recv_buf[q++];
-        }
-    }
+    for (const HaloLink& l : links_) unpackHalo(sd, n, l.recv, l.recv_buf.data());
   }
   std::size_t haloBytesPerStep() const override { return halo_bytes_; }
   const void* nativeComm() const override { return &io_comm_; }
