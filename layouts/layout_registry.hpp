@@ -36,7 +36,7 @@ struct LayoutList {
   }
 };
 
-// The registered layouts; the first is the default (solver.layout = "stencil").
+// The registered layouts, in the order their names are listed.
 using RegisteredLayouts = LayoutList<GridStencilLayout, HorizonMaskLayout, CsrLayout>;
 
 // Any registered layout, chosen at run time; everything under a std::visit of it is static.
@@ -46,6 +46,25 @@ using AnyLayout = RegisteredLayouts::Variant;
 inline constexpr std::span<const std::string_view> layoutNames() { return RegisteredLayouts::kNames; }
 bool isLayoutName(std::string_view name);
 std::string layoutNameList();  // "stencil, mask, csr"
+
+namespace detail {
+template <class... Ls>
+constexpr auto joinedNames(std::type_identity<LayoutList<Ls...>>) {
+  std::array<char, (Ls::kName.size() + ...) + sizeof...(Ls) - 1> out{};
+  std::size_t at = 0;
+  auto put = [&](std::string_view name) {
+    if (at > 0) out[at++] = '|';
+    for (char c : name) out[at++] = c;
+  };
+  (put(Ls::kName), ...);
+  return out;
+}
+inline constexpr auto kLayoutChoiceChars = joinedNames(std::type_identity<RegisteredLayouts>{});
+}  // namespace detail
+
+// The names as one compile-time string, "stencil|mask|csr" (the scene key
+// table's format for a fixed set of values).
+inline constexpr std::string_view kLayoutChoices{detail::kLayoutChoiceChars.data(), detail::kLayoutChoiceChars.size()};
 
 // The std::invalid_argument for a name that names no layout (it lists the names).
 [[noreturn]] void throwUnknownLayout(std::string_view name);

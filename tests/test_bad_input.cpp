@@ -96,7 +96,7 @@ std::vector<BadInput> cases() {
       scene("kappa_fraction_0", "[solver]\nkappa_fraction = 0\n", {"solver.kappa_fraction", "0 < kappa_fraction <= 1"}),
       scene("equilibrium_tolerance_0", "[solver]\nequilibrium_tolerance = 0\n",
             {"solver.equilibrium_tolerance", "0 < equilibrium_tolerance <= 0.1"}),
-      scene("layout_in_scene_unknown", "[solver]\nlayout = \"foo\"\n", {"solver.layout", "\"csr\", \"stencil\", \"mask\""}),
+      scene("layout_in_scene_unknown", "[solver]\nlayout = \"foo\"\n", {"solver.layout", "\"stencil\", \"mask\", \"csr\""}),
       scene("accuracy_unknown", "[solver]\naccuracy = \"ultra\"\n",
             {"s.toml:2:12", "solver.accuracy", "\"fast\", \"default\", \"fine\""}),
       scene("precision_unknown", "[solver]\nprecision = \"half\"\n",

@@ -50,7 +50,14 @@ TEST(LayoutRegistry, EveryNameMapsToItsLayout) {
     ++index;
   });
   EXPECT_EQ(index, layoutNames().size());
-  EXPECT_EQ(layoutNames().front(), "stencil");  // the default layout of a scene
+  // The scene key table's choices and the messages' list name the same layouts.
+  std::string choices, list;
+  for (std::string_view name : layoutNames()) {
+    choices += (choices.empty() ? "" : "|") + std::string(name);
+    list += (list.empty() ? "" : ", ") + std::string(name);
+  }
+  EXPECT_EQ(kLayoutChoices, choices);
+  EXPECT_EQ(layoutNameList(), list);
 }
 
 TEST(LayoutRegistry, UnknownNameIsRefusedWithTheNames) {

@@ -384,7 +384,7 @@ const std::vector<BadScene> kBadScenes = {
     {"dt_factor_above_2", "[solver]\nforce_dt = true\ndt_factor = 2.5\n", {}, "solver.dt_factor", 3,
      {"0 < dt_factor <= 2"}},
     {"bad_method", "[solver]\nmethod = \"explicit\"\n", {}, "solver.method", 2, {"\"snapback\", \"event\""}},
-    {"bad_layout", "[solver]\nlayout = \"aos\"\n", {}, "solver.layout", 2, {"\"csr\", \"stencil\", \"mask\""}},
+    {"bad_layout", "[solver]\nlayout = \"aos\"\n", {}, "solver.layout", 2, {"\"stencil\", \"mask\", \"csr\""}},
     {"bad_accuracy", "[solver]\naccuracy = \"ultra\"\n", {}, "solver.accuracy", 2, {"\"fast\", \"default\", \"fine\""}},
     {"zero_kappa", "[solver]\nkappa_fraction = 0\n", {}, "solver.kappa_fraction", 2, {"0 < kappa_fraction <= 1"}},
     {"negative_damping", "[solver]\ndamping = -0.1\n", {}, "solver.damping", 2, {"0 <= damping <= 100"}},

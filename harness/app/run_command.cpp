@@ -30,9 +30,7 @@
 #include "harness/solvers/event/event_solver.hpp"
 #include "harness/solvers/snapback/snapback_solver.hpp"
 #include "kernel/checksum.hpp"
-#include "layouts/csr_layout.hpp"
-#include "layouts/grid_stencil_layout.hpp"
-#include "layouts/horizon_mask_layout.hpp"
+#include "layouts/layout_registry.hpp"
 
 namespace perigrain {
 namespace fs = std::filesystem;
@@ -50,15 +48,6 @@ struct RunOptions {
   std::string restart;  // --restart DIR: continue the run in DIR from its last checkpoint
   bool out_given = false;
 };
-
-// The layout is chosen here, at run time, once; everything below is static.
-using AnyLayout = std::variant<GridStencilLayout, HorizonMaskLayout, CsrLayout>;
-
-AnyLayout makeLayout(const std::string& name, const Sample& s) {
-  if (name == "csr") return AnyLayout(std::in_place_type<CsrLayout>, s.sd, s.horizon, s.nodes, s.notch);
-  if (name == "mask") return AnyLayout(std::in_place_type<HorizonMaskLayout>, s.sd, s.horizon);
-  return AnyLayout(std::in_place_type<GridStencilLayout>, s.sd, s.horizon);
-}
 
 // Owned nodes of the (single) subdomain in global row-major order.
 template <class T>
@@ -423,7 +412,9 @@ int runScene(const RunOptions& o) {
   Sample& local = local_storage ? *local_storage : sample;
   const DerivedConstants dc = deriveConstants(scene, sample);
   const BondPhysics physics(sample.materials, dc.dx, dc.horizon);
-  AnyLayout any = makeLayout(scene.solver.layout, local);
+  // The layout is chosen here, at run time, once (layouts/layout_registry.hpp);
+  // everything below a std::visit of it is static.
+  AnyLayout any = makeLayout(scene.solver.layout, LayoutInputs{local.sd, local.horizon, local.nodes, local.notch});
   BondState state = std::visit([&](const auto& l) { return makeInitialBondState(l, local.nodes, local.notch); }, any);
   const std::size_t bonds =
       static_cast<std::size_t>(sumInt64(comm, static_cast<std::int64_t>(countBonds(any, local, state))));
@@ -675,8 +666,8 @@ void addRunCommand(CLI::App& app) {
   auto o = std::make_shared<RunOptions>();
   CLI::App* run = app.add_subcommand("run", "Pull a notched composite sample to full failure (snap-back control)");
   run->add_option("scene", o->scene_path, "Scene file (TOML); without one the embedded default scene runs");
-  run->add_option("--layout", o->layout, "Bond layout: csr, stencil or mask (default: the scene's solver.layout)")
-      ->check(CLI::IsMember({"csr", "stencil", "mask"}));
+  run->add_option("--layout", o->layout, "Bond layout: " + layoutNameList() + " (default: the scene's solver.layout)")
+      ->check(CLI::IsMember(std::vector<std::string>(layoutNames().begin(), layoutNames().end())));
   auto* out_opt = run->add_option("--out", o->out_dir, "Output directory")->capture_default_str();
   run->add_option("--restart", o->restart,
                   "Continue the run in DIR from its last checkpoint (DIR/ckpt.bin; its scene is DIR/scene.resolved.toml; "

@@ -23,14 +23,14 @@
 #include "harness/io/process.hpp"
 #include "kernel/force_kernel.hpp"
 #include "kernel/time_step.hpp"
-#include "layouts/csr_layout.hpp"
-#include "layouts/grid_stencil_layout.hpp"
-#include "layouts/horizon_mask_layout.hpp"
+#include "layouts/layout_registry.hpp"
 
 namespace perigrain {
 namespace fs = std::filesystem;
 
 namespace {
+
+std::vector<std::string> registeredLayoutNames() { return {layoutNames().begin(), layoutNames().end()}; }
 
 struct KernelOptions {
   int nx = 700, ny = 700, steps = 200, warmup = 20;
@@ -65,12 +65,7 @@ nlohmann::ordered_json runKernel(const KernelOptions& o, DomainComm& comm) {
       nodes.uy[i] = 0.3 * s0 * (y + 0.1 * dx * std::cos(5.0 * x - 2.0 * y));
     }
   const Notch notch{};
-  Layout layout = [&] {
-    if constexpr (std::is_same_v<Layout, CsrLayout>)
-      return CsrLayout(sd, h, nodes, notch);
-    else
-      return Layout(sd, h);
-  }();
+  const Layout layout(LayoutInputs{sd, h, nodes, notch});
   BondState state = makeInitialBondState(layout, nodes, notch);
   std::int64_t bonds = 0;
   for (int ly = 0; ly < sd.ny; ++ly)
@@ -147,13 +142,8 @@ nlohmann::ordered_json runKernel(const KernelOptions& o, DomainComm& comm) {
 int scaleKernel(const KernelOptions& o) {
   const double dx = 1.0 / 16.0;
   auto comm = makeDomainComm(o.nx, o.ny, HorizonStencil(o.horizon, dx).ghostWidth(), dx);
-  nlohmann::ordered_json j;
-  if (o.layout == "csr")
-    j = runKernel<CsrLayout>(o, *comm);
-  else if (o.layout == "mask")
-    j = runKernel<HorizonMaskLayout>(o, *comm);
-  else
-    j = runKernel<GridStencilLayout>(o, *comm);
+  const nlohmann::ordered_json j =
+      withLayout(o.layout, [&](auto layout) { return runKernel<typename decltype(layout)::type>(o, *comm); });
   if (comm->rank() == 0) {
     const std::string text = j.dump(2) + "\n";
     if (o.json.empty())
@@ -263,7 +253,7 @@ void addScaleCommand(CLI::App& app) {
   kernel->add_option("--steps", k->steps, "Timed steps")->check(CLI::Range(1, 10000000))->capture_default_str();
   kernel->add_option("--warmup", k->warmup, "Untimed steps first")->check(CLI::Range(0, 100000))->capture_default_str();
   kernel->add_option("--horizon", k->horizon, "m = h/dx")->check(CLI::Range(1.0, 8.0))->capture_default_str();
-  kernel->add_option("--layout", k->layout, "csr, stencil or mask")->check(CLI::IsMember({"csr", "stencil", "mask"}));
+  kernel->add_option("--layout", k->layout, layoutNameList())->check(CLI::IsMember(registeredLayoutNames()));
   kernel->add_option("--json", k->json, "Write the result here (rank 0) instead of stdout");
   kernel->callback([k] {
     int code = 0;
@@ -288,7 +278,7 @@ void addScaleCommand(CLI::App& app) {
   scale->add_option("--max-ranks", o->max_ranks, "Largest rank count (default: the cores present)");
   scale->add_option("--max-workers", o->max_workers, "Largest ranks x threads (default: the cores present)");
   scale->add_option("--threads", o->threads, "OpenMP thread counts per rank")->delimiter(',')->capture_default_str();
-  scale->add_option("--layout", o->layout, "csr, stencil or mask")->check(CLI::IsMember({"csr", "stencil", "mask"}))
+  scale->add_option("--layout", o->layout, layoutNameList())->check(CLI::IsMember(registeredLayoutNames()))
       ->capture_default_str();
   scale->add_option("--mpiexec", o->mpiexec, "The MPI launcher")->capture_default_str();
   scale->add_option("--python", o->python, "Python with matplotlib, for the plots")->capture_default_str();

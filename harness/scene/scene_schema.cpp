@@ -8,6 +8,7 @@
 #include <type_traits>
 
 #include "harness/scene/scene_text.hpp"
+#include "layouts/layout_registry.hpp"
 
 namespace perigrain {
 
@@ -186,7 +187,7 @@ const SceneKey kKeys[] = {
     {"solver.accuracy", kString, "preset for strain_rate, kappa_fraction and damping where the scene leaves them out",
      "", PG_FIELD(solver.accuracy), nullptr, "fast|default|fine"},
     {"solver.layout", kString, "bond storage of the kernel (same results, different speed); --layout overrides", "",
-     PG_FIELD(solver.layout), nullptr, "csr|stencil|mask"},
+     PG_FIELD(solver.layout), nullptr, kLayoutChoices},
     {"solver.precision", kString, "arithmetic of the force pass (snap-back only)", "", PG_FIELD(solver.precision),
      nullptr, "exact|fast"},
     {"solver.cg_tolerance", kNumber, "event solver: residual ||K u - f|| / ||f||", "1e-14 <= cg_tolerance <= 1e-3",
