@@ -7,8 +7,11 @@
 
 namespace perigrain {
 
-CsrLayout::CsrLayout(const Subdomain& sd, const HorizonStencil& h, const NodeFields& nodes, const Notch& notch)
-    : sd_(sd), h_(h), plan_(sd, h) {
+CsrLayout::CsrLayout(const LayoutInputs& in) : sd_(in.subdomain), h_(in.horizon), plan_(sd_, h_) {
+  const Subdomain& sd = sd_;
+  const HorizonStencil& h = h_;
+  const NodeFields& nodes = in.nodes;
+  const Notch& notch = in.notch;
   if (sd.paddedSize() >= std::numeric_limits<std::uint32_t>::max() / 2 || h.size() > 255)
     throw std::invalid_argument("CsrLayout: subdomain too large for 32-bit indices");
   const int nf = h.forwardCount();

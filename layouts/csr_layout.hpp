@@ -49,8 +49,8 @@ class CsrLayout {
  public:
   static constexpr std::string_view kName = "csr";
 
-  explicit CsrLayout(const LayoutInputs& in) : CsrLayout(in.subdomain, in.horizon, in.nodes, in.notch) {}
-  CsrLayout(const Subdomain& sd, const HorizonStencil& h, const NodeFields& nodes, const Notch& notch);
+  // Stores the bonds that exist in the reference configuration (bondExists).
+  explicit CsrLayout(const LayoutInputs& in);
 
   const Subdomain& subdomain() const { return sd_; }
   const HorizonStencil& horizon() const { return h_; }
@@ -151,9 +151,10 @@ class CsrSweep {
     return bondResponse<P>(yx, yy, plan_.len[f], plan_.inv_len[f], k);
   }
 
-  // An owner with all F bonds (the interior): a fixed-trip loop over f that gcc
-  // vectorises (gathers), then the state bits and the ring; the same arithmetic
-  // per bond as the scalar path, so the same bits.
+  // An owner with all F bonds (the interior): the F responses in one fixed-trip
+  // loop over f, then the state bits and the ring in a second one; the same
+  // arithmetic per bond as the scalar path, so the same bits. (gcc 12 leaves the
+  // first loop scalar: its partner loads go through the table of deltas.)
   [[gnu::always_inline]] std::size_t evaluateAllForward(std::size_t j, int lx, int ly, std::size_t p) {
     const std::uint8_t phj = v_.phase[j];
     const std::int32_t grj = v_.grain[j];

@@ -19,14 +19,14 @@ class GridStencilLayout : public OffsetMajorSweepPass<GridStencilLayout> {
  public:
   static constexpr std::string_view kName = "stencil";
 
-  explicit GridStencilLayout(const LayoutInputs& in) : GridStencilLayout(in.subdomain, in.horizon) {}
-  GridStencilLayout(const Subdomain& sd, const HorizonStencil& h)
-      : OffsetMajorSweepPass(sd, h), sd_(sd), h_(h), n_(sd.paddedSize()) {
-    for (int k = 0; k < h.size(); ++k) {
-      const std::ptrdiff_t d = sd.delta(h.offset(k));
+  // Only the subdomain and the horizon matter: every potential bond has a slot.
+  explicit GridStencilLayout(const LayoutInputs& in)
+      : OffsetMajorSweepPass(in.subdomain, in.horizon), sd_(in.subdomain), h_(in.horizon), n_(sd_.paddedSize()) {
+    for (int k = 0; k < h_.size(); ++k) {
+      const std::ptrdiff_t d = sd_.delta(h_.offset(k));
       delta_.push_back(d);
       // Forward: the visiting node owns the bond; backward: the partner does.
-      slot_shift_.push_back(static_cast<std::ptrdiff_t>(h.forwardIndex(k) * n_) + (h.isForward(k) ? 0 : d));
+      slot_shift_.push_back(static_cast<std::ptrdiff_t>(h_.forwardIndex(k) * n_) + (h_.isForward(k) ? 0 : d));
     }
   }
 

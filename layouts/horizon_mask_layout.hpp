@@ -27,11 +27,11 @@ class HorizonMaskLayout : public OffsetMajorSweepPass<HorizonMaskLayout> {
   static constexpr std::string_view kName = "mask";
   static constexpr int kMinMaskBits = 8;
 
-  explicit HorizonMaskLayout(const LayoutInputs& in) : HorizonMaskLayout(in.subdomain, in.horizon) {}
-  HorizonMaskLayout(const Subdomain& sd, const HorizonStencil& h)
-      : OffsetMajorSweepPass(sd, h), sd_(sd), h_(h),
-        width_(std::bit_ceil(static_cast<unsigned>(std::max(kMinMaskBits, h.forwardCount())))) {
-    for (int k = 0; k < h.size(); ++k) delta_.push_back(sd.delta(h.offset(k)));
+  // Only the subdomain and the horizon matter: every potential bond has a bit.
+  explicit HorizonMaskLayout(const LayoutInputs& in)
+      : OffsetMajorSweepPass(in.subdomain, in.horizon), sd_(in.subdomain), h_(in.horizon),
+        width_(std::bit_ceil(static_cast<unsigned>(std::max(kMinMaskBits, h_.forwardCount())))) {
+    for (int k = 0; k < h_.size(); ++k) delta_.push_back(sd_.delta(h_.offset(k)));
   }
 
   const Subdomain& subdomain() const { return sd_; }

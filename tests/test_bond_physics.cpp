@@ -80,7 +80,7 @@ TEST(Materials, RejectsNonPositiveProperties) {
 struct TwoNodes {
   testing::TestSample s = testing::makeTestSample({.nx = 2, .ny = 1, .dx = 0.1, .m = 1.0});
   BondPhysics physics{testing::testMaterials(), 0.1, 0.1};
-  GridStencilLayout layout{s.sd, s.horizon};
+  GridStencilLayout layout{LayoutInputs{s.sd, s.horizon, s.nodes, s.notch}};
   BondState state = makeInitialBondState(layout, s.nodes, s.notch);
   std::size_t a = s.sd.index(0, 0), b = s.sd.index(1, 0);
   BreakCounts pullTo(double ux) {

@@ -207,7 +207,7 @@ TEST(CheckpointFormat, SpecialDoublesRoundTripAsBits) {
 std::string smallCheckpointBytes() {
   testing::TestSampleOptions o{.nx = 7, .ny = 6, .dx = 0.1, .m = 3.0, .disks = 1, .notch_fraction = 0.3, .grips = true};
   auto s = testing::makeTestSample(o);
-  GridStencilLayout layout(s.sd, s.horizon);
+  GridStencilLayout layout(LayoutInputs{s.sd, s.horizon, s.nodes, s.notch});
   BondState state = makeInitialBondState(layout, s.nodes, s.notch);
   std::mt19937_64 rng(5);
   for (std::size_t i = 0; i < s.nodes.size(); ++i) {
@@ -378,8 +378,8 @@ TEST(CheckpointCorruption, CraftedContentIsRefused) {
 TEST(CheckpointCorruption, BondTheLayoutLacksIsRefused) {
   testing::TestSampleOptions o{.nx = 7, .ny = 6, .dx = 0.1, .m = 3.0, .notch_fraction = 0.5};
   auto s = testing::makeTestSample(o);
-  GridStencilLayout stencil(s.sd, s.horizon);
-  CsrLayout csr(s.sd, s.horizon, s.nodes, s.notch);
+  GridStencilLayout stencil(LayoutInputs{s.sd, s.horizon, s.nodes, s.notch});
+  CsrLayout csr(LayoutInputs{s.sd, s.horizon, s.nodes, s.notch});
   BondState st(stencil.slotCount());
   for (std::size_t k = 0; k < st.slotCount(); ++k) st.setIntact(k);  // also the bonds that do not exist
   const auto bits = exportBondBits(stencil, st);

@@ -21,7 +21,7 @@ struct Plate {
   GridStencilLayout layout;
   BondState state;
   explicit Plate(testing::TestSampleOptions o, MaterialModel m = testing::testMaterials())
-      : s(testing::makeTestSample(o)), physics(m, o.dx, o.m * o.dx), layout(s.sd, s.horizon),
+      : s(testing::makeTestSample(o)), physics(m, o.dx, o.m * o.dx), layout(LayoutInputs{s.sd, s.horizon, s.nodes, s.notch}),
         state(makeInitialBondState(layout, s.nodes, s.notch)) {}
   void forces() { computeForcesAndDamage(layout, physics, s.nodes, state, NodeBox::owned(s.sd)); }
   template <class F>

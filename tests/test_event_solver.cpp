@@ -53,7 +53,7 @@ TEST(LinearBondOperator, MatchesFiniteDifferenceOfKernelForces) {
   testing::TestSampleOptions o{.nx = 24, .ny = 20, .dx = 0.1, .m = 3.0, .disks = 3, .notch_fraction = 0.3};
   auto s = testing::makeTestSample(o);
   const BondPhysics physics(testing::testMaterials(0.5, 3.0), o.dx, o.m * o.dx);
-  GridStencilLayout layout(s.sd, s.horizon);
+  GridStencilLayout layout(LayoutInputs{s.sd, s.horizon, s.nodes, s.notch});
   BondState state = makeInitialBondState(layout, s.nodes, s.notch);
   std::mt19937_64 rng(3);
   std::uniform_real_distribution<double> u(-1, 1);
@@ -92,7 +92,7 @@ TEST(LinearBondOperator, MatchesFiniteDifferenceOfKernelForces) {
 // Matrix-free (layout traversal) and assembled (Eigen) operators agree.
 TEST(LinearBondOperator, MatrixFreeMatchesAssembled) {
   Built b(kSmall);
-  GridStencilLayout layout(b.sample.sd, b.sample.horizon);
+  GridStencilLayout layout(LayoutInputs{b.sample.sd, b.sample.horizon, b.sample.nodes, b.sample.notch});
   BondState state = makeInitialBondState(layout, b.sample.nodes, b.sample.notch);
   NullObserver obs;
   NodeFields nodes = b.sample.nodes;
@@ -122,7 +122,7 @@ TEST(EventSolver, ConjugateGradientResidualBelowTolerance) {
       Built b({"sample.width=3", "sample.height=3", "sample.nodes_per_diameter=8", "sample.notch_length=0.6",
                std::string("solver.event_preconditioner=") + pc, std::string("solver.event_operator=") + op,
                "solver.max_steps=15"});
-      GridStencilLayout layout(b.sample.sd, b.sample.horizon);
+      GridStencilLayout layout(LayoutInputs{b.sample.sd, b.sample.horizon, b.sample.nodes, b.sample.notch});
       BondState state = makeInitialBondState(layout, b.sample.nodes, b.sample.notch);
       NullObserver obs;
       NodeFields nodes = b.sample.nodes;
@@ -176,7 +176,7 @@ TEST(EventSolver, HomogeneousPlateModulusMatchesLatticeSum) {
   for (auto& p : s.nodes.phase)
     if (p == kPhaseGrain) p = kPhaseMatrix;
   for (auto& g : s.nodes.grain) g = -1;
-  GridStencilLayout layout(s.sd, s.horizon);
+  GridStencilLayout layout(LayoutInputs{s.sd, s.horizon, s.nodes, s.notch});
   BondState state = makeInitialBondState(layout, s.nodes, s.notch);
   NullObserver obs;
   NodeFields nodes = s.nodes;
@@ -254,7 +254,7 @@ TEST(EventSolver, ClosedFormBreakSequenceOfTwoChains) {
   DerivedConstants dc;
   dc.strain_m = 1e-3;
   dc.sigma_m = 1.0;
-  GridStencilLayout layout(s.sd, s.horizon);
+  GridStencilLayout layout(LayoutInputs{s.sd, s.horizon, s.nodes, s.notch});
   BondState state = makeInitialBondState(layout, s.nodes, s.notch);
   NullObserver obs;
   NodeFields& nodes = s.nodes;
@@ -310,12 +310,12 @@ TEST(EventSolver, LayoutsAndThreadsBitwiseIdentical) {
     return Result{solver.events(), stateChecksum(layout, nodes, state)};
   };
   for (const char* op : {"assembled", "matrix_free"}) {
-    const Result ref = runWith(GridStencilLayout(b.sample.sd, b.sample.horizon), 1, op);
+    const Result ref = runWith(GridStencilLayout(LayoutInputs{b.sample.sd, b.sample.horizon, b.sample.nodes, b.sample.notch}), 1, op);
     ASSERT_EQ(ref.events.size(), 40u);
-    const Result others[] = {runWith(GridStencilLayout(b.sample.sd, b.sample.horizon), 2, op),
-                             runWith(GridStencilLayout(b.sample.sd, b.sample.horizon), 3, op),
-                             runWith(HorizonMaskLayout(b.sample.sd, b.sample.horizon), 2, op),
-                             runWith(CsrLayout(b.sample.sd, b.sample.horizon, b.sample.nodes, b.sample.notch), 1, op)};
+    const Result others[] = {runWith(GridStencilLayout(LayoutInputs{b.sample.sd, b.sample.horizon, b.sample.nodes, b.sample.notch}), 2, op),
+                             runWith(GridStencilLayout(LayoutInputs{b.sample.sd, b.sample.horizon, b.sample.nodes, b.sample.notch}), 3, op),
+                             runWith(HorizonMaskLayout(LayoutInputs{b.sample.sd, b.sample.horizon, b.sample.nodes, b.sample.notch}), 2, op),
+                             runWith(CsrLayout(LayoutInputs{b.sample.sd, b.sample.horizon, b.sample.nodes, b.sample.notch}), 1, op)};
     for (const Result& r : others) {
       EXPECT_EQ(r.checksum, ref.checksum) << op;
       ASSERT_EQ(r.events.size(), ref.events.size());
@@ -406,7 +406,7 @@ double grainDamage(const Sample& s, const NodeFields& n) {
 
 CaseResult runCase(const Built& b, bool event) {
   CaseResult r;
-  GridStencilLayout layout(b.sample.sd, b.sample.horizon);
+  GridStencilLayout layout(LayoutInputs{b.sample.sd, b.sample.horizon, b.sample.nodes, b.sample.notch});
   const BondState initial = makeInitialBondState(layout, b.sample.nodes, b.sample.notch);
   BondState state = initial;
   NodeFields nodes = b.sample.nodes;
@@ -480,7 +480,7 @@ TEST(EventVsSnapback, ComparisonTable) {
 // Linear vs nonlinear bond model at the first break, and the regularisation.
 TEST(EventVsSnapback, LinearisationAndRegularisation) {
   Built b(compareSets("0.5", "0.25"));
-  GridStencilLayout layout(b.sample.sd, b.sample.horizon);
+  GridStencilLayout layout(LayoutInputs{b.sample.sd, b.sample.horizon, b.sample.nodes, b.sample.notch});
   double lambda[2] = {0, 0};
   const double deltas[2] = {1e-10, 1e-12};
   for (int v = 0; v < 2; ++v) {
@@ -522,7 +522,7 @@ TEST(EventVsSnapback, IterationsVsGridSize) {
       const char* pc = p == 0 ? "jacobi" : p == 1 ? "ic" : "cholesky";
       Built b({"sample.nodes_per_diameter=" + std::to_string(npd), std::string("solver.event_preconditioner=") + pc,
                "solver.max_steps=30"});
-      GridStencilLayout layout(b.sample.sd, b.sample.horizon);
+      GridStencilLayout layout(LayoutInputs{b.sample.sd, b.sample.horizon, b.sample.nodes, b.sample.notch});
       BondState state = makeInitialBondState(layout, b.sample.nodes, b.sample.notch);
       NodeFields nodes = b.sample.nodes;
       NullObserver obs;

@@ -168,7 +168,7 @@ std::vector<std::uint8_t> pullRun(std::int64_t& broken_total, double& max_uy) {
   auto s = testing::makeTestSample({.nx = 64, .ny = 48, .dx = 0.05, .m = 3.0, .disks = 9, .notch_fraction = 0.3,
                                     .grips = true, .holes = 5, .seed = 2024});
   BondPhysics physics(testing::testMaterials(0.5, 2.0), s.sd.dx, s.horizon.horizon());
-  GridStencilLayout layout(s.sd, s.horizon);
+  GridStencilLayout layout(LayoutInputs{s.sd, s.horizon, s.nodes, s.notch});
   BondState state = makeInitialBondState(layout, s.nodes, s.notch);
   const double s0 = physics.constants(BondClass::Matrix).s0, height = s.sd.ny * s.sd.dx;
   double strain = 0.8 * s0;

@@ -121,9 +121,9 @@ TEST_P(HorizonOracle, LayoutsVisitExactlyTheOracleBonds) {
   const auto s = testing::makeTestSample(o);
   const auto oracle = oracleBonds(s);
   ASSERT_GT(oracle.size(), 1000u);
-  expectLayoutMatchesOracle(GridStencilLayout(s.sd, s.horizon), s, oracle);
-  expectLayoutMatchesOracle(HorizonMaskLayout(s.sd, s.horizon), s, oracle);
-  expectLayoutMatchesOracle(CsrLayout(s.sd, s.horizon, s.nodes, s.notch), s, oracle);
+  expectLayoutMatchesOracle(GridStencilLayout(LayoutInputs{s.sd, s.horizon, s.nodes, s.notch}), s, oracle);
+  expectLayoutMatchesOracle(HorizonMaskLayout(LayoutInputs{s.sd, s.horizon, s.nodes, s.notch}), s, oracle);
+  expectLayoutMatchesOracle(CsrLayout(LayoutInputs{s.sd, s.horizon, s.nodes, s.notch}), s, oracle);
 }
 
 INSTANTIATE_TEST_SUITE_P(FreeEdgesNotchVoidsHorizon, HorizonOracle, ::testing::Values(0, 1, 2, 3));

@@ -46,7 +46,7 @@ TEST_P(LatticeSum, UniaxialStrainModulusAlongXMatchesLatticeSum) {
   mat.matrix = {E, 1.0, 1.0};
   mat.grain = mat.matrix;
   BondPhysics physics(mat, dx, m * dx);
-  GridStencilLayout layout(s.sd, s.horizon);
+  GridStencilLayout layout(LayoutInputs{s.sd, s.horizon, s.nodes, s.notch});
   BondState state = makeInitialBondState(layout, s.nodes, s.notch);
   for (int ly = 0; ly < s.sd.ny; ++ly)
     for (int lx = 0; lx < s.sd.nx; ++lx) s.nodes.ux[s.sd.index(lx, ly)] = eps * s.sd.positionX(lx);

@@ -67,7 +67,8 @@ class Cell {
       : spec_(s), h_(s.m, s.dx), g_(h_.ghostWidth()),
         sd_{s.nx + (s.periodic_x ? 2 * g_ : 0), s.ny + (s.periodic_y ? 2 * g_ : 0), s.periodic_x ? g_ : 0,
             s.periodic_y ? g_ : 0, s.nx, s.ny, g_, s.dx},
-        nodes_(sd_.paddedSize()), physics_(s.materials, s.dx, s.m * s.dx), layout_(sd_, h_) {
+        nodes_(sd_.paddedSize()), physics_(s.materials, s.dx, s.m * s.dx),
+        layout_(LayoutInputs{sd_, h_, nodes_, s.notch}) {  // the stencil layout reads only sd_ and h_
     if (s.periodic_x && s.nx < 2 * g_ + 1) throw std::invalid_argument("periodic cell narrower than the horizon");
     if (s.periodic_y && s.ny < 2 * g_ + 1) throw std::invalid_argument("periodic cell lower than the horizon");
     for (int ly = -g_; ly < s.ny + g_; ++ly)
