@@ -7,6 +7,7 @@
 // arrays) is exact; value() rounds the exact sum the same way every time.
 #pragma once
 #include <array>
+#include <bit>
 #include <cmath>
 #include <cstdint>
 
@@ -26,11 +27,15 @@ class ExactSum {
   static constexpr int kBias = 1144;  // bit position of 2^0
 
   void add(double x) {
-    if (x == 0.0) return;
-    int e = 0;
-    const double mant = std::frexp(x, &e);  // x = mant·2^e, 0.5 <= |mant| < 1
-    const auto m = static_cast<std::int64_t>(std::ldexp(mant, 53));  // exact 53-bit integer
-    const int p = e - 53 + kBias;  // x = m·2^(p - kBias)
+    // x = ±M·2^(E - 1075) with M the 53-bit significand (E = 1 for subnormals), read
+    // from the bits; frexp/ldexp would cost several times the rest of add().
+    const auto bits = std::bit_cast<std::uint64_t>(x);
+    const int biased = static_cast<int>((bits >> 52) & 0x7ff);
+    const std::uint64_t frac = bits & ((std::uint64_t{1} << 52) - 1);
+    if (biased == 0 && frac == 0) return;  // ±0
+    const std::uint64_t significand = biased == 0 ? frac : frac | (std::uint64_t{1} << 52);
+    const auto m = (bits >> 63) ? -static_cast<std::int64_t>(significand) : static_cast<std::int64_t>(significand);
+    const int p = (biased == 0 ? 1 : biased) - 1075 + kBias;  // x = m·2^(p - kBias)
     const int d = p >> 5, sh = p & 31;
     __int128 v = static_cast<__int128>(m) << sh;
     for (int c = 0; c < 3; ++c) {

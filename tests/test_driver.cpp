@@ -625,18 +625,35 @@ TEST_F(DriverEndToEnd, SmallSampleFullFailureAndOutputs) {
   const History h = readHistory(r.dir / "history.csv");
   EXPECT_EQ(h.header,
             "step,time,strain,stress_over_sigma_m,broken_matrix,broken_grain,broken_interface,broken_inter_grain,"
-            "released_energy,snapbacks,event");
+            "released_energy,snapbacks,event,residual");
   ASSERT_GE(h.rows.size(), 3u);
   const auto& last = h.rows.back();
-  ASSERT_EQ(last.size(), 11u);
+  ASSERT_EQ(last.size(), 12u);
   EXPECT_EQ(last[10], "final");
   EXPECT_EQ(std::stoll(last[0]), s.at("steps").get<std::int64_t>());
   EXPECT_LT(std::abs(std::stod(last[3])), 0.01 * peak) << "last history row: stress " << last[3];
   double history_max = 0;
+  std::int64_t previous_step = -1, equilibria = 0;
+  const double tolerance = perigrain::loadScene((r.dir / "scene.resolved.toml").string()).solver.equilibrium_tolerance;
   for (const auto& row : h.rows) {
-    ASSERT_EQ(row.size(), 11u);
+    ASSERT_EQ(row.size(), 12u);
     history_max = std::max(history_max, std::stod(row[3]));
+    // One row per step, and every equilibrium a true one: balanced forces and a
+    // non-negative reaction under the positive extension.
+    EXPECT_GT(std::stoll(row[0]), previous_step) << "step " << row[0] << " appears twice";
+    previous_step = std::stoll(row[0]);
+    if (row[10] != "equilibrium") {
+      EXPECT_TRUE(row[11].empty()) << "a residual on a row that is no equilibrium, step " << row[0];
+      continue;
+    }
+    ++equilibria;
+    ASSERT_FALSE(row[11].empty()) << "equilibrium without its residual, step " << row[0];
+    EXPECT_LE(std::stod(row[11]), tolerance) << "step " << row[0];
+    EXPECT_GE(std::stod(row[3]), 0.0) << "equilibrium at negative stress, step " << row[0];
   }
+  EXPECT_GT(equilibria, 0);
+  EXPECT_EQ(equilibria, s.at("equilibria").get<std::int64_t>());
+  EXPECT_LE(s.at("max_equilibrium_residual").get<double>(), tolerance);
   EXPECT_GE(peak, history_max);
   EXPECT_GT(history_max, 0.5 * peak);  // the history samples the peak region too
 

@@ -351,8 +351,9 @@ TEST(EventSolver, DriverRunsToFullFailure) {
   std::string line;
   int breaks = 0, finals = 0;
   while (std::getline(h, line)) {
-    breaks += line.ends_with(",break") || line.ends_with(",snapback");
-    finals += line.ends_with(",final");
+    // The event column is the last but one (the residual follows it).
+    breaks += line.ends_with(",break,") || line.ends_with(",snapback,");
+    finals += line.ends_with(",final,");
   }
   EXPECT_GT(breaks, 10);
   EXPECT_EQ(finals, 1);

@@ -110,7 +110,7 @@ class DriverObserver final : public RunObserver {
         last_progress_(last_write_) {
     history_ =
         "step,time,strain,stress_over_sigma_m,broken_matrix,broken_grain,broken_interface,broken_inter_grain,"
-        "released_energy,snapbacks,event\n";
+        "released_energy,snapbacks,event,residual\n";
     // `sample` is the whole grid (every rank builds it): the static fields need no gather.
     StaticFields f{sample.sd.nx, sample.sd.ny, sample.sd.dx, globalField(sample.sd, sample.nodes.phase),
                    globalField(sample.sd, sample.nodes.grain)};
@@ -132,10 +132,10 @@ class DriverObserver final : public RunObserver {
   }
 
   void onHistory(const HistoryRow& r) override {
-    history_ += fmt::format("{},{},{},{},{},{},{},{},{},{},{}\n", r.step, g17(r.time * units_.time), g17(r.strain),
-                            g17(r.stress), r.broken[0], r.broken[1], r.broken[2], r.broken[3],
-                            g17(r.released_energy * units_.energy), r.snapbacks,
-                            r.event);
+    history_ += fmt::format("{},{},{},{},{},{},{},{},{},{},{},{}\n", r.step, g17(r.time * units_.time),
+                            g17(r.strain), g17(r.stress), r.broken[0], r.broken[1], r.broken[2], r.broken[3],
+                            g17(r.released_energy * units_.energy), r.snapbacks, r.event,
+                            std::isnan(r.residual) ? std::string() : g17(r.residual));
     strain_.push_back(r.strain);
     stress_.push_back(r.stress);
     if (r.event == "snapback") {
@@ -371,6 +371,36 @@ std::string takeSnapshotSource(const fs::path& dir, int count, int nx, int ny, D
   return found ? target.string() : std::string();
 }
 
+// broken_bonds.csv: every bond the run broke (intact at the start, broken at the
+// end), by its two end nodes in global grid coordinates and its class, in
+// canonical order (owner node in global row-major order, then forward offset).
+// Rank 0 writes it from the gathered forward-bond bits. Collective.
+template <BondLayout L>
+void writeBrokenBonds(const fs::path& dir, const L& layout, const Sample& local, const BondState& final_state,
+                      DomainComm& comm) {
+  const BondState initial = makeInitialBondState(layout, local.nodes, local.notch);
+  const int w = forwardWordCount(layout.horizon());
+  const auto before = gatherOwned(comm, forwardBitWords(layout, initial), w);
+  const auto after = gatherOwned(comm, forwardBitWords(layout, final_state), w);
+  const auto phase = gatherOwned(comm, local.nodes.phase);
+  const auto grain = gatherOwned(comm, local.nodes.grain);
+  if (comm.rank() != 0) return;
+  const HorizonStencil& h = layout.horizon();
+  const int nx = comm.decomposition().nx_global;
+  std::string csv = "ix,iy,jx,jy,class\n";
+  for (std::size_t g = 0; g < phase.size(); ++g)
+    for (int f = 0; f < h.forwardCount(); ++f) {
+      const std::uint64_t bit = std::uint64_t{1} << (f & 63);
+      if (!(before[g * w + f / 64] & bit) || (after[g * w + f / 64] & bit)) continue;
+      const Offset& o = h.offset(h.canonicalOfForward(f));
+      const int ix = static_cast<int>(g % nx), iy = static_cast<int>(g / nx);
+      const std::size_t j = static_cast<std::size_t>(iy + o.oy) * nx + (ix + o.ox);
+      const BondClass c = BondPhysics::classify(phase[g], grain[g], phase[j], grain[j]);
+      csv += fmt::format("{},{},{},{},{}\n", ix, iy, ix + o.ox, iy + o.oy, bondClassName(c));
+    }
+  writeFileAtomic((dir / "broken_bonds.csv").string(), csv);
+}
+
 int runScene(const RunOptions& o) {
   const auto wall_start = std::chrono::steady_clock::now();
   const bool restart = !o.restart.empty();
@@ -571,6 +601,7 @@ int runScene(const RunOptions& o) {
   const std::string title = fmt::format("phi = {}, psi = {}, d = {:.3f}", scene.sample.grains.phi,
                                         scene.materials.psi ? fmt::format("{}", *scene.materials.psi) : "-", d);
   obs.finish(local.nodes, out.steps, out.time, out.strain, title);
+  std::visit([&](const auto& l) { writeBrokenBonds(dir, l, local, state, comm); }, any);
   const int finish_code = out.stop_signal ? 128 + out.stop_signal : (out.full_failure ? kExitOk : kExitNotFinished);
   if (!root) return code == kExitUnstable ? code : finish_code;
   // A run that ended (not stopped by a signal, not unstable) needs its checkpoints no
@@ -607,6 +638,9 @@ int runScene(const RunOptions& o) {
   j["released_energy"] = out.released_energy * units.energy;
   j["kappa"] = dc.kappa * units.energy;
   j["snapbacks"] = out.snapbacks;
+  j["equilibria"] = out.equilibria;
+  j["max_equilibrium_residual"] = out.max_equilibrium_residual;  // over sigma_m dx
+  j["relaxation"] = scene.solver.relaxation;
   j["steps"] = out.steps;
   j["kernel_passes"] = out.kernel_passes;
   j["time"] = out.time * units.time;

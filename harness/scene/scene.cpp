@@ -659,9 +659,9 @@ const std::vector<AccuracyPreset>& accuracyPresets() {
   // Chosen from `perigrain verify --pareto` (docs/accuracy.md section 7, table
   // "presets"): the cheapest measured point within each tolerance.
   static const std::vector<AccuracyPreset> presets = {
-      {"fast", 2e-5, 0.05, 0.3, 0.20, 0.05, "default scene: peak +16.6%, d +0.013, 5382 kernel passes"},
-      {"default", 7e-6, 0.05, 0.5, 0.05, 0.03, "default scene: peak +3.3%, d -0.007, 6602 kernel passes"},
-      {"fine", 5e-6, 0.05, 0.5, 0.02, 0.02, "default scene: peak -0.8%, d -0.012, 9942 kernel passes"},
+      {"fast", 2e-5, 0.05, 0.3, 1e-3, 0.20, 0.05, "default scene: peak +16.6%, d +0.013, 5382 kernel passes"},
+      {"default", 7e-6, 0.05, 0.5, 1e-3, 0.05, 0.03, "default scene: peak +3.3%, d -0.007, 6602 kernel passes"},
+      {"fine", 5e-6, 0.05, 0.5, 1e-3, 0.02, 0.02, "default scene: peak -0.8%, d -0.012, 9942 kernel passes"},
   };
   return presets;
 }

@@ -90,7 +90,12 @@ struct Scene {
     double kappa_fraction = 0.01;     // snap-back energy: crack of this fraction of the width
     double damping = 1.0;             // global viscous damping, as a fraction of the critical damping of the lowest mode
     double relax_fraction = 0.1;      // snap-back: the applied strain is reduced by this fraction
-    double equilibrium_tolerance = 1e-4;  // equilibrium: kinetic / elastic energy below this
+    // Equilibrium: the largest out-of-balance force of a free degree of freedom
+    // below this x sigma_m·dx (harness/solvers/snapback/snapback_solver.hpp).
+    double equilibrium_tolerance = 1e-3;
+    // The dynamics that reach each equilibrium: "viscous" (velocity-Verlet with
+    // global viscous damping, the paper's) or "adr" (adaptive dynamic relaxation).
+    std::string relaxation = "viscous";
     double dt_factor = 0.7;           // dt = dt_factor * stable dt; > 1 only with force_dt
     bool force_dt = false;
     std::int64_t max_steps = 2000000;
@@ -155,6 +160,7 @@ struct AccuracyPreset {
   double strain_rate;     // loading.strain_rate in solver units (time unit D / sqrt(Em / rho_m))
   double kappa_fraction;  // solver.kappa_fraction
   double damping;         // solver.damping
+  double equilibrium_tolerance;  // solver.equilibrium_tolerance
   // What the preset was chosen to meet, against the fine reference of the
   // measurement (relative peak stress error, |d - d_ref|), and the measured values.
   double peak_tolerance, d_tolerance;

@@ -65,6 +65,7 @@ std::string fromPreset(const Scene& s, double value, double (*preset)(const Accu
 double presetRate(const AccuracyPreset& p, const Scene& s) { return p.strain_rate / presetTimeUnit(s); }
 double presetKappa(const AccuracyPreset& p, const Scene&) { return p.kappa_fraction; }
 double presetDamping(const AccuracyPreset& p, const Scene&) { return p.damping; }
+double presetTolerance(const AccuracyPreset& p, const Scene&) { return p.equilibrium_tolerance; }
 
 // The paper's inter-phase rule for an absent E or G (Sec. 2): E = min(Ea, Eb),
 // K = (Ka + Kb)/2, G = K^2/E; written as a comment in the resolved scene.
@@ -154,7 +155,7 @@ const SceneKey kKeys[] = {
     {"loading.max_strain", kNumber, "stop (exit 4) if this strain is reached before failure", "0 < max_strain <= 1",
      PG_FIELD(loading.max_strain), PG_NUMBER_OK(x > 0 && x <= 1)},
     {"loading.elastic_jump", kBoolean,
-     "skip the linear ramp: scale an equilibrium until the most loaded bond is at 95% of s0", "true or false",
+     "skip elastic loading: scale each equilibrium until the most loaded bond is at 98% of s0", "true or false",
      PG_FIELD(loading.elastic_jump)},
     // [solver]
     {"solver.method", kString, "\"snapback\" (the paper's control) or \"event\" (the exact quasi-static reference)",
@@ -173,8 +174,17 @@ const SceneKey kKeys[] = {
      presetDamping},
     {"solver.relax_fraction", kNumber, "on each snap-back the applied strain is cut by this fraction, then held",
      "0 < relax_fraction < 1", PG_FIELD(solver.relax_fraction), PG_NUMBER_OK(x > 0 && x < 1)},
-    {"solver.equilibrium_tolerance", kNumber, "equilibrium: kinetic energy below this x elastic energy",
-     "0 < equilibrium_tolerance <= 0.1", PG_FIELD(solver.equilibrium_tolerance), PG_NUMBER_OK(x > 0 && x <= 0.1)},
+    {"solver.equilibrium_tolerance", kNumber,
+     "equilibrium: the largest out-of-balance force of a free node below this x sigma_m dx",
+     "0 < equilibrium_tolerance <= 0.1", PG_FIELD(solver.equilibrium_tolerance), PG_NUMBER_OK(x > 0 && x <= 0.1),
+     {}, SceneDefault::kPreset, nullptr,
+     [](const Scene& s) {
+       return fromPreset(s, s.solver.equilibrium_tolerance, presetTolerance, "of sigma_m dx");
+     },
+     presetTolerance},
+    {"solver.relaxation", kString,
+     "dynamics to each equilibrium: \"viscous\" (damped velocity-Verlet) or \"adr\" (adaptive dynamic relaxation)",
+     "", PG_FIELD(solver.relaxation), nullptr, "viscous|adr"},
     {"solver.force_dt", kBoolean, "allow dt_factor > 1 (up to 2)", "true or false", PG_FIELD(solver.force_dt)},
     {"solver.dt_factor", kNumber, "dt = factor x the Silling-Askari dt_crit", "", PG_FIELD(solver.dt_factor),
      PG_NUMBER_OK(x > 0 && x <= (s.solver.force_dt ? 2.0 : 1.0)), {}, SceneDefault::kMember,

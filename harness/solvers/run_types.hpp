@@ -4,6 +4,7 @@
 #pragma once
 #include <array>
 #include <cstdint>
+#include <limits>
 #include <stdexcept>
 #include <string>
 
@@ -33,6 +34,8 @@ struct HistoryRow {
   std::array<std::int64_t, kBondClassCount> broken{};
   double released_energy = 0;
   int snapbacks = 0;
+  // Out-of-balance force over sigma_m·dx at an equilibrium (NaN on other rows).
+  double residual = std::numeric_limits<double>::quiet_NaN();
   std::string event;  // "", "start", "elastic_jump", "snapback", "equilibrium", "disconnected", "no_stiffness", "stopped", "final"
 };
 
@@ -76,6 +79,8 @@ struct RunOutcome {
   double time = 0, strain = 0;
   double peak_stress = 0, strain_at_peak = 0, final_stress = 0;  // normalised by sigma_m
   int snapbacks = 0;
+  std::int64_t equilibria = 0;          // static equilibria reached (history rows "equilibrium")
+  double max_equilibrium_residual = 0;  // the largest residual among them
   BreakCounts broken;
   double released_energy = 0;
   double dt = 0, dt_crit = 0;

@@ -776,13 +776,21 @@ void checkSnapback(Ctx& ctx) {
     }
     // A method that cannot fail to converge is not being tested: the fast-loading
     // end must be seen to depart (overshoot by inertia), which is what the driver
-    // warning is for.
+    // warning is for. The oracle of the slow end is the exact quasi-static solver
+    // on the same sample.
     if (!kap.empty()) {
-      const double k_big = ek.back();
-      ctx.add({"snapback.sent_kappa_insensitive", k_big, 0.0, 0.02, "absolute", NAN,
-               fmt::format("peak at kappa_fraction = {} vs 0.0025 (both at rate 5e-6)", kap.back()),
-               "a notched homogeneous sample fails unstably at its peak: the snap-back acts after the peak, so kappa "
-               "must not move the peak beyond the 2% target"});
+      auto event_sets = sets(kap.back(), 5e-6);
+      event_sets.push_back("solver.method=event");
+      const RunResult exact = runDriver(ctx, "sent_event", event_sets);
+      ctx.add({"snapback.sent_peak_vs_exact", ref.peak / exact.peak - 1, 0.0, 0.05, "absolute", NAN,
+               fmt::format("peak at kappa_fraction 0.0025, rate 5e-6 vs the event solver's ({:.4f} vs {:.4f})",
+                           ref.peak, exact.peak),
+               "the converged snap-back run is the quasi-static path: its peak within 5% of the exact one"});
+      const double big_kappa_peak = (ek.back() + 1.0) * ref.peak;
+      ctx.add({"snapback.sent_kappa_insensitive", big_kappa_peak / exact.peak - 1, 0.0, 0.05, "absolute",
+               NAN, fmt::format("peak at kappa_fraction = {} (rate 5e-6) vs the event solver's", kap.back()),
+               "a notched homogeneous sample fails unstably at its peak: the snap-back acts after the peak, so even a "
+               "large kappa keeps the peak within 5% of the exact quasi-static one"});
     }
     ctx.add({"snapback.sent_fast_rate_departs", er.back(), 0.05, 0.0, "at_least", NAN,
              fmt::format("strain_rate = {} overshoots the converged peak by more than 5%", rat.back()),

@@ -1,62 +1,67 @@
-// Quasi-static tensile failure by damped explicit dynamics with the paper's
-// snap-back control (Sec. 3):
-//  - the grips (top and bottom `grip_rows` = ceil(m) rows) move apart at a
-//    constant strain rate, each grip node following u_y = strain·(y - H/2);
-//    they are frictionless (u_x free);
-//  - the energy of the bonds broken since the last relaxation is cumulated
-//    (1/2·k·s0^2·|xi| per bond, from exact integer counts);
-//  - when it reaches kappa (energy to propagate a crack over kappa_fraction of
-//    the width: kappa = kappa_fraction·W·Gm), the applied strain is relaxed:
-//    RULE: it is reduced by relax_fraction (strain <- (1 - relax_fraction)·strain)
-//    and held until the sample is back in equilibrium (kinetic energy below
-//    equilibrium_tolerance × elastic energy at two checks in a row, no bond
-//    broken in between). Cutting the strain takes the driving force off the
-//    crack tip, so the crack arrests after each kappa of growth instead of
-//    running away dynamically: that is what makes the sequence quasi-static.
-//    If more than kappa is released while relaxing, the strain is cut again.
-//    Loading then resumes from the relaxed strain;
+// Quasi-static tensile failure with the paper's snap-back control (Sec. 3), by
+// damped explicit dynamics (velocity-Verlet with global viscous damping) or by
+// adaptive dynamic relaxation (solver.relaxation = "adr", kernel/quasi_static.hpp).
+//
+// The grips (the top and bottom ceil(m) rows) follow u_y = strain·(y - H/2) and
+// are free in x. The run is a sequence of true static equilibria joined by
+// crack growth:
+//  - LOADING: the applied strain grows at loading.strain_rate. Whenever the
+//    sample is at an equilibrium with no bond breaking, the response up to the
+//    next break is linear in the strain (no residual strains), so the state is
+//    scaled until the most loaded bond is at kJumpStretchRatio of its critical
+//    stretch (an elastic jump) instead of being ramped there;
+//  - the energy of the bonds broken since the last relaxation ended
+//    (1/2·k·s0^2·|xi| per bond, from exact integer counts) is cumulated; when
+//    it reaches kappa (kappa_fraction·W·Gm: a crack over that fraction of the
+//    width), the strain is relaxed: the displacement field is scaled by
+//    (1 - relax_fraction) and the velocities zeroed (an elastic unloading, which
+//    takes the driving force off the crack tip at once instead of over a wave
+//    transit), and held (RELAXING) until equilibrium; a crack that runs on is
+//    cut again (the paper's rule) once kappa/2 more is released, each cut twice
+//    as deep as the one before (up to kMaxCut), so that one relaxation releases
+//    about kappa, not a burst of several;
+//  - equilibrium (atEquilibrium): the largest out-of-balance force of a free
+//    degree of freedom below solver.equilibrium_tolerance × sigma_m·dx at two
+//    checks in a row, no bond broken meanwhile, no bond within
+//    kNearCriticalMargin of its critical stretch still stretching, and a
+//    non-negative reaction;
 //  - full failure: the grips are no longer connected through intact bonds
-//    (union-find), confirmed by a reaction stress below 1% of the peak once the
-//    pieces have come to rest; or the load-carrying capacity is gone while a
-//    residual ligament still connects the grips (see the loop);
-//  - checkpoints (harness/solvers/run_checkpoint.hpp) are taken at the end of a loop
-//    iteration, so a restored solver re-enters the loop with every member as the
-//    uninterrupted run had it: the continuation is bitwise identical;
-//  - instability (NaN/Inf, or kinetic energy above what the grips have put in)
-//    stops the run with InstabilityError naming the step, the node and the cause.
-// Under MPI every rank runs this same solver on its subdomain; every global
-// quantity (reaction stress, kinetic energy, break counts, released energy, the
-// largest stretch ratio, dt_crit, the crack extent, the stability check, grip
-// connectivity) goes through DomainComm as an exact or order-free reduction, so
-// every rank takes the same decisions as the serial run, bit for bit.
-// Before the first break the response is linear, so with loading.elastic_jump
-// the ramp is skipped: the equilibrium at a small probe strain is scaled until
-// the most loaded bond reaches 95% of its critical stretch.
+//    (union-find) and the reaction then falls below kFailureStress of the peak,
+//    or an equilibrium beyond the peak strain carries less than that (a residual
+//    ligament or hinge).
+// Every jump and every cut breaks no bond by construction, and every loading
+// excursion after a jump ends with at least one break, so the run ends.
+//
+// Checkpoints (harness/solvers/run_checkpoint.hpp) are taken at the end of a
+// loop iteration from one list of members (State::members), so a restored run
+// re-enters the loop with every member as the uninterrupted run had it: the
+// continuation is bitwise identical. Under MPI every rank runs this solver on
+// its subdomain; every global quantity goes through DomainComm as an exact or
+// order-free reduction, so every rank takes the same decisions as the serial run.
 #pragma once
 #include <fmt/format.h>
 
 #include <algorithm>
 #include <chrono>
-#include <csignal>
 #include <cmath>
+#include <csignal>
 #include <cstdint>
 #include <cstring>
-#include <functional>
 #include <limits>
-#include <numbers>
-#include <stdexcept>
+#include <optional>
 #include <string>
 
-#include "harness/solvers/grips.hpp"
-#include "harness/solvers/run_types.hpp"
-#include "harness/parallel/mpi_comm.hpp"
+#include "harness/io/stop_signal.hpp"
 #include "harness/parallel/gather.hpp"
-#include "harness/solvers/run_checkpoint.hpp"
+#include "harness/parallel/mpi_comm.hpp"
 #include "harness/sample/sample.hpp"
 #include "harness/scene/scene.hpp"
-#include "harness/io/stop_signal.hpp"
+#include "harness/solvers/grips.hpp"
+#include "harness/solvers/run_checkpoint.hpp"
+#include "harness/solvers/run_types.hpp"
 #include "kernel/exact_sum.hpp"
 #include "kernel/force_kernel.hpp"
+#include "kernel/quasi_static.hpp"
 #include "kernel/time_step.hpp"
 
 namespace perigrain {
@@ -64,6 +69,36 @@ namespace perigrain {
 template <BondLayout L>
 class SnapBackSolver {
  public:
+  // Cadences, in steps.
+  static constexpr std::int64_t kCheckInterval = 20;      // stability, equilibrium, connectivity
+  static constexpr std::int64_t kProgressInterval = 200;  // progress line
+  static constexpr int kConnectivityEvery = 10;           // checks between union-finds while relaxing
+  // The first equilibrium is found at this fraction of the matrix failure strain.
+  static constexpr double kProbeStrain = 0.01;
+  // An elastic jump scales the state until the most loaded bond is at this
+  // fraction of its critical stretch (the rest is loaded at the strain rate), by a
+  // factor of at most kMaxJumpFactor (geometry stays linear only so far).
+  static constexpr double kJumpStretchRatio = 0.98;
+  static constexpr double kMaxJumpFactor = 4.0;
+  // Equilibrium: no intact bond within this margin of s0 may still be stretching.
+  static constexpr double kNearCriticalMargin = 0.01;
+  static constexpr int kEquilibriumHits = 2;  // consecutive checks
+  // Full failure: the reaction below this fraction of the peak stress.
+  static constexpr double kFailureStress = 0.01;
+  // No load path left while the grips are still connected: beyond the peak, below
+  // kNoStiffnessCeiling of the peak, the stress the sample carries rises by less
+  // than kFailureStress of the peak while the strain grows by kNoStiffnessStrain
+  // of the strain at the peak (an incremental modulus below ~4% of the secant at
+  // the peak): a hinge or a dragged half, not a ligament.
+  static constexpr double kNoStiffnessCeiling = 0.05;
+  static constexpr double kNoStiffnessStrain = 0.25;
+  static constexpr int kFinalHits = 2;
+  // The deepest cut of the strain when the crack runs on after cuts.
+  static constexpr double kMaxCut = 0.5;
+  // The damping follows the secant stiffness, down to this fraction of the intact one.
+  static constexpr double kMinSecantRatio = 0.0025;
+  static constexpr double kMaxRateFactor = 1.0 / 0.05;  // = 1/sqrt(kMinSecantRatio)
+
   SnapBackSolver(const L& layout, const BondPhysics& physics, const Scene& scene, const Sample& sample,
                  const DerivedConstants& dc, NodeFields& nodes, BondState& state, RunObserver& observer,
                  DomainComm& comm)
@@ -72,7 +107,9 @@ class SnapBackSolver {
     out_.dt_crit = comm_.minDouble(criticalTimeStep(layout_, physics_, nodes_, state_));
     out_.dt = scene.solver.dt_factor * out_.dt_crit;
     checkTimeStep(out_.dt, out_.dt_crit, scene.solver.force_dt);
-    params_ = {out_.dt, dc.gamma};
+    s_.dt = out_.dt;
+    s_.damping = dc.gamma;
+    if (adr_) relaxation_.setMasses(layout_, physics_, nodes_, state_);
   }
 
   // Checkpoints every output.checkpoint_every steps / checkpoint_minutes and at a
@@ -84,253 +121,410 @@ class SnapBackSolver {
   void restore(const CheckpointData& d, const std::string& name) {
     restoreCheckpoint(layout_, d, nodes_, state_);
     const SolverBlobReader r(d, name);
-    strain_ = r.real("s.strain");
-    stress_ = r.real("s.stress");
-    energy_since_relax_ = r.real("s.energy_since_relax");
-    secant0_ = r.real("s.secant0");
-    target_strain_ = r.real("s.target_strain");
-    cut_step_ = r.real("s.cut_step");
-    plateau_strain_ = r.real("s.plateau_strain");
-    plateau_stress_ = r.real("s.plateau_stress");
-    final_by_stiffness_ = r.integer("s.final_by_stiffness") != 0;
-    work_ = r.real("s.grip_work");
-    params_.dt = r.real("s.dt");
-    params_.damping = r.real("s.damping");
-    total_breaks_ = r.integer("s.total_breaks");
-    last_break_step_ = r.integer("s.last_break_step");
-    last_cut_step_ = r.integer("s.last_cut_step");
-    last_connect_check_break_ = r.integer("s.last_connect_check_break");
-    last_ckpt_step_ = r.integer("s.last_checkpoint_step");
-    equilibrium_hits_ = static_cast<int>(r.integer("s.equilibrium_hits"));
-    final_hits_ = static_cast<int>(r.integer("s.final_hits"));
-    snapshots_taken_ = static_cast<int>(r.integer("s.snapshots_taken"));
-    const std::int64_t mode = r.integer("s.mode");
-    if (mode < 0 || mode > 2) throw CheckpointError(name, CheckpointProblem::kMalformed, "solver mode out of range");
-    mode_ = static_cast<Mode>(mode);
-    out_.steps = r.integer("o.steps");
-    out_.kernel_passes = r.integer("o.kernel_passes");
-    out_.snapbacks = static_cast<int>(r.integer("o.snapbacks"));
-    out_.time = r.real("o.time");
-    out_.peak_stress = r.real("o.peak_stress");
-    out_.strain_at_peak = r.real("o.strain_at_peak");
-    out_.dt = r.real("o.dt");
-    out_.dt_crit = r.real("o.dt_crit");
-    unpackInt64s(r.bytes("o.broken"), &out_.broken.by_class_shell[0][0],
-                 static_cast<std::size_t>(kBondClassCount) * kMaxShells);
+    members([&](const char* key, auto& v) { readMember(r, key, v); });
+    if (s_.mode < 0 || s_.mode > 2) throw CheckpointError(name, CheckpointProblem::kMalformed, "solver mode out of range");
     restored_ = true;
   }
 
   RunOutcome run() {
     start_ = std::chrono::steady_clock::now();
     last_ckpt_time_ = start_;
-    if (!restored_) {
-      strain_ = 0.0;
-      if (scene_.loading.elastic_jump) elasticJump();
-      passForces();
-      record("start");
-    }
-    const int check = 20;
-    while (true) {
-      if (out_.steps >= scene_.solver.max_steps) {
-        out_.stop_reason = "solver.max_steps reached before full failure";
-        break;
-      }
-      if (strain_ > scene_.loading.max_strain) {
-        out_.stop_reason = "loading.max_strain reached before full failure";
-        break;
-      }
-      const double strain_before = strain_;
-      if (mode_ == Mode::Loading) strain_ += scene_.loading.strain_rate * out_.dt;
-      else if (strain_ > target_strain_) strain_ = std::max(target_strain_, strain_ - cut_step_);
-      stepOnce();
-      // Work of the grips on the sample, from the reaction of this step (identical on
-      // every rank): the bound of the energy check in checkStability().
-      work_ += stress_ * dc_.sigma_m * sample_.width * (strain_ - strain_before) * sample_.height;
-      // At most one cut per check interval: the sample needs a few steps to feel it.
-      if (energy_since_relax_ >= dc_.kappa && mode_ != Mode::Final && out_.steps - last_cut_step_ >= 20) {
-        last_cut_step_ = out_.steps;
-        // The grips move back smoothly, over a quarter period of the lowest mode:
-        // a jump would send a displacement shock into the rows next to the grips.
-        target_strain_ = strain_ * (1.0 - scene_.solver.relax_fraction);
-        cut_step_ = (strain_ - target_strain_) / std::max(1.0, 0.5 * std::numbers::pi / dc_.lowest_omega / out_.dt);
-        energy_since_relax_ = 0.0;
-        ++out_.snapbacks;
-        mode_ = Mode::Relaxing;
-        equilibrium_hits_ = 0;
-        record("snapback");
-        maybeSnapshot();
-      }
-      if (out_.steps % check == 0) {
-        checkStability();
-        if (mode_ == Mode::Final) {
-          // Disconnected: done once the grips carry (next to) nothing at two checks in a row.
-          final_hits_ = std::abs(stress_) <= 0.01 * out_.peak_stress ? final_hits_ + 1 : 0;
-          if (final_hits_ >= 2) {
-            out_.full_failure = true;
-            out_.stop_reason = final_by_stiffness_
-                                   ? "full failure: below 5% of the peak the stress the sample carries stopped growing with "
-                                     "the strain (a residual ligament remains), then the stress fell below 1% of the peak"
-                                   : "full failure: grips disconnected and the stress fell below 1% of the peak";
-            record("final");
-            break;
-          }
-          // Came to rest still carrying more than 1% of the peak: the ligament is a
-          // load path after all; loading resumes (and the window starts again).
-          if (final_by_stiffness_ && atEquilibrium()) {
-            record("equilibrium");
-            mode_ = Mode::Loading;
-            final_by_stiffness_ = false;
-            plateau_strain_ = -1.0;
-          }
-        } else if (mode_ == Mode::Relaxing && atEquilibrium()) {
-          record("equilibrium");
-          adaptDamping();
-          mode_ = Mode::Loading;
-        }
-        // Load-carrying capacity lost: a residual ligament (a hinge) can keep the
-        // grips connected while the sample carries nothing. Below 1% of the peak
-        // stress, beyond the strain of the peak, and at rest: failed.
-        if (mode_ != Mode::Final && out_.peak_stress > 0 && std::abs(stress_) <= 0.01 * out_.peak_stress &&
-            strain_ > out_.strain_at_peak && atEquilibrium()) {
-          out_.full_failure = true;
-          out_.stop_reason = "full failure: the stress fell below 1% of the peak (a residual ligament remains)";
-          record("final");
-          break;
-        }
-        // The same while loading goes on. After the crack has crossed, a one-node
-        // ligament (a hinge) can keep the grips connected while the two halves are
-        // dragged along by the grips: the reaction is then the viscous drag of the
-        // moving halves (constant: ~1.5% of the peak in `verify --full`'s SENT, 5.6%
-        // in the 700 x 700 paper-size sample), so
-        // neither "below 1% of the peak" nor the equilibrium test above (kinetic
-        // against the grips' elastic energy, ~0 here) ever passes, and loading ran on
-        // to ~10x the peak strain until the bonds next to the grips broke across the
-        // width (+40% released energy). What is gone is the STIFFNESS: if the stress
-        // the sample carries (the grip reaction less that drag, transmittedStress()),
-        // below kNoStiffnessCeiling of the peak, rises by less than 1% of the peak while
-        // the applied strain grows by a quarter of the strain at the peak (an incremental
-        // modulus below ~4% of the secant at the peak), no load path that matters is
-        // left: loading stops and, as after a disconnection, the run ends once the
-        // stress has fallen below 1% of the peak; if the sample comes to rest still
-        // carrying more, it is a load path after all and loading resumes.
-        // A snap-back or an equilibrium restarts the window.
-        double carried = 0.0;
-        if (mode_ == Mode::Loading && out_.peak_stress > 0 && strain_ > out_.strain_at_peak &&
-            std::abs(carried = transmittedStress()) <= kNoStiffnessCeiling * out_.peak_stress) {
-          if (plateau_strain_ < 0.0) {
-            plateau_strain_ = strain_;
-            plateau_stress_ = carried;
-          } else if (strain_ - plateau_strain_ >= 0.25 * out_.strain_at_peak) {
-            if (carried - plateau_stress_ <= 0.01 * out_.peak_stress) {
-              record("no_stiffness");
-              mode_ = Mode::Final;
-              target_strain_ = strain_;  // hold the grips where they are
-              equilibrium_hits_ = 0;
-              final_by_stiffness_ = true;
-            }
-            plateau_strain_ = strain_;
-            plateau_stress_ = carried;
-          }
-        } else {
-          plateau_strain_ = -1.0;
-        }
-        // Connectivity after new breaks (every 10 checks during loading, at each
-        // equilibrium while relaxing).
-        if (mode_ != Mode::Final && total_breaks_ != last_connect_check_break_ &&
-            (out_.steps % (10 * check) == 0 || mode_ == Mode::Loading)) {
-          last_connect_check_break_ = total_breaks_;
-          if (!gripsConnectedGlobal(layout_, nodes_, state_, comm_)) {
-            record("disconnected");
-            mode_ = Mode::Final;
-            equilibrium_hits_ = 0;
-          }
-        }
-      }
-      if (out_.steps % scene_.output.history_every == 0) {
+    if (!restored_) begin();
+    while (!done_) {
+      if (limitReached()) break;
+      if (!(s_.jump_pending && elasticJump())) timeStep();
+      controlCrack();
+      if (out_.steps % kCheckInterval == 0) check();
+      if (!done_ && out_.steps % scene_.output.history_every == 0) {
         record("");
         maybeSnapshot();
       }
-      if (out_.steps % 200 == 0) progress();
+      if (out_.steps % kProgressInterval == 0) progress();
       // Last in the iteration: a checkpoint here holds everything the next
       // iteration reads, so a restored run re-enters the loop exactly here.
-      if (out_.steps % check == 0 && pollStopAndCheckpoint()) break;
+      if (!done_ && out_.steps % kCheckInterval == 0 && pollStopAndCheckpoint()) break;
+      flushRow();
     }
-    out_.strain = strain_;
-    out_.final_stress = stress_;
+    flushRow();
+    out_.strain = s_.strain;
+    out_.final_stress = s_.stress;
     out_.released_energy = out_.broken.releasedEnergy(physics_, layout_.horizon());
     progress();
     return out_;
   }
 
-  double stress() const { return stress_; }
+  double stress() const { return s_.stress; }
   const RunOutcome& outcome() const { return out_; }  // so far (e.g. after an InstabilityError)
   const StepTimers& timers() const { return timers_; }
 
  private:
-  enum class Mode { Loading = 0, Relaxing = 1, Final = 2 };
+  enum Mode : std::int64_t { kLoading = 0, kRelaxing = 1, kFinal = 2 };
 
-  // SIGINT / SIGTERM (harness/io/stop_signal.hpp) and checkpoints. One collective per
-  // check: every rank stops, and checkpoints, at the same step, whichever rank the
-  // signal reached or whose clock says a checkpoint is due. Returns true to stop.
-  bool pollStopAndCheckpoint() {
-    const auto now = std::chrono::steady_clock::now();
-    const double minutes = scene_.output.checkpoint_minutes;
-    const bool due_time = ckpt_hash_ != 0 && minutes > 0 &&
-                          std::chrono::duration<double>(now - last_ckpt_time_).count() >= 60.0 * minutes;
-    const std::int64_t flags = comm_.maxInt64((stopRequested() ? 1 : 0) | (due_time ? 2 : 0));
-    const std::int64_t every = scene_.output.checkpoint_every;
-    const bool due_steps = ckpt_hash_ != 0 && every > 0 && out_.steps - last_ckpt_step_ >= every;
-    if (ckpt_hash_ != 0 && (flags != 0 || due_steps)) writeCheckpointNow();
-    if (!(flags & 1)) return false;
-    out_.stop_signal = static_cast<int>(comm_.maxInt64(stopSignal()));
-    out_.stop_reason = fmt::format("stopped by signal {} ({}) before full failure{}", out_.stop_signal,
-                                   out_.stop_signal == SIGINT ? "SIGINT" : "SIGTERM",
-                                   ckpt_hash_ != 0 ? "; checkpoint written (perigrain run --restart DIR continues)" : "");
-    record("stopped");
+  // Every member the loop reads, saved and restored from this one list.
+  struct State {
+    double strain = 0, stress = 0;
+    double energy_since_relax = 0;  // since the last relaxation ended (kappa rule)
+    double energy_since_cut = 0;    // since the last cut (kappa/2 while relaxing: cut again, deeper)
+    double cut = 0;                 // the fraction of the strain the last cut took off
+    double secant0 = 0;             // secant stiffness of the intact sample
+    double stiffness_ratio = 1;     // secant now / secant0 at the last relaxation (damping and rate follow it)
+    double dt = 0, damping = 0;     // Verlet step and viscous damping rate
+    double adr_damping = 0;         // adaptive relaxation: c for the next pseudo step
+    double work = 0;                // work of the grips on the sample (energy check)
+    double residual = 0;            // out-of-balance force / (sigma_m dx) at the last check
+    double plateau_strain = -1, plateau_stress = 0;  // start of the no-stiffness window (-1: none)
+    std::int64_t total_breaks = 0, last_break_step = -1000, last_connect_check_break = -1;
+    std::int64_t last_checkpoint_step = 0, equilibrium_hits = 0, final_hits = 0, snapshots_taken = 0;
+    std::int64_t checks = 0, mode = kLoading, jump_pending = 0, by_ligament = 0;
+  };
+
+  template <class F>
+  void members(F&& f) {
+    f("s.strain", s_.strain);
+    f("s.stress", s_.stress);
+    f("s.energy_since_relax", s_.energy_since_relax);
+    f("s.energy_since_cut", s_.energy_since_cut);
+    f("s.cut", s_.cut);
+    f("s.secant0", s_.secant0);
+    f("s.stiffness_ratio", s_.stiffness_ratio);
+    f("s.dt", s_.dt);
+    f("s.damping", s_.damping);
+    f("s.adr_damping", s_.adr_damping);
+    f("s.grip_work", s_.work);
+    f("s.residual", s_.residual);
+    f("s.plateau_strain", s_.plateau_strain);
+    f("s.plateau_stress", s_.plateau_stress);
+    f("s.total_breaks", s_.total_breaks);
+    f("s.last_break_step", s_.last_break_step);
+    f("s.last_connect_check_break", s_.last_connect_check_break);
+    f("s.last_checkpoint_step", s_.last_checkpoint_step);
+    f("s.equilibrium_hits", s_.equilibrium_hits);
+    f("s.final_hits", s_.final_hits);
+    f("s.snapshots_taken", s_.snapshots_taken);
+    f("s.checks", s_.checks);
+    f("s.mode", s_.mode);
+    f("s.jump_pending", s_.jump_pending);
+    f("s.by_ligament", s_.by_ligament);
+    f("o.steps", out_.steps);
+    f("o.kernel_passes", out_.kernel_passes);
+    f("o.snapbacks", out_.snapbacks);
+    f("o.equilibria", out_.equilibria);
+    f("o.max_equilibrium_residual", out_.max_equilibrium_residual);
+    f("o.time", out_.time);
+    f("o.peak_stress", out_.peak_stress);
+    f("o.strain_at_peak", out_.strain_at_peak);
+    f("o.dt", out_.dt);
+    f("o.dt_crit", out_.dt_crit);
+    f("o.broken", out_.broken);
+  }
+  static void readMember(const SolverBlobReader& r, const char* key, double& v) { v = r.real(key); }
+  static void readMember(const SolverBlobReader& r, const char* key, std::int64_t& v) { v = r.integer(key); }
+  static void readMember(const SolverBlobReader& r, const char* key, int& v) { v = static_cast<int>(r.integer(key)); }
+  static void readMember(const SolverBlobReader& r, const char* key, BreakCounts& v) {
+    unpackInt64s(r.bytes(key), &v.by_class_shell[0][0], static_cast<std::size_t>(kBondClassCount) * kMaxShells);
+  }
+  static void writeMember(std::map<std::string, SolverValue>& b, const char* key, double v) { b[key] = v; }
+  static void writeMember(std::map<std::string, SolverValue>& b, const char* key, std::int64_t v) { b[key] = v; }
+  static void writeMember(std::map<std::string, SolverValue>& b, const char* key, int v) { b[key] = std::int64_t{v}; }
+  static void writeMember(std::map<std::string, SolverValue>& b, const char* key, const BreakCounts& v) {
+    b[key] = packInt64s(&v.by_class_shell[0][0], static_cast<std::size_t>(kBondClassCount) * kMaxShells);
+  }
+
+  // ---------------------------------------------------------------- phases of a run
+
+  // The first state: a small probe strain applied to the whole sample, whose
+  // equilibrium is then scaled to the first break (an elastic jump); without
+  // jumps (loading.elastic_jump = false), the unstrained sample, loaded from there.
+  void begin() {
+    if (!scene_.loading.elastic_jump) {
+      passForces();
+      record("start");
+      flushRow();
+      return;
+    }
+    s_.strain = kProbeStrain * dc_.strain_m;
+    for (int ly = 0; ly < sd_.ny; ++ly)
+      for (int lx = 0; lx < sd_.nx; ++lx)
+        nodes_.uy[sd_.index(lx, ly)] = s_.strain * (sd_.positionY(ly) - 0.5 * sample_.height);
+    passForces();
+    s_.mode = kRelaxing;  // held at the probe strain until equilibrium
+    record("start");
+    flushRow();
+  }
+
+  bool limitReached() {
+    if (out_.steps >= scene_.solver.max_steps) {
+      out_.stop_reason = "solver.max_steps reached before full failure";
+      return true;
+    }
+    if (s_.strain > scene_.loading.max_strain) {
+      out_.stop_reason = "loading.max_strain reached before full failure";
+      return true;
+    }
+    return false;
+  }
+
+  // One step of the integrator; the grips move with the strain while loading.
+  void timeStep() {
+    const double strain_before = s_.strain;
+    if (s_.mode == kLoading) s_.strain += loadingRate() * out_.dt;
+    imposeGrips(s_.strain);
+    CommHalo halo{comm_, nodes_};
+    BreakCounts c;
+    if (adr_) {
+      relaxation_.advance(nodes_, sd_, s_.adr_damping);
+      c = forcePass(halo);
+      const auto q = relaxation_.quotient(nodes_, sd_);
+      ExactSum num = q.num, den = q.den;
+      sumExact(comm_, num);
+      sumExact(comm_, den);
+      s_.adr_damping = AdaptiveRelaxation::damping(num.value(), den.value());
+    } else {
+      const VerletParameters p{s_.dt, s_.damping};
+      c = fast_precision_ ? advanceOneStepOverlapped<KernelPrecision::Fast>(layout_, physics_, nodes_, state_, p,
+                                                                             boxes_, halo, &timers_)
+                          : advanceOneStepOverlapped(layout_, physics_, nodes_, state_, p, boxes_, halo, &timers_);
+    }
+    ++out_.steps;
+    ++out_.kernel_passes;
+    out_.time += out_.dt;
+    account(reduceStep(c));
+    // Work of the grips on the sample (the bound of the energy check).
+    s_.work += s_.stress * dc_.sigma_m * sample_.width * (s_.strain - strain_before) * sample_.height;
+    // A non-finite force reaches the reaction as soon as it reaches a grip.
+    if (!std::isfinite(s_.stress)) checkStability();
+    notePeak();
+  }
+
+  // kappa released since the last relaxation ended (or, while relaxing, since
+  // the last cut): cut the strain.
+  void controlCrack() {
+    if (s_.mode == kFinal) return;
+    // A crack that runs on after a cut was not arrested by it: cut again once half
+    // of kappa more is released, each time twice as deep (up to kMaxCut).
+    const bool again = s_.mode == kRelaxing;
+    const double released = again ? s_.energy_since_cut : s_.energy_since_relax;
+    if (released < (again ? 0.5 : 1.0) * dc_.kappa) return;
+    record("snapback");  // the state before the cut: a point of the loading envelope
+    ++out_.snapbacks;
+    s_.cut = again ? std::min(kMaxCut, 2.0 * s_.cut) : scene_.solver.relax_fraction;
+    scaleState(1.0 - s_.cut);
+    s_.energy_since_cut = 0.0;
+    s_.mode = kRelaxing;
+    s_.equilibrium_hits = 0;
+    s_.jump_pending = 0;
+    maybeSnapshot();
+  }
+
+  // Every kCheckInterval steps: numerical stability, equilibrium and what it
+  // decides (the end of a relaxation, an elastic jump, failure at rest), the
+  // grips' connectivity after new breaks, and the final state.
+  void check() {
+    ++s_.checks;
+    checkStability();
+    const bool at_rest = atEquilibrium();
+    if (s_.mode == kFinal) {
+      s_.final_hits = std::abs(s_.stress) <= kFailureStress * out_.peak_stress ? s_.final_hits + 1 : 0;
+      if (s_.final_hits >= kFinalHits)
+        finish(s_.by_ligament ? "full failure: below 5% of the peak the stress the sample carries stopped growing "
+                                "with the strain (a residual ligament remains), then it fell below 1% of the peak"
+                              : "full failure: grips disconnected and the stress fell below 1% of the peak");
+      else if (s_.by_ligament && at_rest)
+        resumeLoading();  // came to rest carrying more than 1% of the peak: a load path after all
+      return;
+    }
+    if (at_rest) onEquilibrium();
+    if (!done_) checkNoStiffness();
+    if (!done_) checkConnectivity();
+  }
+
+  // See kNoStiffnessCeiling. The stress the sample carries is the grip reaction
+  // less the viscous drag of the moving nodes (transmittedStress): two halves
+  // dragged by their grips through a hinge have a reaction that is all drag.
+  // Loading stops and, as after a disconnection, the run ends once the stress is
+  // below kFailureStress of the peak; a sample that comes to rest carrying more
+  // is a load path after all, and loading resumes.
+  void checkNoStiffness() {
+    double carried = 0.0;
+    if (s_.mode != kLoading || !pastThePeak() ||
+        std::abs(carried = transmittedStress()) > kNoStiffnessCeiling * out_.peak_stress) {
+      s_.plateau_strain = -1.0;
+      return;
+    }
+    if (s_.plateau_strain < 0.0) {
+      s_.plateau_strain = s_.strain;
+      s_.plateau_stress = carried;
+      return;
+    }
+    if (s_.strain - s_.plateau_strain < kNoStiffnessStrain * out_.strain_at_peak) return;
+    if (carried - s_.plateau_stress <= kFailureStress * out_.peak_stress) {
+      record("no_stiffness");
+      s_.by_ligament = 1;
+      s_.mode = kFinal;
+      s_.jump_pending = 0;
+      s_.final_hits = 0;
+    }
+    s_.plateau_strain = s_.strain;
+    s_.plateau_stress = carried;
+  }
+
+  // The stress the sample carries, over sigma_m: the mean grip reaction less the
+  // viscous drag of the moving nodes, D = gamma·sum_free sign(y - H/2)·m·v_y. By
+  // the momentum balance of each half (m·a = f_bonds - gamma·m·v, Sec. 3's
+  // damping), reaction - D is the force transmitted across the mid-plane plus
+  // inertia. Summed exactly (same on every rank split). The relaxation's
+  // velocities are pseudo velocities with no drag of this kind: the reaction.
+  double transmittedStress() {
+    if (adr_) return s_.stress;
+    ExactSum drag;
+    const double yc = 0.5 * sample_.height;
+    for (int ly = 0; ly < sd_.ny; ++ly) {
+      const double y = sd_.positionY(ly);
+      if (y == yc) continue;
+      for (int lx = 0; lx < sd_.nx; ++lx) {
+        const std::size_t i = sd_.index(lx, ly);
+        if (nodes_.constraint[i] != kFree) continue;
+        const double m = physics_.nodeMassOf(nodes_.phase[i]);
+        if (m > 0.0 && nodes_.vy[i] != 0.0) drag.add((y > yc ? m : -m) * nodes_.vy[i]);
+      }
+    }
+    sumExact(comm_, drag);
+    return s_.stress - s_.damping * drag.value() / (2.0 * sample_.width) / dc_.sigma_m;
+  }
+
+  void onEquilibrium() {
+    ++out_.equilibria;
+    out_.max_equilibrium_residual = std::max(out_.max_equilibrium_residual, s_.residual);
+    record("equilibrium");
+    if (s_.mode == kRelaxing) {
+      adaptDamping();
+      s_.energy_since_relax = 0.0;
+      s_.mode = kLoading;
+    }
+    // Load-carrying capacity lost with the grips still connected (a residual
+    // ligament, a hinge): at rest, cracked, below 1% of the peak stress. (Not
+    // "beyond the strain of the peak": cuts take the strain below it.)
+    if (pastThePeak() && s_.stress <= kFailureStress * out_.peak_stress) {
+      finish("full failure: at rest beyond the peak the sample carries less than 1% of the peak stress (a residual "
+             "ligament connects the grips)");
+      return;
+    }
+    // At the next step: nothing is breaking, jump to the next break.
+    s_.jump_pending = scene_.loading.elastic_jump ? 1 : 0;
+  }
+
+  // Connectivity after new breaks: every kConnectivityEvery checks while
+  // relaxing, at every check while loading.
+  void checkConnectivity() {
+    if (s_.total_breaks == s_.last_connect_check_break) return;
+    if (s_.mode == kRelaxing && s_.checks % kConnectivityEvery != 0) return;
+    s_.last_connect_check_break = s_.total_breaks;
+    if (gripsConnectedGlobal(layout_, nodes_, state_, comm_)) return;
+    record("disconnected");
+    s_.mode = kFinal;
+    s_.jump_pending = 0;
+    s_.final_hits = 0;
+  }
+
+  // Bonds have broken and the stress has been higher than it is now.
+  bool pastThePeak() const { return s_.total_breaks > 0 && out_.peak_stress > 0 && s_.stress < out_.peak_stress; }
+
+  void resumeLoading() {
+    ++out_.equilibria;
+    out_.max_equilibrium_residual = std::max(out_.max_equilibrium_residual, s_.residual);
+    record("equilibrium");
+    s_.mode = kLoading;
+    s_.by_ligament = 0;
+    s_.plateau_strain = -1.0;
+  }
+
+  void finish(const char* reason) {
+    out_.full_failure = true;
+    out_.stop_reason = reason;
+    record("final");
+    done_ = true;
+  }
+
+  // ---------------------------------------------------------------- equilibrium, jumps, cuts
+
+  // A true static equilibrium (see the header comment). Sets s_.residual.
+  bool atEquilibrium() {
+    s_.residual = residual();
+    const bool quiet = out_.steps - s_.last_break_step >= kCheckInterval;
+    bool ok = quiet && s_.residual <= scene_.solver.equilibrium_tolerance && !(s_.strain > 0 && s_.stress < 0);
+    if (ok) ok = comm_.maxInt64(stretchingNearCritical(layout_, physics_, nodes_, state_, kNearCriticalMargin)) == 0;
+    s_.equilibrium_hits = ok ? s_.equilibrium_hits + 1 : 0;
+    return s_.equilibrium_hits >= kEquilibriumHits;
+  }
+
+  // The largest out-of-balance force component of a free degree of freedom, over
+  // sigma_m·dx (the force a node's cross-section carries at the matrix strength).
+  double residual() {
+    const double local = outOfBalance(nodes_, sd_).max_abs;
+    return comm_.maxDouble(local) / (dc_.sigma_m * sd_.dx);
+  }
+
+  // The response is linear in the strain up to the next break: scale the state
+  // until the most loaded bond is at kJumpStretchRatio of s0, as one step of the
+  // run. False (no step taken) if that bond is there already.
+  bool elasticJump() {
+    s_.jump_pending = 0;
+    const double q = comm_.maxDouble(maxStretchRatio(layout_, physics_, nodes_, state_));
+    const double factor = q > 0.0 ? std::min(kJumpStretchRatio / q, kMaxJumpFactor) : kMaxJumpFactor;
+    if (!(factor > 1.0)) return false;
+    const double stress_before = s_.stress, strain_before = s_.strain;
+    scaleState(factor, velocityScale());
+    // The energy the jump puts in, (1/2)·(F0 + F1)·(u1 - u0) of the linear response.
+    s_.work += 0.5 * (stress_before + s_.stress) * dc_.sigma_m * sample_.width * (s_.strain - strain_before) *
+               sample_.height;
+    ++out_.steps;
+    out_.time += out_.dt;
+    notePeak();
+    record("elastic_jump");
     return true;
   }
 
-  void writeCheckpointNow() {
-    last_ckpt_step_ = out_.steps;
-    last_ckpt_time_ = std::chrono::steady_clock::now();
-    CheckpointData d = gatherCheckpoint(layout_, nodes_, state_, comm_, ckpt_hash_);
-    auto& b = d.solver;
-    b["s.strain"] = strain_;
-    b["s.stress"] = stress_;
-    b["s.energy_since_relax"] = energy_since_relax_;
-    b["s.secant0"] = secant0_;
-    b["s.target_strain"] = target_strain_;
-    b["s.cut_step"] = cut_step_;
-    b["s.plateau_strain"] = plateau_strain_;
-    b["s.plateau_stress"] = plateau_stress_;
-    b["s.final_by_stiffness"] = std::int64_t{final_by_stiffness_ ? 1 : 0};
-    b["s.grip_work"] = work_;
-    b["s.dt"] = params_.dt;
-    b["s.damping"] = params_.damping;
-    b["s.total_breaks"] = total_breaks_;
-    b["s.last_break_step"] = last_break_step_;
-    b["s.last_cut_step"] = last_cut_step_;
-    b["s.last_connect_check_break"] = last_connect_check_break_;
-    b["s.last_checkpoint_step"] = last_ckpt_step_;
-    b["s.equilibrium_hits"] = std::int64_t{equilibrium_hits_};
-    b["s.final_hits"] = std::int64_t{final_hits_};
-    b["s.snapshots_taken"] = std::int64_t{snapshots_taken_};
-    b["s.mode"] = static_cast<std::int64_t>(mode_);
-    b["o.steps"] = out_.steps;
-    b["o.kernel_passes"] = out_.kernel_passes;
-    b["o.snapbacks"] = std::int64_t{out_.snapbacks};
-    b["o.time"] = out_.time;
-    b["o.peak_stress"] = out_.peak_stress;
-    b["o.strain_at_peak"] = out_.strain_at_peak;
-    b["o.dt"] = out_.dt;
-    b["o.dt_crit"] = out_.dt_crit;
-    b["o.broken"] = packInt64s(&out_.broken.by_class_shell[0][0],
-                               static_cast<std::size_t>(kBondClassCount) * kMaxShells);
-    obs_.onCheckpoint(d);
+  // u <- factor·u, v <- 0, strain <- factor·strain, forces and reaction anew.
+  // u <- factor·u, strain <- factor·strain, forces and reaction anew; the
+  // velocities are `rate`·u: a state that goes on deforming as the linear
+  // response to a strain growing at `rate` (0 for one held at rest). Starting a
+  // ramp from rest instead makes the grips outrun the sample, whose reaction
+  // then overshoots the quasi-static one (the peak with it).
+  void scaleState(double factor, double rate = 0.0) {
+    const double v_per_u = s_.strain > 0 ? rate / (factor * s_.strain) : 0.0;
+    for (std::size_t i = 0; i < nodes_.size(); ++i) {
+      nodes_.ux[i] *= factor;
+      nodes_.uy[i] *= factor;
+      nodes_.vx[i] = v_per_u * nodes_.ux[i];
+      nodes_.vy[i] = v_per_u * nodes_.uy[i];
+    }
+    s_.strain *= factor;
+    s_.adr_damping = 0.0;
+    passForces();
   }
 
-  // Rows (local) that lie in the global top or bottom grip_rows (a rank of the
-  // middle of the sample has none).
+  // The strain rate of the loading that follows a jump, per unit of the
+  // integrator's time: physical time for velocity-Verlet, one pseudo step
+  // (the strain increment of a step) for the relaxation.
+  double velocityScale() const { return adr_ ? loadingRate() * out_.dt : loadingRate(); }
+
+  // ---------------------------------------------------------------- forces, grips, reductions
+
+  BreakCounts forcePass(CommHalo& halo) {
+    return fast_precision_ ? overlappedForcePass<KernelPrecision::Fast>(layout_, physics_, nodes_, state_, boxes_, halo)
+                           : overlappedForcePass(layout_, physics_, nodes_, state_, boxes_, halo);
+  }
+
+  // Forces at the current displacements (no time step).
+  void passForces() {
+    imposeGrips(s_.strain);
+    CommHalo halo{comm_, nodes_};
+    const BreakCounts c = forcePass(halo);
+    ++out_.kernel_passes;
+    account(reduceStep(c));
+  }
+
+  // Rows (local) in the global top or bottom grip_rows (a middle rank has none).
   bool isGripRow(int ly) const {
     const int gy = sd_.y0 + ly;
     return gy < sample_.grip_rows || gy >= sd_.ny_global - sample_.grip_rows;
@@ -353,30 +547,6 @@ class SnapBackSolver {
     }
   }
 
-  // The stress the sample carries, over sigma_m: the mean grip reaction less the
-  // viscous drag of the moving nodes, D = gamma·sum_free sign(y - H/2)·m·v_y. By
-  // the momentum balance of each half (m·a = f_bonds - gamma·m·v, Sec. 3's
-  // damping), reaction - D is the force transmitted across the mid-plane plus
-  // inertia: ~0 for two halves dragged rigidly by their grips through a hinge,
-  // whose reaction is all drag. Summed exactly (same on every rank split).
-  double transmittedStress() {
-    ExactSum drag;
-    const double yc = 0.5 * sample_.height;
-    for (int ly = 0; ly < sd_.ny; ++ly) {
-      const double y = sd_.positionY(ly);
-      if (y == yc) continue;
-      for (int lx = 0; lx < sd_.nx; ++lx) {
-        const std::size_t i = sd_.index(lx, ly);
-        if (nodes_.constraint[i] != kFree) continue;
-        const double m = physics_.nodeMassOf(nodes_.phase[i]);
-        if (m > 0.0 && nodes_.vy[i] != 0.0) drag.add((y > yc ? m : -m) * nodes_.vy[i]);
-      }
-    }
-    sumExact(comm_, drag);
-    const double d = params_.damping * drag.value() / (2.0 * sample_.width) / dc_.sigma_m;
-    return stress_ - d;
-  }
-
   // Mean of the forces the sample exerts on the two grips, over sigma_m:
   // sigma = (F_bottom - F_top) / (2 W), summed exactly.
   ExactSum localReaction() const {
@@ -393,7 +563,7 @@ class SnapBackSolver {
   }
 
   // The per-step reduction, one allreduce: this rank's break counts (integers) and
-  // the digits of its reaction-force sum. Returns the global counts; sets stress_.
+  // the digits of its reaction-force sum. Returns the global counts; sets the stress.
   BreakCounts reduceStep(BreakCounts c) {
     ExactSum f = localReaction();
     if (comm_.size() > 1) {
@@ -408,7 +578,7 @@ class SnapBackSolver {
         std::copy_n(buf.begin() + k * kMaxShells, kMaxShells, c.by_class_shell[k].begin());
       std::copy_n(buf.begin() + nc, ExactSum::kDigits, f.digits().begin());
     }
-    stress_ = f.value() / (2.0 * sample_.width) / dc_.sigma_m;
+    s_.stress = f.value() / (2.0 * sample_.width) / dc_.sigma_m;
     return c;
   }
 
@@ -416,40 +586,26 @@ class SnapBackSolver {
     const std::int64_t n = c.total();
     if (n == 0) return;
     out_.broken += c;
-    total_breaks_ += n;
-    energy_since_relax_ += c.releasedEnergy(physics_, layout_.horizon());
-    last_break_step_ = out_.steps;
+    s_.total_breaks += n;
+    const double e = c.releasedEnergy(physics_, layout_.horizon());
+    s_.energy_since_relax += e;
+    s_.energy_since_cut += e;
+    s_.last_break_step = out_.steps;
   }
 
-  void passForces() {
-    imposeGrips(strain_);
-    CommHalo halo{comm_, nodes_};
-    const BreakCounts c =
-        fast_precision_ ? overlappedForcePass<KernelPrecision::Fast>(layout_, physics_, nodes_, state_, boxes_, halo)
-                        : overlappedForcePass(layout_, physics_, nodes_, state_, boxes_, halo);
-    ++out_.kernel_passes;
-    account(reduceStep(c));
-  }
-
-  void stepOnce() {
-    imposeGrips(strain_);
-    CommHalo halo{comm_, nodes_};
-    const BreakCounts c =
-        fast_precision_ ? advanceOneStepOverlapped<KernelPrecision::Fast>(layout_, physics_, nodes_, state_, params_,
-                                                                          boxes_, halo, &timers_)
-                        : advanceOneStepOverlapped(layout_, physics_, nodes_, state_, params_, boxes_, halo, &timers_);
-    ++out_.steps;
-    ++out_.kernel_passes;
-    out_.time += out_.dt;
-    account(reduceStep(c));
-    // A non-finite force reaches the reaction as soon as it reaches a grip: check
-    // now rather than at the next 20-step check (the reaction is global, so every
-    // rank takes this branch together).
-    if (!std::isfinite(stress_)) checkStability();
-    if (stress_ > out_.peak_stress) {
-      out_.peak_stress = stress_;
-      out_.strain_at_peak = strain_;
+  void notePeak() {
+    if (s_.stress > out_.peak_stress) {
+      out_.peak_stress = s_.stress;
+      out_.strain_at_peak = s_.strain;
     }
+  }
+
+  // The applied strain rate, raised as the sample softens: the stress lags the
+  // grips by ~ secant stiffness x rate x response time, and the response time
+  // (the lowest mode's period) grows as 1/sqrt(stiffness), so rate/sqrt(ratio)
+  // keeps that lag what it is for the intact sample (at most kMaxRateFactor x).
+  double loadingRate() const {
+    return scene_.loading.strain_rate * std::min(kMaxRateFactor, 1.0 / std::sqrt(s_.stiffness_ratio));
   }
 
   // Secant stiffness of the sample now, relative to the intact one. The damping
@@ -457,89 +613,85 @@ class SnapBackSolver {
   // with a rate fixed to the intact sample's mode, a cracked sample's slow mode
   // would be overdamped and creep to equilibrium (decay rate omega^2/gamma).
   void adaptDamping() {
-    if (!(strain_ > 0.0) || !(stress_ > 0.0)) return;
-    const double secant = stress_ / strain_;
-    if (secant0_ <= 0.0) secant0_ = secant;
-    const double ratio = std::clamp(secant / secant0_, 0.0025, 1.0);  // gamma >= 5% of the intact value
-    params_.damping = dc_.gamma * std::sqrt(ratio);
+    if (!(s_.strain > 0.0) || !(s_.stress > 0.0)) return;
+    const double secant = s_.stress / s_.strain;
+    if (s_.secant0 <= 0.0) s_.secant0 = secant;
+    s_.stiffness_ratio = std::clamp(secant / s_.secant0, kMinSecantRatio, 1.0);
+    s_.damping = dc_.gamma * std::sqrt(s_.stiffness_ratio);
   }
 
-  bool atEquilibrium() {
-    ExactSum ke_sum = kineticEnergy(nodes_, physics_, sd_);
-    sumExact(comm_, ke_sum);
-    const double ke = ke_sum.value();
-    // Elastic energy in equilibrium = work of the grips, (1/2)·F·displacement:
-    // no extra pass over the bonds needed.
-    const double u = 0.5 * (stress_ * dc_.sigma_m * sample_.width) * (strain_ * sample_.height);
-    const bool quiet = out_.steps - last_break_step_ >= 20;
-    const bool ok = quiet && (ke <= scene_.solver.equilibrium_tolerance * u || u <= 0.0 ||
-                              ke <= 1e-30 * (1.0 + u));
-    equilibrium_hits_ = ok ? equilibrium_hits_ + 1 : 0;
-    return equilibrium_hits_ >= 2;
-  }
+  // ---------------------------------------------------------------- stability
 
   // Instability: (1) the first node in global index order (the same node whatever
   // the split, reported identically by every rank) with a non-finite displacement,
-  // velocity or force; (2) an energy blow-up: the kinetic energy can never exceed
-  // the work the grips have done on the sample (damping and breaking only take
-  // energy out), so KE > 2·(work + elastic energy of the grips) + a floor far below
-  // any physical energy means the integration itself is adding energy (dt above
-  // the stability bound, negative damping): caught while the values are still finite.
+  // velocity or force; (2) with viscous dynamics, an energy blow-up: the kinetic
+  // energy can never exceed the work the grips have done on the sample (damping
+  // and breaking only take energy out), so KE > 2·(work + elastic energy of the
+  // grips) + a floor far below any physical energy means the integration itself
+  // is adding energy (dt above the stability bound, negative damping). The
+  // relaxation's velocities are pseudo velocities: only (1) applies there.
   void checkStability() {
     constexpr std::int64_t none = std::numeric_limits<std::int64_t>::max();
-    std::int64_t bad = none;
-    // |x| < 1e150 rather than isfinite: a finite but huge velocity would overflow
-    // 0.5·m·v² in the energy check below (and ExactSum::add needs finite addends).
-    auto bad_value = [](double x) { return !(std::abs(x) < 1e150); };
-    for (int ly = 0; ly < sd_.ny && bad == none; ++ly)
-      for (int lx = 0; lx < sd_.nx; ++lx) {
-        const std::size_t i = sd_.index(lx, ly);
-        if (bad_value(nodes_.ux[i]) || bad_value(nodes_.uy[i]) || bad_value(nodes_.vx[i]) ||
-            bad_value(nodes_.vy[i]) || bad_value(nodes_.fx[i]) || bad_value(nodes_.fy[i])) {
-          bad = static_cast<std::int64_t>(sd_.globalIndex(i));
-          break;
-        }
-      }
-    bad = comm_.minInt64(bad);
-    const std::string cause = fmt::format(
-        "likely cause: the time step (dt = {:.6g} = {:.4g} dt_crit, solver.dt_factor = {}) or too little damping "
-        "(solver.damping = {})",
-        out_.dt, out_.dt / out_.dt_crit, scene_.solver.dt_factor, scene_.solver.damping);
+    const std::int64_t bad = comm_.minInt64(firstBadNode());
     InstabilityError::Where w;
     w.step = out_.steps;
-    w.grip_work = work_;
-    if (bad != none || !std::isfinite(stress_)) {
+    w.grip_work = s_.work;
+    if (bad != none || !std::isfinite(s_.stress)) {
       w.kind = "non-finite";
-      if (bad == none) {
-        throw InstabilityError(fmt::format("numerical instability at step {}: the reaction stress is {}; {}", out_.steps,
-                                           stress_, cause),
+      if (bad == none)
+        throw InstabilityError(fmt::format("numerical instability at step {}: the reaction stress is {}; {}",
+                                           out_.steps, s_.stress, likelyCause()),
                                w);
-      }
       describeNode(bad, w);
       throw InstabilityError(
           fmt::format("numerical instability at step {}: node {} at ({:.6g}, {:.6g}) has a non-finite (or > 1e150) "
-                      "displacement, velocity or force (u = ({:.3g}, {:.3g}), v = ({:.3g}, {:.3g}), f = ({:.3g}, {:.3g})); {}",
+                      "displacement, velocity or force (u = ({:.3g}, {:.3g}), v = ({:.3g}, {:.3g}), f = ({:.3g}, "
+                      "{:.3g})); {}",
                       out_.steps, bad, w.x, w.y, w.state[0], w.state[1], w.state[2], w.state[3], w.state[4],
-                      w.state[5], cause),
+                      w.state[5], likelyCause()),
           w);
     }
+    if (!adr_) checkEnergy(w);
+  }
+
+  // Global index of this rank's first node with a value beyond 1e150 (rather than
+  // only non-finite: a finite but huge velocity would overflow 0.5·m·v²).
+  std::int64_t firstBadNode() const {
+    auto bad_value = [](double x) { return !(std::abs(x) < 1e150); };
+    for (int ly = 0; ly < sd_.ny; ++ly)
+      for (int lx = 0; lx < sd_.nx; ++lx) {
+        const std::size_t i = sd_.index(lx, ly);
+        if (bad_value(nodes_.ux[i]) || bad_value(nodes_.uy[i]) || bad_value(nodes_.vx[i]) ||
+            bad_value(nodes_.vy[i]) || bad_value(nodes_.fx[i]) || bad_value(nodes_.fy[i]))
+          return static_cast<std::int64_t>(sd_.globalIndex(i));
+      }
+    return std::numeric_limits<std::int64_t>::max();
+  }
+
+  void checkEnergy(InstabilityError::Where& w) {
     ExactSum ke_sum = kineticEnergy(nodes_, physics_, sd_);
     sumExact(comm_, ke_sum);
     const double ke = ke_sum.value();
     const double scale = dc_.sigma_m * dc_.strain_m * sample_.width * sample_.height;  // ~ elastic energy at sigma_m
-    const double u_grips = 0.5 * std::abs(stress_ * dc_.sigma_m * sample_.width * strain_ * sample_.height);
-    const double bound = 2.0 * (std::max(work_, 0.0) + u_grips) + 1e-6 * scale;
-    if (ke > bound) {
-      w.kind = "energy";
-      w.kinetic_energy = ke;
-      describeNode(fastestNode(), w);
-      throw InstabilityError(
-          fmt::format("numerical instability at step {}: energy blow-up, kinetic energy {:.6g} exceeds twice the work "
-                      "done by the grips plus their elastic energy ({:.6g}); the fastest node is {} at ({:.6g}, "
-                      "{:.6g}) with v = ({:.3g}, {:.3g}); {}",
-                      out_.steps, ke, bound, w.node, w.x, w.y, w.state[2], w.state[3], cause),
-          w);
-    }
+    const double u_grips = 0.5 * std::abs(s_.stress * dc_.sigma_m * sample_.width * s_.strain * sample_.height);
+    const double bound = 2.0 * (std::max(s_.work, 0.0) + u_grips) + 1e-6 * scale;
+    if (ke <= bound) return;
+    w.kind = "energy";
+    w.kinetic_energy = ke;
+    describeNode(fastestNode(), w);
+    throw InstabilityError(
+        fmt::format("numerical instability at step {}: energy blow-up, kinetic energy {:.6g} exceeds twice the work "
+                    "done by the grips plus their elastic energy ({:.6g}); the fastest node is {} at ({:.6g}, "
+                    "{:.6g}) with v = ({:.3g}, {:.3g}); {}",
+                    out_.steps, ke, bound, w.node, w.x, w.y, w.state[2], w.state[3], likelyCause()),
+        w);
+  }
+
+  std::string likelyCause() const {
+    return fmt::format(
+        "likely cause: the time step (dt = {:.6g} = {:.4g} dt_crit, solver.dt_factor = {}) or too little damping "
+        "(solver.damping = {})",
+        out_.dt, out_.dt / out_.dt_crit, scene_.solver.dt_factor, scene_.solver.damping);
   }
 
   // Global index of the node with the largest speed (ties: the lowest index).
@@ -577,39 +729,42 @@ class SnapBackSolver {
     for (int k = 0; k < 6; ++k) std::memcpy(&w.state[k], &bits[k], 8);
   }
 
-  // Linear elastic ramp skipped exactly: equilibrium at a probe strain, scaled.
-  void elasticJump() {
-    const double probe = 0.01 * dc_.strain_m;
-    strain_ = probe;
-    for (int ly = 0; ly < sd_.ny; ++ly)
-      for (int lx = 0; lx < sd_.nx; ++lx)
-        nodes_.uy[sd_.index(lx, ly)] = probe * (sd_.positionY(ly) - 0.5 * sample_.height);
-    passForces();
-    equilibrium_hits_ = 0;
-    const std::int64_t limit = std::min<std::int64_t>(out_.steps + 200000, scene_.solver.max_steps);
-    while (out_.steps < limit) {
-      stepOnce();
-      if (out_.steps % 20 == 0) {
-        checkStability();
-        if (atEquilibrium()) break;
-      }
+  // ---------------------------------------------------------------- observers
+
+  // SIGINT / SIGTERM (harness/io/stop_signal.hpp) and checkpoints. One collective per
+  // check: every rank stops, and checkpoints, at the same step, whichever rank the
+  // signal reached or whose clock says a checkpoint is due. Returns true to stop.
+  bool pollStopAndCheckpoint() {
+    const auto now = std::chrono::steady_clock::now();
+    const double minutes = scene_.output.checkpoint_minutes;
+    const bool due_time = ckpt_hash_ != 0 && minutes > 0 &&
+                          std::chrono::duration<double>(now - last_ckpt_time_).count() >= 60.0 * minutes;
+    const std::int64_t flags = comm_.maxInt64((stopRequested() ? 1 : 0) | (due_time ? 2 : 0));
+    const std::int64_t every = scene_.output.checkpoint_every;
+    const bool due_steps = ckpt_hash_ != 0 && every > 0 && out_.steps - s_.last_checkpoint_step >= every;
+    const bool stop = flags & 1;
+    flushRow();  // this step's row belongs to the history the checkpoint holds
+    if (ckpt_hash_ != 0 && (flags != 0 || due_steps)) writeCheckpointNow();
+    if (stop) {
+      out_.stop_signal = static_cast<int>(comm_.maxInt64(stopSignal()));
+      out_.stop_reason =
+          fmt::format("stopped by signal {} ({}) before full failure{}", out_.stop_signal,
+                      out_.stop_signal == SIGINT ? "SIGINT" : "SIGTERM",
+                      ckpt_hash_ != 0 ? "; checkpoint written (perigrain run --restart DIR continues)" : "");
+      // After the checkpoint, so that a restarted run's history is the uninterrupted
+      // one's; the one row that may repeat the step of the row before it.
+      record("stopped");
+      flushRow(/*may_repeat_step=*/true);
     }
-    adaptDamping();  // sets the reference secant stiffness of the intact sample
-    if (total_breaks_ > 0) return;  // not linear any more: load normally from here
-    const double q = comm_.maxDouble(maxStretchRatio(layout_, physics_, nodes_, state_));
-    if (!(q > 0.0)) return;
-    const double factor = 0.95 / q;
-    for (std::size_t i = 0; i < nodes_.size(); ++i) {
-      nodes_.ux[i] *= factor;
-      nodes_.uy[i] *= factor;
-      nodes_.vx[i] = 0.0;
-      nodes_.vy[i] = 0.0;
-    }
-    strain_ *= factor;
-    // The energy put in by the jump, (1/2)·F·u of the linear response (the stress
-    // scales with the factor): the start of the grip work for the energy check.
-    work_ = 0.5 * std::abs(stress_ * factor * dc_.sigma_m * sample_.width * strain_ * sample_.height);
-    record("elastic_jump");
+    return stop;
+  }
+
+  void writeCheckpointNow() {
+    s_.last_checkpoint_step = out_.steps;
+    last_ckpt_time_ = std::chrono::steady_clock::now();
+    CheckpointData d = gatherCheckpoint(layout_, nodes_, state_, comm_, ckpt_hash_);
+    members([&](const char* key, auto& v) { writeMember(d.solver, key, v); });
+    obs_.onCheckpoint(d);
   }
 
   // Intermediate snapshots as the crack crosses the sample: one each time the
@@ -617,10 +772,10 @@ class SnapBackSolver {
   // output.snapshots evenly spaced marks; the final state is written by the caller.
   void maybeSnapshot() {
     const int n = scene_.output.snapshots;
-    if (snapshots_taken_ >= n) return;
-    if (crackExtent() >= static_cast<double>(snapshots_taken_ + 1) / (n + 1)) {
-      ++snapshots_taken_;
-      obs_.onSnapshot(out_.steps, out_.time, strain_, nodes_);
+    if (s_.snapshots_taken >= n) return;
+    if (crackExtent() >= static_cast<double>(s_.snapshots_taken + 1) / (n + 1)) {
+      ++s_.snapshots_taken;
+      obs_.onSnapshot(out_.steps, out_.time, s_.strain, nodes_);
     }
   }
 
@@ -629,25 +784,42 @@ class SnapBackSolver {
     return (static_cast<double>(comm_.maxInt64(rightmostDamagedColumn(nodes_, sd_))) + 1.0) / sd_.nx_global;
   }
 
+  // One history row per step, handed on by flushRow() at the end of the step: of
+  // two events of one step the more telling is kept, with the state it saw.
+  static int eventRank(std::string_view e) {
+    constexpr std::string_view order[] = {"", "start", "elastic_jump", "equilibrium", "snapback", "stopped",
+                                          "disconnected", "no_stiffness", "final"};
+    return static_cast<int>(std::find(std::begin(order), std::end(order), e) - std::begin(order));
+  }
   void record(const char* event) {
+    if (row_ && row_->step == out_.steps && eventRank(event) <= eventRank(row_->event)) return;
     HistoryRow r;
     r.step = out_.steps;
     r.time = out_.time;
-    r.strain = strain_;
-    r.stress = stress_;
+    r.strain = s_.strain;
+    r.stress = s_.stress;
     for (int c = 0; c < kBondClassCount; ++c) r.broken[c] = out_.broken.ofClass(static_cast<BondClass>(c));
     r.released_energy = out_.broken.releasedEnergy(physics_, layout_.horizon());
     r.snapbacks = out_.snapbacks;
+    r.residual = std::string_view(event) == "equilibrium" ? s_.residual : std::numeric_limits<double>::quiet_NaN();
     r.event = event;
-    obs_.onHistory(r);
+    row_ = r;
+  }
+
+  void flushRow(bool may_repeat_step = false) {
+    if (row_ && (may_repeat_step || row_->step != last_flushed_step_)) {
+      obs_.onHistory(*row_);
+      last_flushed_step_ = row_->step;
+    }
+    row_.reset();
   }
 
   void progress() {
     ProgressInfo p;
     p.step = out_.steps;
-    p.strain = strain_;
-    p.stress = stress_;
-    p.broken = total_breaks_;
+    p.strain = s_.strain;
+    p.stress = s_.stress;
+    p.broken = s_.total_breaks;
     p.snapbacks = out_.snapbacks;
     p.elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
     p.crack_extent = crackExtent();
@@ -665,31 +837,18 @@ class SnapBackSolver {
   const Subdomain& sd_;
   DomainComm& comm_;
   OverlapBoxes boxes_;
-  // solver.precision: every force pass of the solver (passForces: the start and
-  // the elastic jump's probe; stepOnce: every step) takes the Exact or the Fast
-  // instantiation of the kernel (kernel/fast_bond_physics.hpp). The other passes
-  // over the bonds (dt_crit, the largest stretch ratio of the elastic jump,
-  // energies) stay exact: they set no forces.
+  // solver.precision: every force pass takes the Exact or the Fast instantiation
+  // of the kernel (kernel/fast_bond_physics.hpp). The other passes over the bonds
+  // (dt_crit, stretch ratios, stretching bonds) stay exact: they set no forces.
   const bool fast_precision_ = scene_.solver.precision == "fast";
+  const bool adr_ = scene_.solver.relaxation == "adr";
+  AdaptiveRelaxation relaxation_;
   StepTimers timers_;
-  VerletParameters params_;
+  State s_;
   RunOutcome out_;
-  double strain_ = 0, stress_ = 0, energy_since_relax_ = 0;
-  std::int64_t total_breaks_ = 0, last_break_step_ = -1000;
-  int equilibrium_hits_ = 0, final_hits_ = 0, snapshots_taken_ = 0;
-  double secant0_ = 0, target_strain_ = 0, cut_step_ = 0;
-  // The no-stiffness window runs below this fraction of the peak stress, on the
-  // drag-corrected stress (transmittedStress()): the drag itself grows with
-  // rate x damping x H^2 (5.6% of the peak at 700 x 700, above this ceiling).
-  static constexpr double kNoStiffnessCeiling = 0.05;
-  // Start of the current "no stiffness left" window (see the loop), -1 if none,
-  // and the carried stress there.
-  double plateau_strain_ = -1.0, plateau_stress_ = 0.0;
-  bool final_by_stiffness_ = false;  // Final mode entered by that window (not by disconnection)
-  double work_ = 0;                 // work of the grips on the sample (energy check)
-  std::int64_t last_cut_step_ = -1000, last_connect_check_break_ = -1, last_ckpt_step_ = 0;
-  Mode mode_ = Mode::Loading;
-  bool restored_ = false;
+  std::optional<HistoryRow> row_;
+  std::int64_t last_flushed_step_ = -1;
+  bool done_ = false, restored_ = false;
   std::uint64_t ckpt_hash_ = 0;  // 0: no checkpoints
   std::chrono::steady_clock::time_point start_, last_ckpt_time_;
 };
