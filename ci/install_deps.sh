@@ -7,7 +7,7 @@ PACKAGES=(
   build-essential cmake ninja-build pkg-config git
   g++ clang libomp-14-dev libclang-rt-14-dev
   libopenmpi-dev openmpi-bin
-  libeigen3-dev
+  libeigen3-dev libsuitesparse-dev
   libhdf5-dev libhdf5-openmpi-dev hdf5-tools
   libbenchmark-dev googletest libgtest-dev libgmock-dev
   libtomlplusplus-dev libcli11-dev nlohmann-json3-dev libfmt-dev libspdlog-dev libstb-dev

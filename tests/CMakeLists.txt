@@ -43,10 +43,12 @@ foreach(t test_checkpoint test_stop_signal)
   gtest_discover_tests(${t} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 endforeach()
 add_subdirectory(fuzz)
-# Event-driven quasi-static solver (issue 9); links Eigen through the harness.
+# Event-driven quasi-static solver; links Eigen and CHOLMOD through the harness.
 perigrain_test(test_event_solver test_event_solver.cpp)
 target_compile_definitions(test_event_solver PRIVATE PERIGRAIN_BIN="$<TARGET_FILE:perigrain>")
 add_dependencies(test_event_solver perigrain)
+# Its sparse factor: downdates against fresh factors, the backward pass across threads.
+perigrain_test(test_sparse_ldl_factor test_sparse_ldl_factor.cpp)
 # Its measurements for docs/accuracy.md (event vs snap-back, iterations vs grid): slow.
 add_executable(test_event_compare test_event_solver.cpp)
 target_link_libraries(test_event_compare PRIVATE perigrain_harness GTest::gtest_main)

@@ -1,15 +1,18 @@
-// Linear algebra of the event-driven solver: assembled stiffness (Eigen sparse),
-// preconditioners, deterministic PCG. See harness/solvers/event/event_solver.hpp.
+// Linear algebra of the event-driven solver: the assembled stiffness (Eigen
+// sparse storage), its exact sparse LDL' factor kept current by one rank-one
+// downdate per break (harness/solvers/event/sparse_ldl_factor.hpp), the PCG preconditioners
+// and a deterministic PCG. See harness/solvers/event/event_solver.hpp.
 #include "harness/solvers/event/event_solver.hpp"
 
 #include <omp.h>
 
 #include <Eigen/IterativeLinearSolvers>
-#include <Eigen/SparseCholesky>
 #include <Eigen/SparseCore>
 #include <chrono>
 #include <cmath>
 #include <stdexcept>
+
+#include "harness/solvers/event/sparse_ldl_factor.hpp"
 
 namespace perigrain {
 
@@ -45,97 +48,22 @@ struct EventLinearSystem::Impl {
   EventLinearOptions opt;
   int n = 0;
   double delta = 0;
-  RowMatrix K;  // K + delta·I over the free dofs
+  RowMatrix K;  // K + delta·I over the free dofs (the pattern of every bond, broken ones as explicit zeros)
   // Positions in K.valuePtr() of bond b's off-diagonal entries (i-row x j-col, j-row x i-col), -1 if none.
   std::vector<std::array<std::int64_t, 8>> offdiag_pos;
   // Positions of each node's diagonal block entries (xx, xy, yx, yy), -1 if none.
   std::vector<std::array<std::int64_t, 4>> diag_pos;
-  // Preconditioners.
-  // The unknowns come numbered in nested-dissection order of the grid (event_solver.hpp).
-  Eigen::SimplicialLLT<ColMatrix, Eigen::Lower, Eigen::NaturalOrdering<int>> llt;
+  // "cholesky": the exact factor of the current K, kept so by one rank-one
+  // downdate per break; refactorised when stale.
+  std::unique_ptr<SparseLdlFactor> ldl;
+  // "ic" / "jacobi": PCG preconditioners of a past K, rebuilt when stale.
   Eigen::IncompleteCholesky<double, Eigen::Lower, Eigen::AMDOrdering<int>> ic;
   Eigen::VectorXd inv_diag;
   bool stale = true;
-  // Low-rank (Woodbury) state since the last factorisation of K0: the solution
-  // u0 = K0^-1 f0, for each bond broken since: w_b = K0^-1 g_b, t_b = G_b·u0_full,
-  // and the Cholesky factor (rows) of the capacitance S = D^-1 - U^T K0^-1 U.
-  bool low_rank = false;
-  bool have_u0 = false;
-  Eigen::VectorXd u0;
-  std::vector<int> updated;
-  std::vector<Eigen::VectorXd> w;
-  std::vector<double> t;
-  std::vector<std::vector<double>> srows;
-
-  // g_b·x for the free part of G_b (G_b·u = n·(u_j - u_i)).
-  double gDot(int b, const double* x) const {
-    const LinearBond& B = bonds[b];
-    const double c[4] = {-B.nx, -B.ny, B.nx, B.ny};
-    double s = 0.0;
-    for (int e = 0; e < 4; ++e)
-      if (B.dof[e] >= 0) s = std::fma(c[e], x[B.dof[e]], s);
-    return s;
-  }
-  Eigen::VectorXd gVector(int b) const {
-    const LinearBond& B = bonds[b];
-    const double c[4] = {-B.nx, -B.ny, B.nx, B.ny};
-    Eigen::VectorXd g = Eigen::VectorXd::Zero(n);
-    for (int e = 0; e < 4; ++e)
-      if (B.dof[e] >= 0) g[B.dof[e]] += c[e];
-    return g;
-  }
-  void clearLowRank() {
-    updated.clear();
-    w.clear();
-    t.clear();
-    srows.clear();
-  }
-  // Appends bond b to the update; false if it must wait for a refactorisation
-  // (no factor yet, rank limit, or a near-singular capacitance: a mechanism).
-  bool appendLowRank(int b, double a) {
-    if (stale || !have_u0 || static_cast<int>(updated.size()) >= opt.max_update_rank) return false;
-    Eigen::VectorXd wb = llt.solve(gVector(b));
-    const std::size_t r = updated.size();
-    std::vector<double> row(r + 1, 0.0);
-    for (std::size_t c = 0; c < r; ++c) {
-      double sc = -gDot(updated[c], wb.data());  // S_cb
-      for (std::size_t q = 0; q < c; ++q) sc -= srows[c][q] * row[q];
-      row[c] = sc / srows[c][c];
-    }
-    const double sbb = 1.0 / bonds[b].d - gDot(b, wb.data());
-    double d2 = sbb;
-    for (std::size_t q = 0; q < r; ++q) d2 -= row[q] * row[q];
-    if (!(d2 > 1e-9 / bonds[b].d)) return false;
-    row[r] = std::sqrt(d2);
-    srows.push_back(std::move(row));
-    updated.push_back(b);
-    w.push_back(std::move(wb));
-    t.push_back(gDot(b, u0.data()) + a);
-    return true;
-  }
-  // x = u0 + W S^-1 t.
-  void lowRankSolution(Eigen::VectorXd& x) const {
-    const std::size_t r = updated.size();
-    std::vector<double> z(r), y(r);
-    for (std::size_t i = 0; i < r; ++i) {
-      double s = t[i];
-      for (std::size_t q = 0; q < i; ++q) s -= srows[i][q] * z[q];
-      z[i] = s / srows[i][i];
-    }
-    for (std::size_t i = r; i-- > 0;) {
-      double s = z[i];
-      for (std::size_t q = i + 1; q < r; ++q) s -= srows[q][i] * y[q];
-      y[i] = s / srows[i][i];
-    }
-    x = u0;
-    const int nn = n;
-#pragma omp parallel for schedule(static)
-    for (int e = 0; e < nn; ++e) {
-      double s = x[e];
-      for (std::size_t i = 0; i < r; ++i) s = std::fma(w[i][e], y[i], s);
-      x[e] = s;
-    }
-  }
+  bool direct = false;               // "cholesky"
+  bool detached_pending = false;     // the next refactorisation is for a (near) singular downdate
+  std::int64_t downdates_since_factor = 0;
+  std::int64_t downdates_since_rhs = 0;  // the kept forward solution followed this many downdates
 
   std::int64_t position(int row, int col) const {
     if (row < 0 || col < 0) return -1;
@@ -176,14 +104,67 @@ struct EventLinearSystem::Impl {
     }
   }
 
-  void build() {
+  // Bond b's stiffness restricted to the free dofs is d·g·g' with g = (-n, n):
+  // removing it is the rank-one downdate by c = sqrt(d)·g. Its force on the
+  // free dofs in the prescribed field, -d·a·g (a = g·u_p), leaves the
+  // right-hand side, which changes by +d·a·g: the factor's forward solution
+  // follows along the same path.
+  void downdate(int b, double a, EventLinearTotals& totals) {
+    const LinearBond& B = bonds[b];
+    const double s = std::sqrt(B.d);
+    const double g[4] = {-B.nx, -B.ny, B.nx, B.ny};
+    int rows[4];
+    double vals[4], delta_b[4];
+    int count = 0;
+    for (int e = 0; e < 4; ++e)
+      if (B.dof[e] >= 0) {
+        rows[count] = B.dof[e];
+        delta_b[count] = B.d * a * g[e];
+        vals[count++] = s * g[e];
+      }
+    if (count == 0) return;
     const auto t0 = Clock::now();
-    if (opt.preconditioner == "cholesky") {
-      ColMatrix c = K;
-      llt.compute(c);
-      if (llt.info() != Eigen::Success) throw std::runtime_error("event solver: Cholesky factorisation failed");
-      clearLowRank();
-      have_u0 = false;
+    const SparseLdlDowndate r = ldl->downdate(rows, vals, delta_b, count);
+    totals.seconds_downdate += secondsSince(t0);
+    ++totals.downdates;
+    totals.downdate_path_columns += r.path;
+    ++downdates_since_factor;
+    ++downdates_since_rhs;
+    // A fragment or a mechanism detaching leaves K + delta·I with an eigenvalue
+    // of order delta: the downdate then cancels nearly all of a pivot, and its
+    // rounding error (relative, ~eps/alpha) is no longer small. CHOLMOD's own
+    // report is a non-positive pivot (r.ok false). Either way: refactorise.
+    if (!r.ok || r.alpha < opt.downdate_alpha_floor) {
+      stale = true;
+      detached_pending = true;
+    }
+  }
+
+  void factorize(EventLinearTotals& totals, bool after_residual) {
+    const auto t0 = Clock::now();
+    ldl->factorize(K.valuePtr());
+    totals.seconds_factor += secondsSince(t0);
+    ++totals.factorizations;
+    if (after_residual)
+      ++totals.refactor_residual;
+    else if (detached_pending)
+      ++totals.refactor_detached;
+    detached_pending = false;
+    downdates_since_factor = 0;
+    stale = false;
+  }
+
+  void setRightHandSide(const double* b, EventLinearTotals& totals) {
+    const auto t0 = Clock::now();
+    ldl->setRightHandSide(b);
+    totals.seconds_forward += secondsSince(t0);
+    ++totals.forward_solves;
+    downdates_since_rhs = 0;
+  }
+
+  void build(EventLinearTotals& totals) {
+    if (direct) {
+      factorize(totals, false);
     } else if (opt.preconditioner == "ic") {
       ColMatrix c = K;
       ic.compute(c);
@@ -192,12 +173,83 @@ struct EventLinearSystem::Impl {
       inv_diag = K.diagonal().cwiseInverse();
     }
     stale = false;
-    (void)t0;
   }
 
+  // y = K·x, rows in parallel, each row summed in order.
+  void multiply(const double* x, double* y) const {
+    const int* outer = K.outerIndexPtr();
+    const int* inner = K.innerIndexPtr();
+    const double* v = K.valuePtr();
+#pragma omp parallel for schedule(static)
+    for (int r = 0; r < n; ++r) {
+      double s = 0.0;
+      for (int p = outer[r]; p < outer[r + 1]; ++p) s = std::fma(v[p], x[inner[p]], s);
+      y[r] = s;
+    }
+  }
+
+  // y = (K + delta·I)·x by the chosen operator.
+  void apply(const double* x, double* y, const std::function<void(const double*, double*)>* matrix_free,
+             EventLinearTotals& totals) const {
+    ++totals.operator_applications;
+    if (!matrix_free) return multiply(x, y);
+    (*matrix_free)(x, y);
+    const double d = delta;
+#pragma omp parallel for schedule(static)
+    for (int i = 0; i < n; ++i) y[i] = std::fma(d, x[i], y[i]);
+  }
+
+  // ||b - (K + delta·I)·x||, r = the residual.
+  double residualNorm(const double* b, const double* x, double* r,
+                      const std::function<void(const double*, double*)>* matrix_free, EventLinearTotals& totals) const {
+    apply(x, r, matrix_free, totals);
+#pragma omp parallel for schedule(static)
+    for (int i = 0; i < n; ++i) r[i] = b[i] - r[i];
+    return std::sqrt(deterministicDot(r, r, n));
+  }
+
+  // The factor is exact for the current K (one downdate per break) and keeps
+  // the forward solution of the current right-hand side (updated along the same
+  // path): one backward pass, accepted if the true residual meets the
+  // tolerance. Otherwise, in turn: a fresh forward solution of b (the kept one
+  // drifted), a fresh factor (the downdates drifted); false if neither passes:
+  // the caller polishes by PCG, preconditioned by the fresh factor.
+  bool directSolve(const double* b, Eigen::VectorXd& xe, Eigen::VectorXd& r, double bnorm,
+                   const std::function<void(const double*, double*)>* matrix_free, CgStats& st,
+                   EventLinearTotals& totals) {
+    for (int attempt = 0; attempt < 3; ++attempt) {
+      if (attempt == 1 && downdates_since_rhs == 0) continue;
+      if (attempt == 2) {
+        if (downdates_since_factor == 0) break;
+        const auto t_build = Clock::now();
+        factorize(totals, true);
+        st.preconditioner_rebuilt = true;
+        ++totals.preconditioner_builds;
+        totals.seconds_build += secondsSince(t_build);
+      }
+      if (attempt > 0 || !ldl->hasRightHandSide()) setRightHandSide(b, totals);
+      const auto t_solve = Clock::now();
+      ldl->solveKept(xe.data());
+      totals.seconds_backward += secondsSince(t_solve);
+      const auto t_check = Clock::now();
+      st.relative_residual = residualNorm(b, xe.data(), r.data(), matrix_free, totals) / bnorm;
+      totals.seconds_check += secondsSince(t_check);
+      if (st.relative_residual <= opt.tolerance) {
+        st.converged = true;
+        ++totals.direct_solves;
+        return true;
+      }
+    }
+    ++totals.cg_fallbacks;
+    return false;
+  }
+
+  void pcg(const Eigen::Map<const Eigen::VectorXd>& b, Eigen::VectorXd& xe,
+           const std::function<void(const double*, double*)>* matrix_free, CgStats& st, EventLinearTotals& totals);
+
   void precondition(const Eigen::VectorXd& r, Eigen::VectorXd& z) const {
-    if (opt.preconditioner == "cholesky")
-      z = llt.solve(r);
+    if (direct)
+      ldl->solve(r.data(), z.data());
     else if (opt.preconditioner == "ic")
       z = ic.solve(r);
     else
@@ -216,7 +268,7 @@ EventLinearSystem::EventLinearSystem(std::vector<LinearBond> bonds, std::vector<
   m.per_node = per_node;
   m.opt = options;
   m.intact.assign(m.bonds.size(), 1);
-  m.low_rank = options.preconditioner == "cholesky";
+  m.direct = options.preconditioner == "cholesky";
   for (const NodeDofs& d : m.nodes) m.n = std::max({m.n, d.x + 1, d.y + 1});
   // Pattern: every node's own block and every bond's two off-diagonal blocks.
   std::vector<Eigen::Triplet<double, int>> t;
@@ -261,6 +313,12 @@ EventLinearSystem::EventLinearSystem(std::vector<LinearBond> bonds, std::vector<
   m.delta = options.regularization * (count > 0 ? trace / count : 1.0);
   for (std::size_t i = 0; i < m.nodes.size(); ++i) m.refreshDiagonal(static_cast<int>(i));
   for (std::size_t b = 0; b < m.bonds.size(); ++b) m.setOffDiagonal(static_cast<int>(b), true);
+  if (m.direct) {
+    const auto t0 = Clock::now();
+    m.ldl = std::make_unique<SparseLdlFactor>(m.n, m.K.outerIndexPtr(), m.K.innerIndexPtr(),
+                                              sparseLdlOrderingOf(options.ordering));
+    totals_.seconds_analysis = secondsSince(t0);
+  }
 }
 
 EventLinearSystem::~EventLinearSystem() = default;
@@ -272,85 +330,72 @@ std::int64_t EventLinearSystem::nonZeros() const { return impl_->K.nonZeros(); }
 void EventLinearSystem::breakBond(int b, double prescribed_elongation) {
   Impl& m = *impl_;
   if (!m.intact[b]) return;
-  if (m.low_rank && !m.appendLowRank(b, prescribed_elongation)) m.stale = true;
   m.intact[b] = 0;
   m.setOffDiagonal(b, false);
   if (m.bonds[b].node_i >= 0) m.refreshDiagonal(m.bonds[b].node_i);
   if (m.bonds[b].node_j >= 0) m.refreshDiagonal(m.bonds[b].node_j);
+  if (m.direct && !m.stale && m.ldl->factored()) m.downdate(b, prescribed_elongation, totals_);
 }
 
-void EventLinearSystem::applyAssembled(const double* x, double* y) const {
+const SparseLdlSize* EventLinearSystem::factorSize() const { return impl_->ldl ? &impl_->ldl->size() : nullptr; }
+
+std::int64_t EventLinearSystem::matrixBytes() const {
   const Impl& m = *impl_;
-  const int* outer = m.K.outerIndexPtr();
-  const int* inner = m.K.innerIndexPtr();
-  const double* v = m.K.valuePtr();
-#pragma omp parallel for schedule(static)
-  for (int r = 0; r < m.n; ++r) {
-    double s = 0.0;
-    for (int p = outer[r]; p < outer[r + 1]; ++p) s = std::fma(v[p], x[inner[p]], s);
-    y[r] = s;
-  }
+  // K (values, column indices, row starts), the entry positions of every bond and
+  // node, the bonds themselves.
+  return static_cast<std::int64_t>(m.K.nonZeros()) * (8 + 4) + 4 * (m.n + 1) +
+         static_cast<std::int64_t>(m.bonds.size()) * (8 * 8 + sizeof(LinearBond) + 1) +
+         static_cast<std::int64_t>(m.nodes.size()) * (4 * 8 + sizeof(NodeDofs)) +
+         static_cast<std::int64_t>(m.node_bonds.size()) * 4;
 }
+
+void EventLinearSystem::applyAssembled(const double* x, double* y) const { impl_->multiply(x, y); }
 
 CgStats EventLinearSystem::solve(const std::vector<double>& rhs, std::vector<double>& xv,
                                  const std::function<void(const double*, double*)>* matrix_free) {
   Impl& m = *impl_;
   CgStats st;
   const int n = m.n;
-  auto t_build = Clock::now();
   if (m.stale) {
-    m.build();
+    const auto t_build = Clock::now();
+    m.build(totals_);
     st.preconditioner_rebuilt = true;
     ++totals_.preconditioner_builds;
     totals_.seconds_build += secondsSince(t_build);
   }
   const auto t0 = Clock::now();
-  auto apply = [&](const Eigen::VectorXd& x, Eigen::VectorXd& y) {
-    ++totals_.operator_applications;
-    if (matrix_free) {
-      (*matrix_free)(x.data(), y.data());
-      const double d = m.delta;
-#pragma omp parallel for schedule(static)
-      for (int i = 0; i < n; ++i) y[i] = std::fma(d, x[i], y[i]);
-    } else {
-      applyAssembled(x.data(), y.data());
-    }
-  };
   Eigen::Map<const Eigen::VectorXd> b(rhs.data(), n);
   Eigen::Map<Eigen::VectorXd> x(xv.data(), n);
   Eigen::VectorXd r(n), z(n), p(n), q(n), xe = x;
   const double bnorm = std::sqrt(deterministicDot(b.data(), b.data(), n));
+  ++totals_.solves;
   if (!(bnorm > 0.0)) {
     x.setZero();
     st.converged = true;
-    ++totals_.solves;
     return st;
   }
-  const double target = m.opt.tolerance * bnorm;
-  if (m.low_rank) {
-    // Exact solution by the factor (right after a factorisation) or by the
-    // low-rank update of it; accepted if its true residual meets the tolerance,
-    // else polished by PCG below (preconditioned by the same factor).
-    if (!m.have_u0) {
-      m.u0 = m.llt.solve(b);
-      m.have_u0 = true;
-      xe = m.u0;
-    } else {
-      m.lowRankSolution(xe);
-    }
-    apply(xe, q);
-    r = b - q;
-    st.relative_residual = std::sqrt(deterministicDot(r.data(), r.data(), n)) / bnorm;
-    if (st.relative_residual <= m.opt.tolerance) {
-      st.converged = true;
-      x = xe;
-      ++totals_.solves;
-      ++totals_.low_rank_solves;
-      totals_.seconds_solve += secondsSince(t0);
-      return st;
-    }
-    ++totals_.cg_fallbacks;
+  if (m.direct && m.directSolve(b.data(), xe, r, bnorm, matrix_free, st, totals_)) {
+    x = xe;
+    totals_.seconds_solve += secondsSince(t0);
+    return st;
   }
+  m.pcg(b, xe, matrix_free, st, totals_);
+  x = xe;
+  if (!m.direct && st.iterations > m.opt.refresh_iterations) m.stale = true;
+  totals_.iterations += st.iterations;
+  totals_.max_iterations = std::max(totals_.max_iterations, st.iterations);
+  totals_.seconds_solve += secondsSince(t0);
+  return st;
+}
+
+void EventLinearSystem::Impl::pcg(const Eigen::Map<const Eigen::VectorXd>& b, Eigen::VectorXd& xe,
+                                  const std::function<void(const double*, double*)>* matrix_free, CgStats& st,
+                                  EventLinearTotals& totals) {
+  Impl& m = *this;
+  auto apply = [&](const Eigen::VectorXd& v, Eigen::VectorXd& y) { m.apply(v.data(), y.data(), matrix_free, totals); };
+  Eigen::VectorXd r(n), z(n), p(n), q(n);
+  const double bnorm = std::sqrt(deterministicDot(b.data(), b.data(), n));
+  const double target = m.opt.tolerance * bnorm;
   for (int restart = 0; restart < 4 && !st.converged; ++restart) {
     apply(xe, q);
     r = b - q;
@@ -384,13 +429,6 @@ CgStats EventLinearSystem::solve(const std::vector<double>& rhs, std::vector<dou
     st.converged = st.relative_residual <= m.opt.tolerance;
     if (st.iterations >= m.opt.max_iterations) break;
   }
-  x = xe;
-  if (st.iterations > m.opt.refresh_iterations) m.stale = true;
-  ++totals_.solves;
-  totals_.iterations += st.iterations;
-  totals_.max_iterations = std::max(totals_.max_iterations, st.iterations);
-  totals_.seconds_solve += secondsSince(t0);
-  return st;
 }
 
 }  // namespace perigrain

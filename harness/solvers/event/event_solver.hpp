@@ -13,10 +13,12 @@
 //
 // Event loop:
 //  1. solve K·u1 = f1: with solver.event_preconditioner = "cholesky" (default)
-//     exactly, by a sparse Cholesky factor of K0 (unknowns in nested-dissection
-//     order) and a Woodbury low-rank update for the bonds broken since K0 (one
-//     triangular solve per break), accepted when its true residual meets
-//     solver.cg_tolerance, else polished by PCG; with "ic"/"jacobi" by PCG warm
+//     exactly, by a sparse LDL' factor of K (SuiteSparse CHOLMOD, METIS
+//     ordering, harness/solvers/event/sparse_ldl_factor.hpp) that every break downdates by
+//     its bond's rank-one stiffness, together with the forward solution of f1,
+//     so a solve is one backward pass; accepted when its true residual meets
+//     solver.cg_tolerance, else recomputed from a fresh forward pass, then a
+//     fresh factor, then polished by PCG; with "ic"/"jacobi" by PCG warm
 //     started from the previous u1;
 //  2. q_b = s_b(1)/s0_b for every intact bond; the most critical bond has the
 //     largest q (exact ties: the smallest (global owner node, canonical offset),
@@ -60,6 +62,7 @@
 #include "harness/io/stop_signal.hpp"
 #include "harness/sample/sample.hpp"
 #include "harness/scene/scene.hpp"
+#include "harness/solvers/event/sparse_ldl_factor.hpp"
 #include "harness/solvers/grips.hpp"
 #include "harness/solvers/run_types.hpp"
 #include "kernel/exact_sum.hpp"
@@ -83,15 +86,15 @@ struct NodeDofs {
 };
 
 struct EventLinearOptions {
-  std::string preconditioner = "cholesky";  // "cholesky" (stale exact factor) | "ic" | "jacobi"
+  std::string preconditioner = "cholesky";  // "cholesky" (exact factor, downdated per break) | "ic" | "jacobi"
   bool matrix_free = false;                 // operator: layout traversal instead of the assembled matrix
   double tolerance = 1e-10;                 // ||K u - f|| / ||f||
   double regularization = 1e-10;            // delta·(mean diagonal) added to every diagonal entry
-  int refresh_iterations = 12;              // rebuild the preconditioner after a solve that took more
-  // "cholesky": between refactorisations the exact solution for the bonds broken
-  // since is a low-rank (Woodbury) update of the factorised one; refactorise after
-  // this many breaks.
-  int max_update_rank = 300;
+  int refresh_iterations = 12;              // "ic"/"jacobi": rebuild the preconditioner after a solve that took more
+  std::string ordering = "metis";           // "cholesky": fill-reducing ordering (sparse_ldl_factor.hpp)
+  // "cholesky": a downdate that keeps less than this fraction of the determinant
+  // (1 - c'·K^-1·c: a fragment or mechanism detaching) is followed by a refactorisation.
+  double downdate_alpha_floor = 1e-6;
   int max_iterations = 20000;
 };
 
@@ -104,9 +107,15 @@ struct CgStats {
 
 struct EventLinearTotals {
   std::int64_t solves = 0, iterations = 0, operator_applications = 0, preconditioner_builds = 0;
-  std::int64_t low_rank_solves = 0, cg_fallbacks = 0;
+  std::int64_t direct_solves = 0, cg_fallbacks = 0;  // "cholesky": solves accepted by the factor alone, PCG polishes
+  // "cholesky": numeric factorisations, of which after a failed residual check or
+  // a (near) singular downdate; downdates and the factor columns they touched.
+  std::int64_t factorizations = 0, refactor_residual = 0, refactor_detached = 0;
+  std::int64_t downdates = 0, downdate_path_columns = 0, forward_solves = 0;
   int max_iterations = 0;
-  double seconds_build = 0, seconds_solve = 0;
+  double seconds_build = 0, seconds_solve = 0;  // preconditioner/factor builds; solves incl. checks and PCG
+  double seconds_analysis = 0, seconds_factor = 0, seconds_downdate = 0, seconds_forward = 0,
+         seconds_backward = 0, seconds_check = 0;
 };
 
 class EventLinearSystem {
@@ -122,10 +131,10 @@ class EventLinearSystem {
   int dofCount() const;
   double regularization() const;  // the absolute delta added to the diagonal
   // Remove bond b from the matrix (its off-diagonal blocks become 0, the two
-  // diagonal blocks are re-summed in canonical order).
-  // prescribed_elongation: n·(u_p,j - u_p,i) of the bond in the prescribed
-  // (unit) field, needed by the low-rank update when the bond touches a grip.
-  void breakBond(int b, double prescribed_elongation = 0.0);
+  // diagonal blocks are re-summed in canonical order) and, with "cholesky", from
+  // the factor (one rank-one downdate). prescribed_elongation: n·(u_p,j - u_p,i)
+  // of the bond in the prescribed (unit) field: its share of the right-hand side.
+  void breakBond(int b, double prescribed_elongation);
   // y = (K + delta·I)·x on the assembled matrix.
   void applyAssembled(const double* x, double* y) const;
   // Solves (K + delta·I)·x = rhs from the initial guess x. If matrix_free is
@@ -134,6 +143,10 @@ class EventLinearSystem {
                 const std::function<void(const double*, double*)>* matrix_free);
   const EventLinearTotals& totals() const { return totals_; }
   std::int64_t nonZeros() const;
+  // "cholesky": the factor's size from the symbolic analysis; nullptr otherwise.
+  const SparseLdlSize* factorSize() const;
+  // Bytes of the assembled matrix and the per-bond and per-node tables.
+  std::int64_t matrixBytes() const;
 
  private:
   struct Impl;
@@ -202,9 +215,9 @@ class EventSolver {
       }
     // Unknowns numbered in a nested-dissection order of the grid (separators of
     // ceil(m) rows or columns, which no bond crosses, numbered after the two
-    // halves they separate): the sparse Cholesky factor then fills in like
-    // O(N log N) instead of a band. A fixed function of the grid, so the same
-    // for every layout and thread count.
+    // halves they separate): a fill-reducing order of its own (the "given"
+    // ordering of sparse_ldl_factor.hpp) and a local one for the PCG paths. A
+    // fixed function of the grid, so the same for every layout and thread count.
     std::vector<NodeDofs> dofs(padded_.size());
     {
       std::int32_t next = 0;
@@ -394,16 +407,31 @@ class EventSolver {
     out_.released_energy = out_.broken.releasedEnergy(physics_, layout_.horizon());
     out_.kernel_passes = system_->totals().operator_applications + kernel_passes_;
     progress(out_.strain);
-    const auto& t = system_->totals();
-    std::fprintf(stderr,
-                 "event solver: %lld solves (%lld by low-rank update, %lld CG fallbacks), %lld CG iterations (max %d), "
-                 "%lld preconditioner builds (%.2f s), solves %.2f s, %s, %s operator, %d dofs, %lld nonzeros\n",
-                 static_cast<long long>(t.solves), static_cast<long long>(t.low_rank_solves),
-                 static_cast<long long>(t.cg_fallbacks), static_cast<long long>(t.iterations), t.max_iterations,
-                 static_cast<long long>(t.preconditioner_builds), t.seconds_build, t.seconds_solve,
-                 opt_.linear.preconditioner.c_str(), opt_.linear.matrix_free ? "matrix-free" : "assembled",
-                 system_->dofCount(), static_cast<long long>(system_->nonZeros()));
+    printTotals();
     return out_;
+  }
+
+  // One line on stderr: where the linear algebra went.
+  void printTotals() const {
+    const auto& t = system_->totals();
+    const SparseLdlSize* f = system_->factorSize();
+    std::string factor;
+    if (f)
+      factor = fmt::format("; factor nnz(L) {} ({:.1f} MiB): analysis {:.2f} s, {} factorisations {:.2f} s ({} after a "
+                           "residual check, {} after a detaching fragment), {} downdates {:.2f} s ({:.0f} columns "
+                           "each), {} forward passes {:.2f} s, backward passes {:.2f} s, residual checks {:.2f} s",
+                           f->factor_nonzeros, f->factor_bytes / 1048576.0, t.seconds_analysis, t.factorizations,
+                           t.seconds_factor, t.refactor_residual, t.refactor_detached, t.downdates,
+                           t.seconds_downdate,
+                           t.downdates > 0 ? static_cast<double>(t.downdate_path_columns) / t.downdates : 0.0,
+                           t.forward_solves, t.seconds_forward, t.seconds_backward, t.seconds_check);
+    std::fprintf(stderr,
+                 "event solver: %lld solves (%lld direct, %lld CG polishes), %lld CG iterations (max %d), %s, %s "
+                 "operator, %d dofs, %lld nonzeros%s\n",
+                 static_cast<long long>(t.solves), static_cast<long long>(t.direct_solves),
+                 static_cast<long long>(t.cg_fallbacks), static_cast<long long>(t.iterations), t.max_iterations,
+                 opt_.linear.preconditioner.c_str(), opt_.linear.matrix_free ? "matrix-free" : "assembled",
+                 system_->dofCount(), static_cast<long long>(system_->nonZeros()), factor.c_str());
   }
 
   const std::vector<EventRecord>& events() const { return events_; }
@@ -468,12 +496,16 @@ class EventSolver {
   }
 
   void solveUnit() {
-    // f1 = F(u_p): the linear bond forces of the prescribed field at the free dofs.
-    linearBondForces(layout_, physics_, nodes_, state_, up_x_.data(), up_y_.data(), fx_.data(), fy_.data(),
-                     NodeBox::owned(sd_));
-    ++kernel_passes_;
-    rhs_.resize(x_.size());
-    gather(fx_, fy_, rhs_.data(), 1.0);
+    // f1 = F(u_p): the linear bond forces of the prescribed field at the free
+    // dofs; it changes only when a bond to a grip node breaks.
+    if (rhs_stale_) {
+      linearBondForces(layout_, physics_, nodes_, state_, up_x_.data(), up_y_.data(), fx_.data(), fy_.data(),
+                       NodeBox::owned(sd_));
+      ++kernel_passes_;
+      rhs_.resize(x_.size());
+      gather(fx_, fy_, rhs_.data(), 1.0);
+      rhs_stale_ = false;
+    }
     last_cg_ = system_->solve(rhs_, x_, opt_.linear.matrix_free ? &matrix_free_ : nullptr);
     if (!last_cg_.converged)
       throw InstabilityError("event solver: conjugate gradients did not converge at event " +
@@ -544,6 +576,7 @@ class EventSolver {
     const double inv = h.invLength(bd.k);
     const double a = (h.xiX(bd.k) * inv) * (up_x_[bd.j] - up_x_[bd.i]) + (h.xiY(bd.k) * inv) * (up_y_[bd.j] - up_y_[bd.i]);
     system_->breakBond(b, a);
+    if (nodes_.constraint[bd.i] != kFree || nodes_.constraint[bd.j] != kFree) rhs_stale_ = true;
   }
 
   void setDisplacement(double lambda) {
@@ -618,6 +651,7 @@ class EventSolver {
   double applied_lambda_ = 0, last_lambda_ = 0, stress_ = 0;
   std::int64_t kernel_passes_ = 0;
   int snapshots_taken_ = 0;
+  bool rhs_stale_ = true;
   std::chrono::steady_clock::time_point start_;
 };
 
