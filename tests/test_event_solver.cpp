@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 #include <omp.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <cstring>
@@ -16,6 +17,7 @@
 #include <variant>
 #include <vector>
 
+#include "harness/solvers/event/event_memory.hpp"
 #include "harness/solvers/event/event_solver.hpp"
 #include "harness/sample/sample.hpp"
 #include "harness/scene/scene.hpp"
@@ -26,6 +28,7 @@
 #include "layouts/grid_stencil_layout.hpp"
 #include "layouts/horizon_mask_layout.hpp"
 #include "tests/sample_builder.hpp"
+#include "tests/support/run_process.hpp"
 
 namespace perigrain {
 namespace {
@@ -358,6 +361,175 @@ TEST(EventSolver, DriverRunsToFullFailure) {
   EXPECT_EQ(finals, 1);
   fs::remove_all(dir);
   fs::remove(dir.string() + ".log");
+}
+
+
+// A square lattice of nodes (bonds to the 8 nearest, d = 1), the bottom row
+// held (no unknowns), as the event solver hands it to its linear system.
+struct Lattice {
+  std::unique_ptr<EventLinearSystem> sys;
+  std::vector<NodeDofs> dofs;
+  std::vector<std::vector<int>> bonds_of_node;
+  std::vector<std::pair<int, int>> ends;  // the bond's two nodes
+};
+
+Lattice latticeSystem(int side) {
+  Lattice lat;
+  std::vector<LinearBond> bonds;
+  constexpr int kPerNode = 8;
+  const int nodes = side * side;
+  std::vector<std::int32_t> node_bonds(static_cast<std::size_t>(nodes) * kPerNode, -1);
+  lat.bonds_of_node.assign(nodes, {});
+  lat.dofs.assign(nodes, {});
+  for (int n = side, next = 0; n < nodes; ++n) lat.dofs[n] = {next++, next++};
+  const int offsets[4][2] = {{1, 0}, {-1, 1}, {0, 1}, {1, 1}};
+  for (int y = 0; y < side; ++y)
+    for (int x = 0; x < side; ++x)
+      for (int k = 0; k < 4; ++k) {
+        const int xj = x + offsets[k][0], yj = y + offsets[k][1];
+        if (xj < 0 || xj >= side || yj >= side) continue;
+        const int i = y * side + x, j = yj * side + xj;
+        LinearBond b;
+        const double len = std::hypot(offsets[k][0], offsets[k][1]);
+        b.nx = offsets[k][0] / len;
+        b.ny = offsets[k][1] / len;
+        b.d = 1.0;
+        b.bxx = b.nx * b.nx;
+        b.bxy = b.nx * b.ny;
+        b.byy = b.ny * b.ny;
+        b.dof[0] = lat.dofs[i].x;
+        b.dof[1] = lat.dofs[i].y;
+        b.dof[2] = lat.dofs[j].x;
+        b.dof[3] = lat.dofs[j].y;
+        b.node_i = i;
+        b.node_j = j;
+        const int id = static_cast<int>(bonds.size());
+        node_bonds[static_cast<std::size_t>(i) * kPerNode + k] = id;
+        node_bonds[static_cast<std::size_t>(j) * kPerNode + 4 + k] = id;
+        lat.bonds_of_node[i].push_back(id);
+        lat.bonds_of_node[j].push_back(id);
+        lat.ends.emplace_back(i, j);
+        bonds.push_back(b);
+      }
+  lat.sys = std::make_unique<EventLinearSystem>(std::move(bonds), lat.dofs, std::move(node_bonds), kPerNode,
+                                                EventLinearOptions{});
+  return lat;
+}
+
+// A node losing the bonds that hold it leaves K + delta·I with an eigenvalue of
+// order delta: the downdate that leaves it on one bond (a mechanism) and the one
+// that detaches it are each followed by a refactorisation, and every solve
+// still meets the tolerance; breaks that leave it held in both directions are
+// downdates only.
+TEST(EventSolver, DetachingNodeTriggersRefactorisation) {
+  constexpr int kSide = 9, kCentre = 4 * kSide + 4;
+  Lattice lat = latticeSystem(kSide);
+  EventLinearSystem& sys = *lat.sys;
+  const int n = sys.dofCount();
+  std::vector<double> rhs(n, 0.0), x(n, 0.0);
+  for (int i = 0; i < n; ++i) rhs[i] = std::sin(0.37 * i);
+  ASSERT_TRUE(sys.solve(rhs, x, nullptr).converged);
+  ASSERT_EQ(sys.totals().factorizations, 1);
+  // The centre's bonds, the ones to its right and upper neighbours last.
+  std::vector<int> order = lat.bonds_of_node[kCentre];
+  ASSERT_EQ(order.size(), 8u);
+  const auto bondTo = [&](int other) {
+    return *std::find_if(order.begin(), order.end(),
+                         [&](int b) { return lat.ends[b] == std::pair<int, int>(kCentre, other); });
+  };
+  const int right = bondTo(kCentre + 1), up = bondTo(kCentre + kSide);
+  std::erase(order, right);
+  std::erase(order, up);
+  order.push_back(up);
+  order.push_back(right);
+  const std::int64_t expected[8] = {0, 0, 0, 0, 0, 0, 1, 2};
+  for (std::size_t q = 0; q < order.size(); ++q) {
+    sys.breakBond(order[q], 0.0);
+    const CgStats st = sys.solve(rhs, x, nullptr);
+    EXPECT_TRUE(st.converged) << q;
+    EXPECT_LE(st.relative_residual, EventLinearOptions{}.tolerance) << q;
+    const auto& t = sys.totals();
+    EXPECT_EQ(t.downdates, static_cast<std::int64_t>(q + 1));
+    EXPECT_EQ(t.refactor_detached, expected[q]) << "after break " << q;
+    EXPECT_EQ(t.factorizations, 1 + expected[q]) << "after break " << q;
+  }
+  // Held by delta alone, the free node answers its load as x = f / delta.
+  const double delta = sys.regularization();
+  const int cx = lat.dofs[kCentre].x;
+  EXPECT_NEAR(x[cx] * delta, rhs[cx], 1e-6 * std::abs(rhs[cx]));
+  EXPECT_EQ(sys.totals().cg_fallbacks, 0);
+}
+
+// `perigrain run --check` with the event solver prints its memory estimate, whose
+// factor is the one the run then factorises (same nnz(L)).
+TEST(EventSolver, CheckPrintsTheFactorTheRunUses) {
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::temp_directory_path() / ("perigrain_event_mem_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  const std::vector<std::string> sets = {"--set", "solver.method=event", "--set", "sample.width=3", "--set",
+                                         "sample.height=3", "--set", "sample.nodes_per_diameter=10"};
+  std::vector<std::string> check = {"run", "--check"};
+  check.insert(check.end(), sets.begin(), sets.end());
+  const auto c = perigrain_test::runPerigrain(check, dir, dir / "capture");
+  ASSERT_EQ(c.exit_code, 0) << c.describe();
+  const auto at = c.out.find("event solver     ");
+  ASSERT_NE(at, std::string::npos) << c.out;
+  EXPECT_NE(c.out.find("MemAvailable", at), std::string::npos) << c.out;
+  const auto nnz = [](const std::string& text, const std::string& marker) {
+    const auto p = text.find(marker);
+    return p == std::string::npos ? std::string() : text.substr(p + marker.size(), text.find_first_of(" (", p + marker.size()) - p - marker.size());
+  };
+  std::vector<std::string> run = {"run", "--quiet", "--out", (dir / "out").string(), "--set", "solver.max_steps=5"};
+  run.insert(run.end(), sets.begin(), sets.end());
+  const auto r = perigrain_test::runPerigrain(run, dir, dir / "capture");
+  ASSERT_EQ(r.exit_code, 4) << r.describe();  // stopped by solver.max_steps
+  const std::string promised = nnz(c.out, "nnz(L) = "), used = nnz(r.err, "factor nnz(L) ");
+  EXPECT_FALSE(promised.empty()) << c.out;
+  EXPECT_EQ(promised, used) << c.out << "\n" << r.err;
+  fs::remove_all(dir);
+}
+
+// A scene whose event-solver estimate exceeds MemAvailable is refused (exit 2,
+// the estimate and the available memory named, no output written); this one is
+// refused by the grid model, before it is meshed.
+TEST(EventSolver, RefusesASceneThatDoesNotFit) {
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::temp_directory_path() / ("perigrain_event_big_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  for (bool check : {true, false}) {
+    std::vector<std::string> args = {"run", "--set", "solver.method=event", "--set", "sample.width=1000", "--set",
+                                     "sample.height=1000", "--out", (dir / "out").string()};
+    if (check) args.insert(args.begin() + 1, "--check");
+    const auto r = perigrain_test::runPerigrain(args, dir, dir / "capture", {}, 60);
+    EXPECT_EQ(r.exit_code, 2) << r.describe();
+    EXPECT_NE(r.err.find("solver.method"), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find("MemAvailable"), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find("does not fit"), std::string::npos) << r.err;
+    EXPECT_FALSE(fs::exists(dir / "out"));
+    EXPECT_LT(r.seconds, 30.0) << "refused before meshing";
+  }
+  fs::remove_all(dir);
+}
+
+// The refusal against a given amount of memory: the exact estimate decides.
+TEST(EventSolver, MemoryRefusalComparesTheEstimateWithTheAvailableMemory) {
+  EventMemoryEstimate e;
+  e.factor_nonzeros = 1000;
+  e.factor_bytes = 600 << 20;
+  e.matrix_bytes = 300 << 20;
+  e.sample_bytes = 100 << 20;
+  EXPECT_NO_THROW(refuseIfEventMemoryExceeds(e, e.total(), "scene.toml"));
+  EXPECT_NO_THROW(refuseIfEventMemoryExceeds(e, -1, "scene.toml"));  // unknown: not refused
+  try {
+    refuseIfEventMemoryExceeds(e, e.total() - 1, "scene.toml");
+    ADD_FAILURE() << "not refused";
+  } catch (const SceneError& err) {
+    EXPECT_EQ(err.key, "solver.method");
+    EXPECT_NE(err.detail.find("1000.0 MiB"), std::string::npos) << err.detail;  // the estimate
+    EXPECT_NE(err.detail.find("MemAvailable"), std::string::npos) << err.detail;
+  }
+  e.factor_nonzeros = std::int64_t{1} << 31;  // beyond the factor's 32-bit indices
+  EXPECT_THROW(refuseIfEventMemoryExceeds(e, std::int64_t{1} << 50, "scene.toml"), SceneError);
 }
 
 #endif  // PERIGRAIN_EVENT_COMPARE

@@ -27,6 +27,7 @@
 #include "harness/scene/scene.hpp"
 #include "harness/scene/scene_schema.hpp"
 #include "harness/io/stop_signal.hpp"
+#include "harness/solvers/event/event_memory.hpp"
 #include "harness/solvers/event/event_solver.hpp"
 #include "harness/solvers/snapback/snapback_solver.hpp"
 #include "kernel/checksum.hpp"
@@ -36,6 +37,9 @@ namespace perigrain {
 namespace fs = std::filesystem;
 
 namespace {
+
+// Node fields per padded node: ux, uy, vx, vy, fx, fy; phase; grain; damage; constraint.
+constexpr double kNodeFieldBytes = 6 * 8 + 1 + 4 + 2 + 1;
 
 struct RunOptions {
   std::string scene_path;
@@ -379,6 +383,14 @@ int runScene(const RunOptions& o) {
   if (!o.layout.empty()) user_scene.solver.layout = o.layout;
   const UnitScales units = unitScales(user_scene);
   Scene scene = toSolverUnits(user_scene);
+  const bool event = scene.solver.method == "event";
+  const std::int64_t available = event ? memAvailableBytes() : -1;
+  if (event)  // a scene far too large for the event solver is refused before it is meshed
+    refuseIfEventMemoryExceeds(
+        eventMemoryModel(std::lround(scene.sample.width * scene.sample.nodes_per_diameter),
+                         std::lround(scene.sample.height * scene.sample.nodes_per_diameter), scene.sample.horizon,
+                         kNodeFieldBytes),
+        available, scene.source);
   // Every rank builds the whole sample (packing, meshing: cheap and deterministic,
   // so all ranks hold the same bits), then keeps its own subdomain of it.
   Sample sample = buildSample(scene);
@@ -418,9 +430,21 @@ int runScene(const RunOptions& o) {
   BondState state = std::visit([&](const auto& l) { return makeInitialBondState(l, local.nodes, local.notch); }, any);
   const std::size_t bonds =
       static_cast<std::size_t>(sumInt64(comm, static_cast<std::int64_t>(countBonds(any, local, state))));
-  const double field_bytes = 6 * 8 + 1 + 4 + 2 + 1;
-  const double bytes = field_bytes * local.sd.paddedSize() / local.sd.ownedCount() +
+  const double bytes = kNodeFieldBytes * local.sd.paddedSize() / local.sd.ownedCount() +
                        std::visit([](const auto& l) { return l.bytesPerNode(); }, any);
+  // The event solver's memory, its factor from the symbolic analysis of the
+  // stiffness (a solver built for that and dropped; the run builds its own).
+  std::optional<EventMemoryEstimate> event_memory;
+  if (event) {
+    event_memory = std::visit(
+        [&](const auto& l) {
+          RunObserver none;
+          const EventSolver probe(l, physics, scene, local, dc, local.nodes, state, none);
+          return probe.memoryEstimate(static_cast<std::int64_t>(bytes * local.sd.ownedCount()));
+        },
+        any);
+    refuseIfEventMemoryExceeds(*event_memory, available, scene.source);
+  }
   const double dt_crit = comm.minDouble(
       std::visit([&](const auto& l) { return criticalTimeStep(l, physics, local.nodes, state); }, any));
   try {
@@ -436,6 +460,7 @@ int runScene(const RunOptions& o) {
   if (o.check) {
     if (root) {
       printConstants(scene, sample, dc, physics, bonds, bytes, dt_crit);
+      if (event_memory) fmt::print("event solver     {}\n", describeEventMemory(*event_memory, available));
       for (const auto& w : warnings) fmt::print("warning          {}\n", w);
     }
     return kExitOk;

@@ -62,6 +62,7 @@
 #include "harness/io/stop_signal.hpp"
 #include "harness/sample/sample.hpp"
 #include "harness/scene/scene.hpp"
+#include "harness/solvers/event/event_memory.hpp"
 #include "harness/solvers/event/sparse_ldl_factor.hpp"
 #include "harness/solvers/grips.hpp"
 #include "harness/solvers/run_types.hpp"
@@ -300,6 +301,7 @@ class EventSolver {
       }
     }
     dofs_ = dofs;
+    node_bonds_ = node_bonds;
     system_ = std::make_unique<EventLinearSystem>(std::move(lin), std::move(dofs), std::move(node_bonds), nk,
                                                   opt_.linear);
     // The prescribed field for lambda = 1 (grip y only).
@@ -322,6 +324,7 @@ class EventSolver {
   RunOutcome run() {
     start_ = std::chrono::steady_clock::now();
     applied_lambda_ = 0.0;
+    grips_connected_ = gripsConnected(layout_, nodes_, state_);
     record(0.0, 0.0, "start");
     bool in_avalanche = false;
     while (true) {
@@ -389,7 +392,7 @@ class EventSolver {
         record(strain, stress, "stopped");
         break;
       }
-      if (!gripsConnected(layout_, nodes_, state_)) {
+      if (!gripsStillConnectedAfter(c.bond)) {
         record(strain, stress, "disconnected");
         solveUnit();
         const double sigma_final = unitReaction();
@@ -432,6 +435,31 @@ class EventSolver {
                  static_cast<long long>(t.cg_fallbacks), static_cast<long long>(t.iterations), t.max_iterations,
                  opt_.linear.preconditioner.c_str(), opt_.linear.matrix_free ? "matrix-free" : "assembled",
                  system_->dofCount(), static_cast<long long>(system_->nonZeros()), factor.c_str());
+  }
+
+  // What the run will hold: the factor from the symbolic analysis (done by the
+  // constructor), the linear system, the event loop's own arrays, and
+  // `sample_bytes` of node fields and layout (the caller's count).
+  EventMemoryEstimate memoryEstimate(std::int64_t sample_bytes) const {
+    EventMemoryEstimate e;
+    e.unknowns = system_->dofCount();
+    if (const SparseLdlSize* f = system_->factorSize()) {
+      e.factor_nonzeros = f->factor_nonzeros;
+      e.factor_bytes = f->factor_bytes;
+      e.factorize_peak_bytes = f->factorize_peak_bytes;
+      e.workspace_bytes = f->workspace_bytes;
+    }
+    e.matrix_bytes = system_->matrixBytes();
+    // Per padded node: node_of_ and eight displacement/force arrays; per node: its
+    // index, dofs and search marks, its bonds; per unknown: the solution, the
+    // right-hand side and the solve's vectors (residual, PCG's four, the factor's five).
+    constexpr std::int64_t kVectorsPerUnknown = 12;
+    e.solver_bytes = static_cast<std::int64_t>(bonds_.size() * sizeof(Bond) + node_of_.size() * (4 + 8 * 8) +
+                                               padded_.size() * (8 + sizeof(NodeDofs) + 4 + 4) +
+                                               node_bonds_.size() * 4) +
+                     kVectorsPerUnknown * 8 * e.unknowns;
+    e.sample_bytes = sample_bytes;
+    return e;
   }
 
   const std::vector<EventRecord>& events() const { return events_; }
@@ -579,6 +607,38 @@ class EventSolver {
     if (nodes_.constraint[bd.i] != kFree || nodes_.constraint[bd.j] != kFree) rhs_stale_ = true;
   }
 
+  // The grips after bond b broke. It can only disconnect them by disconnecting
+  // its own two ends, so a short search over intact bonds from one end for the
+  // other settles most breaks (in the bulk they share neighbours); otherwise
+  // the union-find over every bond decides.
+  bool gripsStillConnectedAfter(std::int32_t b) {
+    if (grips_connected_ && endsStillConnected(b)) return true;
+    return grips_connected_ = gripsConnected(layout_, nodes_, state_);
+  }
+  bool endsStillConnected(std::int32_t b) {
+    constexpr std::size_t kSearchNodes = 256;
+    const int nk = layout_.horizon().size();
+    const std::int32_t from = node_of_[bonds_[b].i], to = node_of_[bonds_[b].j];
+    if (seen_.empty()) seen_.assign(padded_.size(), 0);
+    ++search_epoch_;
+    queue_.assign(1, from);
+    seen_[from] = search_epoch_;
+    for (std::size_t head = 0; head < queue_.size() && queue_.size() <= kSearchNodes; ++head) {
+      const std::int32_t u = queue_[head];
+      for (int k = 0; k < nk; ++k) {
+        const std::int32_t e = node_bonds_[static_cast<std::size_t>(u) * nk + k];
+        if (e < 0 || bonds_[e].broken) continue;
+        const std::int32_t v = node_of_[bonds_[e].i] == u ? node_of_[bonds_[e].j] : node_of_[bonds_[e].i];
+        if (v == to) return true;
+        if (seen_[v] != search_epoch_) {
+          seen_[v] = search_epoch_;
+          queue_.push_back(v);
+        }
+      }
+    }
+    return false;
+  }
+
   void setDisplacement(double lambda) {
     for (std::size_t n = 0; n < padded_.size(); ++n) {
       const std::size_t i = padded_[n];
@@ -652,6 +712,11 @@ class EventSolver {
   std::int64_t kernel_passes_ = 0;
   int snapshots_taken_ = 0;
   bool rhs_stale_ = true;
+  bool grips_connected_ = true;
+  std::vector<std::int32_t> node_bonds_;  // per compact node, per canonical offset: bond id or -1
+  std::vector<std::uint32_t> seen_;       // endsStillConnected's visited marks (epoch stamps)
+  std::vector<std::int32_t> queue_;
+  std::uint32_t search_epoch_ = 0;
   std::chrono::steady_clock::time_point start_;
 };
 
