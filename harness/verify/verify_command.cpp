@@ -25,6 +25,7 @@
 #include "harness/sample/packing.hpp"
 #include "harness/io/plot.hpp"
 #include "harness/verify/crack_path.hpp"
+#include "harness/verify/reference.hpp"
 #include "harness/verify/verify_elastic.hpp"
 #include "harness/sample/sample.hpp"
 #include "harness/scene/scene.hpp"
@@ -1231,9 +1232,10 @@ int runVerify(bool full, bool pareto, bool reuse, const std::string& out_dir, co
 
 void addVerifyCommand(CLI::App& app) {
   struct Opts {
-    bool quick = false, full = false, pareto = false, reuse = false;
+    bool quick = false, full = false, pareto = false, reference = false, reuse = false;
     std::string out = "out/verify";
     std::string only;
+    int jobs = 2;
   };
   auto o = std::make_shared<Opts>();
   CLI::App* v = app.add_subcommand("verify", "Check the physics against closed forms and exact lattice sums");
@@ -1241,15 +1243,32 @@ void addVerifyCommand(CLI::App& app) {
   v->add_flag("--full", o->full, "The larger sweeps (minutes)");
   v->add_flag("--pareto", o->pareto,
               "The accuracy-against-cost sweep the solver.accuracy presets are chosen from (tens of minutes)");
+  v->add_flag("--reference", o->reference,
+              "The event solver's exact quasi-static reference runs for the snap-back validation (phi x psi x "
+              "packings at 16 nodes per diameter, one sample at 50; tens of minutes; --out default out/reference)");
+  v->add_option("--jobs", o->jobs, "--reference: small runs at a time, one thread each")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 64));
   v->add_flag("--reuse", o->reuse,
               "Reuse a run under --out/runs/ whose scene.resolved.toml equals this build's for the same settings "
               "(same physics) instead of running it again");
   v->add_option("--out", o->out, "Output directory (verify.json, accuracy_*.png, runs/)")->capture_default_str();
   v->add_option("--only", o->only, "Run one section: elasticity, fracture_energy, lefm, composites, stability, snapback");
-  v->callback([o] {
-    if (o->quick + o->full + o->pareto > 1) {
-      std::fprintf(stderr, "perigrain verify: --quick, --full and --pareto exclude each other\n");
+  v->callback([o, v] {
+    if (o->quick + o->full + o->pareto + o->reference > 1) {
+      std::fprintf(stderr, "perigrain verify: --quick, --full, --pareto and --reference exclude each other\n");
       throw CLI::RuntimeError(2);
+    }
+    if (o->reference) {
+      int code;
+      try {
+        code = runReference({v->count("--out") ? o->out : std::string("out/reference"), o->reuse, o->jobs});
+      } catch (const std::exception& e) {
+        std::fprintf(stderr, "perigrain verify: error: %s\n", e.what());
+        code = 1;
+      }
+      if (code != 0) throw CLI::RuntimeError(code);
+      return;
     }
     static const char* kSections[] = {"elasticity", "fracture_energy", "lefm", "composites", "stability", "snapback"};
     if (!o->only.empty() && std::none_of(std::begin(kSections), std::end(kSections),
