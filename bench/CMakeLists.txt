@@ -9,3 +9,7 @@ target_link_libraries(bench_machine PRIVATE perigrain_flags benchmark::benchmark
 # Hand-placed node arrays: the L1 way-predictor conflicts behind the 350 x 350 slowdown (issue 6).
 add_executable(bench_node_placement bench_node_placement.cpp)
 target_link_libraries(bench_node_placement PRIVATE perigrain_flags benchmark::benchmark)
+
+# The event solver's cost per broken bond against the grid (sparse factor size, memory).
+add_executable(bench_event_solver bench_event_solver.cpp)
+target_link_libraries(bench_event_solver PRIVATE perigrain_solvers benchmark::benchmark)
