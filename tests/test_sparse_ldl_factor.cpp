@@ -1,9 +1,9 @@
-// The event solver's sparse LDL' factor (harness/solvers/event/sparse_ldl_factor.hpp) and its
-// backward pass (harness/solvers/event/ldl_backward.hpp) on spring lattices: a factor after k
-// rank-one downdates against a fresh factor of the reduced matrix, the forward
-// solution kept through downdates against a fresh one, the determinant ratio a
-// downdate reports, a detaching node reported as (near) singular, and the
-// backward pass against a direct solve and bitwise across thread counts.
+// The event solver's sparse LDL' factor (harness/solvers/event/sparse_ldl_factor.hpp)
+// on spring lattices: a factor after k rank-one downdates against a fresh factor
+// of the reduced matrix, the forward solution kept through downdates against a
+// fresh one, the determinant ratio a downdate reports, a detaching node reported
+// as (near) singular, and the kept solve against the matrix, bitwise across
+// thread counts.
 #include <gtest/gtest.h>
 #include <omp.h>
 
@@ -225,9 +225,9 @@ TEST(SparseLdlFactor, DetachingNodeIsReportedNearSingular) {
   }
 }
 
-// The backward pass against CHOLMOD's own solve (both orderings that split the
-// tree), and bitwise the same for 1, 2 and 3 threads.
-TEST(SparseLdlFactor, BackwardPassMatchesAndIsBitwiseAcrossThreads) {
+// The kept solve solves the matrix, bitwise the same for 1, 2 and 3 threads
+// (a simplicial factor: no BLAS and no threads in the numerics).
+TEST(SparseLdlFactor, KeptSolveSolvesTheMatrixBitwiseAcrossThreads) {
   SpringLattice lat(40, 36, 1e-3, 8);
   const std::vector<double> v = lat.values();
   const std::vector<double> b = randomVector(lat.n, 9);

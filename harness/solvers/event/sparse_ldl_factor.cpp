@@ -1,10 +1,10 @@
-// SparseLdlFactor on CHOLMOD: simplicial LDL', rank-one downdates (cholmod_updown),
-// solves with reused workspace (cholmod_solve2). See sparse_ldl_factor.hpp.
+// SparseLdlFactor on CHOLMOD: simplicial LDL', rank-one downdates with the kept
+// forward solution (cholmod_updown_solve), solves with reused workspace
+// (cholmod_solve2). See sparse_ldl_factor.hpp.
 #include "harness/solvers/event/sparse_ldl_factor.hpp"
 
 #include <cholmod.h>
 
-#include "harness/solvers/event/ldl_backward.hpp"
 
 #include <algorithm>
 #include <array>
@@ -60,8 +60,7 @@ struct SparseLdlFactor::Impl {
   cholmod_dense* ws_y = nullptr;
   cholmod_dense* ws_e = nullptr;
   bool has_rhs = false;
-  LdlBackwardPass backward_pass;       // supernodes of L and their parallel order
-  mutable std::vector<double> xp;      // the backward pass's result, pivot order
+  cholmod_dense* xp = nullptr;         // the backward pass's result, pivot order
   std::vector<int> pinv;               // unknown -> pivot position
   std::vector<char> on_path;
   std::vector<int> path;
@@ -82,7 +81,7 @@ struct SparseLdlFactor::Impl {
   }
   // *y = L^-1·P·b (one forward pass); x = P'·L'^-1·D^-1·y (one backward pass).
   void forward(const double* b, cholmod_dense** y);
-  void backward(const cholmod_dense* y, double* x) const;
+  void backward(cholmod_dense* y, double* x);
   double pivot(int j) const {
     return static_cast<const double*>(factor->x)[static_cast<const int*>(factor->p)[j]];
   }
@@ -143,12 +142,11 @@ SparseLdlFactor::SparseLdlFactor(int n, const int* outer, const int* inner, Spar
   m.delta_b = cholmod_zeros(n, 1, CHOLMOD_REAL, &m.cm);
   m.pb = cholmod_zeros(n, 1, CHOLMOD_REAL, &m.cm);
   m.require(m.kept && m.delta_b && m.pb, "allocation of the solve vectors");
-  m.xp.assign(n, 0.0);
 }
 
 SparseLdlFactor::~SparseLdlFactor() {
   Impl& m = *impl_;
-  for (cholmod_dense** d : {&m.kept, &m.delta_b, &m.pb, &m.other, &m.ws_y, &m.ws_e}) cholmod_free_dense(d, &m.cm);
+  for (cholmod_dense** d : {&m.kept, &m.delta_b, &m.pb, &m.other, &m.xp, &m.ws_y, &m.ws_e}) cholmod_free_dense(d, &m.cm);
   cholmod_free_sparse(&m.c, &m.cm);
   cholmod_free_factor(&m.factor, &m.cm);
   cholmod_free_factor(&m.symbolic, &m.cm);
@@ -178,8 +176,6 @@ void SparseLdlFactor::factorize(const double* values) {
   if (m.factor->is_super || m.factor->is_ll)
     throw std::logic_error("sparse LDL' factor: CHOLMOD did not return a simplicial LDL' factor");
   m.has_rhs = false;
-  m.backward_pass = LdlBackwardPass(static_cast<const int*>(m.factor->p), static_cast<const int*>(m.factor->i),
-                               static_cast<const int*>(m.factor->nz), m.n);
 }
 
 bool SparseLdlFactor::hasRightHandSide() const { return impl_->has_rhs; }
@@ -193,11 +189,12 @@ void SparseLdlFactor::Impl::forward(const double* b, cholmod_dense** y) {
   require(ok != 0, "forward solve");
 }
 
-void SparseLdlFactor::Impl::backward(const cholmod_dense* y, double* x) const {
-  backward_pass.run(static_cast<const int*>(factor->p), static_cast<const int*>(factor->i),
-                    static_cast<const double*>(factor->x), static_cast<const double*>(y->x), xp.data());
+void SparseLdlFactor::Impl::backward(cholmod_dense* y, double* x) {
+  const int ok = cholmod_solve2(CHOLMOD_DLt, factor, y, nullptr, &xp, nullptr, &ws_y, &ws_e, &cm);
+  require(ok != 0, "backward solve");
   const int* perm = static_cast<const int*>(factor->Perm);
-  for (int k = 0; k < n; ++k) x[perm[k]] = xp[k];
+  const double* v = static_cast<const double*>(xp->x);
+  for (int k = 0; k < n; ++k) x[perm[k]] = v[k];
 }
 
 void SparseLdlFactor::setRightHandSide(const double* b) {
@@ -259,8 +256,8 @@ SparseLdlDowndate SparseLdlFactor::downdate(const int* rows, const double* value
   return r;
 }
 
-void SparseLdlFactor::solveKept(double* x) const {
-  const Impl& m = *impl_;
+void SparseLdlFactor::solveKept(double* x) {
+  Impl& m = *impl_;
   if (!m.factor || !m.has_rhs) throw std::logic_error("sparse LDL' factor: solve without a right-hand side");
   m.backward(m.kept, x);
 }

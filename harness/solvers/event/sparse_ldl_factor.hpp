@@ -68,11 +68,8 @@ class SparseLdlFactor {
   // caller's numbering, distinct), and b += delta_b at the same unknowns: y is
   // updated along the same path (cholmod_updown_solve).
   SparseLdlDowndate downdate(const int* rows, const double* c, const double* delta_b, int count);
-  // x = (L·D·L')^-1 b for the kept b: x = P'·L'^-1·D^-1·y, one backward pass,
-  // run in parallel over independent subtrees of the elimination tree (each
-  // unknown is summed by one thread in a fixed order: bitwise the same for any
-  // thread count).
-  void solveKept(double* x) const;
+  // x = (L·D·L')^-1 b for the kept b: x = P'·L'^-1·D^-1·y, one backward pass.
+  void solveKept(double* x);
   // x = (L·D·L')^-1 b for another b (x and b may not alias); the kept one stays.
   void solve(const double* b, double* x);
 
