@@ -305,11 +305,10 @@ TEST(EventSolver, LayoutsAndThreadsBitwiseIdentical) {
     BondState state = makeInitialBondState(layout, s.nodes, s.notch);
     NodeFields nodes = s.nodes;
     NullObserver obs;
-    const int saved = omp_get_max_threads();
-    omp_set_num_threads(threads);
-    EventSolver solver(layout, b.physics, scene, s, b.dc, nodes, state, obs);
+    EventOptions options = eventOptionsOf(scene);
+    options.threads = threads;
+    EventSolver solver(layout, b.physics, scene, s, b.dc, nodes, state, obs, &options);
     solver.run();
-    omp_set_num_threads(saved);
     return Result{solver.events(), stateChecksum(layout, nodes, state)};
   };
   for (const char* op : {"assembled", "matrix_free"}) {

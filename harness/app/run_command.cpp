@@ -467,6 +467,8 @@ int runScene(const RunOptions& o) {
   }
   if (!o.quiet && root)
     for (const auto& w : warnings) fmt::print(stderr, "perigrain run: warning: {}\n", w);
+  // The event loop runs on its own thread count (EventOptions::threads).
+  const int run_threads = event ? eventOptionsOf(scene).threads : omp_get_max_threads();
   if (!o.quiet && root) {
     const std::string ranks =
         comm.size() > 1 ? fmt::format("{} ranks ({} x {}) x ", comm.size(), comm.decomposition().px,
@@ -474,7 +476,7 @@ int runScene(const RunOptions& o) {
                         : std::string();
     fmt::print(stderr, "perigrain run: {} x {} nodes, {} bonds, {} grains (phi = {:.3f}), layout {}, {}{} threads -> {}\n",
                sample.sd.nx, sample.sd.ny, bonds, sample.grain_count, sample.meshed_phi, scene.solver.layout, ranks,
-               omp_get_max_threads(), restart ? o.restart : o.out_dir);
+               run_threads, restart ? o.restart : o.out_dir);
   }
   const fs::path dir(restart ? o.restart : o.out_dir);
   if (fs::exists(dir) && !fs::is_directory(dir))
@@ -645,7 +647,7 @@ int runScene(const RunOptions& o) {
   j["accuracy"] = accuracyPresetLines(scene, /*solver_units=*/true);  // what solver.accuracy picked
   j["stop_signal"] = out.stop_signal;  // 2 (SIGINT) / 15 (SIGTERM) when stopped early, else 0
   j["restarted_from_step"] = restarted_from >= 0 ? nlohmann::json(restarted_from) : nlohmann::json(nullptr);
-  j["threads"] = omp_get_max_threads();
+  j["threads"] = run_threads;
   j["state_checksum"] = fmt::format("{:016x}", checksum);
   writeFileAtomic((dir / "summary.json").string(), j.dump(2) + "\n");
   if (code == kExitUnstable) {

@@ -193,7 +193,7 @@ const SceneKey kKeys[] = {
     {"solver.cg_tolerance", kNumber, "event solver: residual ||K u - f|| / ||f||", "1e-14 <= cg_tolerance <= 1e-3",
      PG_FIELD(solver.cg_tolerance), PG_NUMBER_OK(x >= 1e-14 && x <= 1e-3), {}, SceneDefault::kMember, nullptr,
      [](const Scene&) { return std::string("event solver: ||K u - f|| / ||f||"); }},
-    {"solver.event_preconditioner", kString, "event solver: factor + low-rank updates, or PCG with IC / Jacobi", "",
+    {"solver.event_preconditioner", kString, "event solver: sparse LDL' factor downdated per break (CHOLMOD), or PCG with IC / Jacobi", "",
      PG_FIELD(solver.event_preconditioner), nullptr, "cholesky|ic|jacobi"},
     {"solver.event_operator", kString, "event solver: assembled stiffness or matrix-free products", "",
      PG_FIELD(solver.event_operator), nullptr, "assembled|matrix_free"},

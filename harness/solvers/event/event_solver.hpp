@@ -164,6 +164,23 @@ namespace perigrain {
 
 struct EventOptions {
   EventLinearOptions linear;
+  // Threads of the event loop (run, solveAndProbe). One: most of an event is the
+  // factor's sequential work (the downdate and the backward pass), and on shared
+  // cores the other parts' parallel regions cost more than they save
+  // (docs/performance.md, "Event solver"). Any count gives the same bits.
+  int threads = 1;
+};
+
+// Sets the OpenMP thread count for a scope and restores it after.
+class ScopedThreadCount {
+ public:
+  explicit ScopedThreadCount(int threads) : saved_(omp_get_max_threads()) { omp_set_num_threads(std::max(1, threads)); }
+  ~ScopedThreadCount() { omp_set_num_threads(saved_); }
+  ScopedThreadCount(const ScopedThreadCount&) = delete;
+  ScopedThreadCount& operator=(const ScopedThreadCount&) = delete;
+
+ private:
+  int saved_;
 };
 
 inline EventOptions eventOptionsOf(const Scene& scene) {
@@ -322,6 +339,7 @@ class EventSolver {
   }
 
   RunOutcome run() {
+    const ScopedThreadCount threads(opt_.threads);
     start_ = std::chrono::steady_clock::now();
     applied_lambda_ = 0.0;
     grips_connected_ = gripsConnected(layout_, nodes_, state_);
@@ -466,11 +484,13 @@ class EventSolver {
   const EventLinearTotals& linearTotals() const { return system_->totals(); }
   const EventLinearSystem& system() const { return *system_; }
   double unitStrain() const { return unit_strain_; }
+  int threads() const { return opt_.threads; }
   // The current unit solution (lambda = 1), padded arrays.
   const std::vector<double>& unitUx() const { return u1_x_; }
   const std::vector<double>& unitUy() const { return u1_y_; }
   // Solve for the current bond set and return (q_max, reaction at lambda = 1).
   std::pair<double, double> solveAndProbe() {
+    const ScopedThreadCount threads(opt_.threads);
     solveUnit();
     return {mostCritical().q, unitReaction()};
   }
