@@ -19,6 +19,7 @@
 //   factorize_seconds      one numeric factorisation; downdate_/backward_/
 //                          check_s_per_event: where an event's time goes
 #include <benchmark/benchmark.h>
+#include <omp.h>
 #include <sys/resource.h>
 
 #include <string>
@@ -48,6 +49,10 @@ L makeLayout(const Sample& s) {
 
 template <class L>
 void BM_EventSolve(benchmark::State& state) {
+  // As `perigrain run` does for the event solver: the loop's thread count
+  // (EventOptions::threads) before any parallel region, so that the OpenMP pool
+  // is no larger than its teams.
+  omp_set_num_threads(EventOptions{}.threads);
   const int side = static_cast<int>(state.range(0));
   const int events = static_cast<int>(state.range(1));
   const Scene scene = defaultScene({"solver.method=event",

@@ -384,6 +384,11 @@ int runScene(const RunOptions& o) {
   const UnitScales units = unitScales(user_scene);
   Scene scene = toSolverUnits(user_scene);
   const bool event = scene.solver.method == "event";
+  // The event loop runs on EventOptions::threads (one). Set before the first
+  // parallel region, so that OpenMP's pool is no larger than the loop's teams: an
+  // idle larger pool made every region of the one-thread loop cost milliseconds
+  // on shared cores (docs/performance.md, "Event solver").
+  if (event) omp_set_num_threads(eventOptionsOf(scene).threads);
   const std::int64_t available = event ? memAvailableBytes() : -1;
   if (event)  // a scene far too large for the event solver is refused before it is meshed
     refuseIfEventMemoryExceeds(
@@ -467,8 +472,7 @@ int runScene(const RunOptions& o) {
   }
   if (!o.quiet && root)
     for (const auto& w : warnings) fmt::print(stderr, "perigrain run: warning: {}\n", w);
-  // The event loop runs on its own thread count (EventOptions::threads).
-  const int run_threads = event ? eventOptionsOf(scene).threads : omp_get_max_threads();
+  const int run_threads = omp_get_max_threads();
   if (!o.quiet && root) {
     const std::string ranks =
         comm.size() > 1 ? fmt::format("{} ranks ({} x {}) x ", comm.size(), comm.decomposition().px,
