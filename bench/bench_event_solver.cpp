@@ -8,20 +8,21 @@
 //                  grip connectivity. Timed: the events only (the symbolic
 //                  analysis and the first factorisation are reported apart).
 // Counters:
-//   s_per_event            wall seconds per broken bond
+//   s_per_event            wall seconds per broken bond (the rates use wall time)
 //   events_per_second      the rate
 //   ns_per_factor_entry    s_per_event / nnz(L): flat when a break costs the
 //                          factor it touches and one pass over it
 //   unknowns, factor_nonzeros  n and nnz(L) (diagonal included)
 //   factor_bytes, estimate_bytes  the numeric factor; the run's whole estimate
 //                          (harness/solvers/event/event_memory.hpp)
-//   max_rss_bytes          the process's peak resident set after the case
+//   max_rss_bytes          the process's peak resident set during the case (VmHWM of
+//                          /proc/self/status, reset before it through clear_refs)
 //   factorize_seconds      one numeric factorisation; downdate_/backward_/
 //                          check_s_per_event: where an event's time goes
 #include <benchmark/benchmark.h>
 #include <omp.h>
-#include <sys/resource.h>
-
+#include <fstream>
+#include <sstream>
 #include <string>
 #include <type_traits>
 #include <vector>
@@ -39,6 +40,21 @@ namespace {
 constexpr int kSampleDiameters = 8;  // the default scene's sample
 constexpr double kNodeFieldBytes = 6 * 8 + 1 + 4 + 2 + 1;
 
+// The peak resident set, reset (Linux: "5" to /proc/self/clear_refs) and read
+// (VmHWM of /proc/self/status, in kB); -1 if unavailable.
+void resetPeakResidentSet() { std::ofstream("/proc/self/clear_refs") << "5"; }
+double peakResidentBytes() {
+  std::ifstream in("/proc/self/status");
+  for (std::string line; std::getline(in, line);)
+    if (line.rfind("VmHWM:", 0) == 0) {
+      std::istringstream v(line.substr(6));
+      double kib = -1;
+      v >> kib;
+      return 1024.0 * kib;
+    }
+  return -1.0;
+}
+
 template <class L>
 L makeLayout(const Sample& s) {
   if constexpr (std::is_same_v<L, CsrLayout>)
@@ -53,6 +69,7 @@ void BM_EventSolve(benchmark::State& state) {
   // (EventOptions::threads) before any parallel region, so that the OpenMP pool
   // is no larger than its teams.
   omp_set_num_threads(EventOptions{}.threads);
+  resetPeakResidentSet();
   const int side = static_cast<int>(state.range(0));
   const int events = static_cast<int>(state.range(1));
   const Scene scene = defaultScene({"solver.method=event",
@@ -81,14 +98,12 @@ void BM_EventSolve(benchmark::State& state) {
         static_cast<std::int64_t>((kNodeFieldBytes * sample.sd.paddedSize() / sample.sd.ownedCount() +
                                    layout.bytesPerNode()) *
                                   sample.sd.ownedCount()));
-    rusage ru{};
-    getrusage(RUSAGE_SELF, &ru);
     state.counters["events"] = broken;
     state.counters["unknowns"] = solver.dofCount();
     state.counters["factor_nonzeros"] = nnz;
     state.counters["factor_bytes"] = f ? static_cast<double>(f->factor_bytes) : 0.0;
     state.counters["estimate_bytes"] = static_cast<double>(e.total());
-    state.counters["max_rss_bytes"] = 1024.0 * static_cast<double>(ru.ru_maxrss);
+    state.counters["max_rss_bytes"] = peakResidentBytes();
     state.counters["factorize_seconds"] = before.seconds_factor / std::max<std::int64_t>(1, before.factorizations);
     state.counters["downdate_s_per_event"] = (t.seconds_downdate - before.seconds_downdate) / broken;
     state.counters["backward_s_per_event"] = (t.seconds_backward - before.seconds_backward) / broken;
@@ -108,7 +123,7 @@ void sweep(benchmark::internal::Benchmark* b, int largest) {
   b->ArgNames({"nodes_per_side", "events"});
   for (int side : {32, 64, 128, 200, 256, 352})
     if (side <= largest) b->Args({side, side <= 128 ? 60 : 30});
-  b->Iterations(1)->Unit(benchmark::kMillisecond);
+  b->Iterations(1)->UseRealTime()->Unit(benchmark::kMillisecond);
 }
 
 BENCHMARK_TEMPLATE(BM_EventSolve, GridStencilLayout)->Apply([](auto* b) { sweep(b, 352); });
