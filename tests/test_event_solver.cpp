@@ -517,15 +517,17 @@ TEST(EventSolver, MemoryRefusalComparesTheEstimateWithTheAvailableMemory) {
   e.factor_bytes = 600 << 20;
   e.matrix_bytes = 300 << 20;
   e.sample_bytes = 100 << 20;
-  EXPECT_NO_THROW(refuseIfEventMemoryExceeds(e, e.total(), "scene.toml"));
+  // Fits with the margin (1.3 × 1000 MiB), not without it.
+  EXPECT_NO_THROW(refuseIfEventMemoryExceeds(e, 1300ll << 20, "scene.toml"));
   EXPECT_NO_THROW(refuseIfEventMemoryExceeds(e, -1, "scene.toml"));  // unknown: not refused
   try {
-    refuseIfEventMemoryExceeds(e, e.total() - 1, "scene.toml");
+    refuseIfEventMemoryExceeds(e, 1299ll << 20, "scene.toml");
     ADD_FAILURE() << "not refused";
   } catch (const SceneError& err) {
     EXPECT_EQ(err.key, "solver.method");
-    EXPECT_NE(err.detail.find("1000.0 MiB"), std::string::npos) << err.detail;  // the estimate
-    EXPECT_NE(err.detail.find("MemAvailable"), std::string::npos) << err.detail;
+    EXPECT_NE(err.detail.find("1000.0 MiB ("), std::string::npos) << err.detail;  // the estimate
+    EXPECT_NE(err.detail.find("1.27 GiB"), std::string::npos) << err.detail;       // with the margin
+    EXPECT_NE(err.detail.find("MemAvailable (/proc/meminfo) is 1.27 GiB"), std::string::npos) << err.detail;
   }
   e.factor_nonzeros = std::int64_t{1} << 31;  // beyond the factor's 32-bit indices
   EXPECT_THROW(refuseIfEventMemoryExceeds(e, std::int64_t{1} << 50, "scene.toml"), SceneError);

@@ -20,6 +20,10 @@ namespace {
 constexpr double kModelFill = 10.0;
 constexpr double kBytesPerFactorEntry = 8 + 4;  // value and row index
 constexpr double kMiB = 1024.0 * 1024.0;
+// The measured peak resident set of event runs is 1.00-1.26 times the estimate
+// (allocation slack, transient copies, the libraries; docs/performance.md):
+// a scene fits when the estimate times this margin does.
+constexpr double kMeasuredMargin = 1.3;
 constexpr double kGiB = kMiB * 1024.0;
 
 std::string size(double bytes) {
@@ -70,12 +74,17 @@ std::string describeEventMemory(const EventMemoryEstimate& e, std::int64_t avail
 void refuseIfEventMemoryExceeds(const EventMemoryEstimate& e, std::int64_t available, const std::string& source) {
   constexpr std::int64_t kIndexLimit = std::numeric_limits<std::int32_t>::max();
   const bool too_many = e.factor_nonzeros > kIndexLimit;
-  if (!too_many && (available < 0 || e.total() <= available)) return;
-  const std::string what =
-      too_many ? fmt::format("its sparse factor needs {} entries, more than the factor's 32-bit indices address ({})",
-                             e.factor_nonzeros, kIndexLimit)
-               : fmt::format("it needs {} and MemAvailable (/proc/meminfo) is {}", size(e.total()),
-                             size(static_cast<double>(available)));
+  const double needed = kMeasuredMargin * static_cast<double>(e.total());
+  if (!too_many && (available < 0 || needed <= static_cast<double>(available))) return;
+  const bool too_big = available >= 0 && needed > static_cast<double>(available);
+  std::string what;
+  if (too_big)
+    what = fmt::format("it needs about {} (the estimate times {}, the most a run's peak resident set exceeded it) "
+                       "and MemAvailable (/proc/meminfo) is {}",
+                       size(needed), kMeasuredMargin, size(static_cast<double>(available)));
+  if (too_many)
+    what += fmt::format("{}its sparse factor needs {} entries, more than the factor's 32-bit indices address ({})",
+                        too_big ? "; and " : "", e.factor_nonzeros, kIndexLimit);
   throw SceneError(source, 0, 0, "solver.method",
                    fmt::format("solver.method = \"event\": the scene does not fit: {}; estimate {}; allowed: a scene "
                                "whose estimate fits (fewer nodes: sample.width, sample.height, "

@@ -40,8 +40,9 @@ std::int64_t memAvailableBytes();
 std::string describeEventMemory(const EventMemoryEstimate& e, std::int64_t available);
 
 // Throws SceneError (key solver.method, exit code 2) naming the estimate and the
-// available memory when the estimate exceeds `available` (>= 0), or when the
-// factor needs more entries than its 32-bit indices can address.
+// available memory when the estimate, times the margin by which measured peaks
+// exceeded it, is above `available` (>= 0), or when the factor needs more
+// entries than its 32-bit indices can address.
 void refuseIfEventMemoryExceeds(const EventMemoryEstimate& e, std::int64_t available, const std::string& source);
 
 }  // namespace perigrain
