@@ -514,6 +514,7 @@ TEST(EventSolver, RefusesASceneThatDoesNotFit) {
 TEST(EventSolver, MemoryRefusalComparesTheEstimateWithTheAvailableMemory) {
   EventMemoryEstimate e;
   e.factor_nonzeros = 1000;
+  e.process_bytes = 0;
   e.factor_bytes = 600 << 20;
   e.matrix_bytes = 300 << 20;
   e.sample_bytes = 100 << 20;

@@ -14,15 +14,15 @@
 namespace perigrain {
 
 namespace {
-// nnz(L)/(n·log2 n) measured with the METIS ordering, m = 3: 19.9 at 128 × 128
-// nodes up to 23 at 352 × 352 (docs/performance.md, "Event solver"); the model
-// is a lower bound, so it takes half the smallest.
+// nnz(L)/(n·log2 n) measured with the METIS ordering, m = 3: 10.6 at 32 × 32
+// nodes, 15.8 at 64 × 64, 24.8 at 352 × 352 (docs/performance.md, "Event
+// solver"); the model is a lower bound, so it takes less than the smallest.
 constexpr double kModelFill = 10.0;
 constexpr double kBytesPerFactorEntry = 8 + 4;  // value and row index
 constexpr double kMiB = 1024.0 * 1024.0;
-// The measured peak resident set of event runs is 1.00-1.26 times the estimate
-// (allocation slack, transient copies, the libraries; docs/performance.md):
-// a scene fits when the estimate times this margin does.
+// The measured peak resident set of event runs is up to 1.25 times the estimate
+// (allocation slack, transient copies; docs/performance.md): a scene fits when
+// the estimate times this margin does.
 constexpr double kMeasuredMargin = 1.3;
 constexpr double kGiB = kMiB * 1024.0;
 
@@ -63,12 +63,15 @@ std::int64_t memAvailableBytes() {
 std::string describeEventMemory(const EventMemoryEstimate& e, std::int64_t available) {
   const std::string avail = available >= 0 ? size(static_cast<double>(available)) : std::string("unknown");
   if (e.from_model)
-    return fmt::format("at least {} (model: factor >= {} for {} unknowns, sample and layout {}); MemAvailable {}",
-                       size(e.total()), size(e.factor_bytes), e.unknowns, size(e.sample_bytes), avail);
+    return fmt::format("at least {} (model: factor >= {} for {} unknowns, sample and layout {}, the process {}); "
+                       "MemAvailable {}",
+                       size(e.total()), size(e.factor_bytes), e.unknowns, size(e.sample_bytes), size(e.process_bytes),
+                       avail);
   return fmt::format("{} (factor nnz(L) = {} from the symbolic analysis: {}, refactorisation peak {}, workspace {}; "
-                     "matrix {}; event loop {}; sample and layout {}); MemAvailable {}",
+                     "matrix {}; event loop {}; sample and layout {}; the process {}); MemAvailable {}",
                      size(e.total()), e.factor_nonzeros, size(e.factor_bytes), size(e.factorize_peak_bytes),
-                     size(e.workspace_bytes), size(e.matrix_bytes), size(e.solver_bytes), size(e.sample_bytes), avail);
+                     size(e.workspace_bytes), size(e.matrix_bytes), size(e.solver_bytes), size(e.sample_bytes),
+                     size(e.process_bytes), avail);
 }
 
 void refuseIfEventMemoryExceeds(const EventMemoryEstimate& e, std::int64_t available, const std::string& source) {

@@ -22,9 +22,13 @@ struct EventMemoryEstimate {
   std::int64_t matrix_bytes = 0;        // assembled stiffness, bond and node tables of the linear system
   std::int64_t solver_bytes = 0;        // the event loop's bonds and fields, PCG vectors
   std::int64_t sample_bytes = 0;        // node fields and the layout (what the snap-back solver also holds)
+  std::int64_t process_bytes = kProcessBytes;  // the binary and its libraries
   std::int64_t total() const {
-    return factor_bytes + factorize_peak_bytes + workspace_bytes + matrix_bytes + solver_bytes + sample_bytes;
+    return factor_bytes + factorize_peak_bytes + workspace_bytes + matrix_bytes + solver_bytes + sample_bytes +
+           process_bytes;
   }
+  // Peak resident set of `perigrain run --check` on a 10 × 10-node scene.
+  static constexpr std::int64_t kProcessBytes = std::int64_t{16} << 20;
 };
 
 // Lower bound for an nx × ny grid with horizon m (in dx) and `bytes_per_node`
