@@ -108,7 +108,8 @@ void BM_EventSolve(benchmark::State& state) {
     state.counters["downdate_s_per_event"] = (t.seconds_downdate - before.seconds_downdate) / broken;
     state.counters["backward_s_per_event"] = (t.seconds_backward - before.seconds_backward) / broken;
     state.counters["check_s_per_event"] = (t.seconds_check - before.seconds_check) / broken;
-    state.counters["s_per_event"] = benchmark::Counter(broken, benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
+    state.counters["s_per_event"] =
+        benchmark::Counter(broken, benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
     state.counters["events_per_second"] = benchmark::Counter(broken, benchmark::Counter::kIsRate);
     state.counters["ns_per_factor_entry"] =
         benchmark::Counter(broken * nnz * 1e-9, benchmark::Counter::kIsRate | benchmark::Counter::kInvert);

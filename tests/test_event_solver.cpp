@@ -474,9 +474,12 @@ TEST(EventSolver, CheckPrintsTheFactorTheRunUses) {
   const auto at = c.out.find("event solver     ");
   ASSERT_NE(at, std::string::npos) << c.out;
   EXPECT_NE(c.out.find("MemAvailable", at), std::string::npos) << c.out;
+  // The number after `marker` in `text`, as printed.
   const auto nnz = [](const std::string& text, const std::string& marker) {
     const auto p = text.find(marker);
-    return p == std::string::npos ? std::string() : text.substr(p + marker.size(), text.find_first_of(" (", p + marker.size()) - p - marker.size());
+    if (p == std::string::npos) return std::string();
+    const auto from = p + marker.size();
+    return text.substr(from, text.find_first_of(" (", from) - from);
   };
   std::vector<std::string> run = {"run", "--quiet", "--out", (dir / "out").string(), "--set", "solver.max_steps=5"};
   run.insert(run.end(), sets.begin(), sets.end());

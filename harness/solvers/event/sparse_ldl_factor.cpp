@@ -146,7 +146,8 @@ SparseLdlFactor::SparseLdlFactor(int n, const int* outer, const int* inner, Spar
 
 SparseLdlFactor::~SparseLdlFactor() {
   Impl& m = *impl_;
-  for (cholmod_dense** d : {&m.kept, &m.delta_b, &m.pb, &m.other, &m.xp, &m.ws_y, &m.ws_e}) cholmod_free_dense(d, &m.cm);
+  for (cholmod_dense** d : {&m.kept, &m.delta_b, &m.pb, &m.other, &m.xp, &m.ws_y, &m.ws_e})
+    cholmod_free_dense(d, &m.cm);
   cholmod_free_sparse(&m.c, &m.cm);
   cholmod_free_factor(&m.factor, &m.cm);
   cholmod_free_factor(&m.symbolic, &m.cm);
