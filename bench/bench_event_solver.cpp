@@ -24,7 +24,6 @@
 #include <fstream>
 #include <sstream>
 #include <string>
-#include <type_traits>
 #include <vector>
 
 #include "harness/sample/sample.hpp"
@@ -56,14 +55,6 @@ double peakResidentBytes() {
 }
 
 template <class L>
-L makeLayout(const Sample& s) {
-  if constexpr (std::is_same_v<L, CsrLayout>)
-    return CsrLayout(s.sd, s.horizon, s.nodes, s.notch);
-  else
-    return L(s.sd, s.horizon);
-}
-
-template <class L>
 void BM_EventSolve(benchmark::State& state) {
   // As `perigrain run` does for the event solver: the loop's thread count
   // (EventOptions::threads) before any parallel region, so that the OpenMP pool
@@ -78,7 +69,7 @@ void BM_EventSolve(benchmark::State& state) {
   const Sample sample = buildSample(scene);
   const DerivedConstants dc = deriveConstants(scene, sample);
   const BondPhysics physics(sample.materials, dc.dx, dc.horizon);
-  const L layout = makeLayout<L>(sample);
+  const L layout(LayoutInputs{sample.sd, sample.horizon, sample.nodes, sample.notch});
   for (auto _ : state) {
     state.PauseTiming();
     BondState bonds = makeInitialBondState(layout, sample.nodes, sample.notch);

@@ -2,8 +2,14 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <set>
+#include <string>
+#include <tuple>
+#include <vector>
 
 #include "harness/solvers/snapback/regime_warnings.hpp"
+#include "harness/scene/scene.hpp"
+#include "harness/verify/reference.hpp"
 #include "harness/verify/verify_elastic.hpp"
 #include "kernel/bond_physics.hpp"
 #include "kernel/horizon.hpp"
@@ -83,6 +89,39 @@ TEST(Verify, RegimeWarnings) {
   EXPECT_EQ(kappa, 1);
   EXPECT_EQ(rate, 1);
   EXPECT_EQ(damping, 1);
+}
+
+// verify --reference: every phi × psi × packing of the validation grid once at 16
+// nodes per diameter, the default scene's phi and psi once at 50, each an event-
+// solver scene that parses with exactly those values.
+TEST(ReferenceSuite, CoversTheValidationGridAndParses) {
+  const std::vector<ReferenceCase> suite = referenceSuite();
+  std::set<std::tuple<double, double, int>> small;
+  int large = 0;
+  std::set<std::string> names;
+  for (const ReferenceCase& c : suite) {
+    EXPECT_TRUE(names.insert(c.name).second) << c.name;
+    const Scene scene = defaultScene(c.sets());
+    EXPECT_EQ(scene.solver.method, "event") << c.name;
+    EXPECT_EQ(scene.sample.width, 4.0);
+    EXPECT_EQ(scene.sample.height, 4.0);
+    EXPECT_EQ(scene.sample.nodes_per_diameter, c.nodes_per_diameter);
+    EXPECT_EQ(scene.sample.grains.phi, c.phi);
+    EXPECT_EQ(scene.materials.psi.value_or(-1), c.psi);
+    EXPECT_EQ(static_cast<int>(scene.sample.grains.seed), c.seed);
+    if (c.large) {
+      ++large;
+      EXPECT_EQ(c.nodes_per_diameter, 50);
+    } else {
+      EXPECT_EQ(c.nodes_per_diameter, 16);
+      small.insert({c.phi, c.psi, c.seed});
+    }
+  }
+  EXPECT_EQ(large, 1);
+  for (double phi : {0.3, 0.7})
+    for (double psi : {0.25, 1.0, 4.0})
+      for (int seed : {1, 2}) EXPECT_EQ(small.count({phi, psi, seed}), 1u) << phi << " " << psi << " " << seed;
+  EXPECT_EQ(small.size(), 12u);
 }
 
 }  // namespace

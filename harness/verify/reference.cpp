@@ -62,9 +62,9 @@ RunRecord runCase(const ReferenceCase& c, const fs::path& out, const std::string
   if (!r.reused) {
     std::error_code ec;
     fs::remove_all(dir, ec);
-    // Small runs share the cores (one thread each); the large one takes them all.
-    std::string cmd = (c.large ? std::string() : std::string("OMP_NUM_THREADS=1 ")) + shellQuote(exe) +
-                      " run --quiet --out " + shellQuote(dir.string());
+    // One thread each (the event loop's own count; the setup's passes too), so
+    // that the small runs can share the cores.
+    std::string cmd = "OMP_NUM_THREADS=1 " + shellQuote(exe) + " run --quiet --out " + shellQuote(dir.string());
     for (const auto& s : sets) cmd += " --set " + shellQuote(s);
     cmd += " > " + shellQuote((out / "logs" / (c.name + ".log")).string()) + " 2>&1";
     const int status = std::system(cmd.c_str());

@@ -16,7 +16,7 @@ struct ReferenceCase {
   std::string name;
   double phi = 0.5, psi = 0.25;
   int seed = 1, nodes_per_diameter = 16;
-  bool large = false;  // run alone, on every core, after the small ones
+  bool large = false;  // run alone, after the small ones
   std::vector<std::string> sets() const;
 };
 
