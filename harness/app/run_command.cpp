@@ -27,6 +27,7 @@
 #include "harness/scene/scene.hpp"
 #include "harness/scene/scene_schema.hpp"
 #include "harness/io/stop_signal.hpp"
+#include "harness/solvers/event/event_memory.hpp"
 #include "harness/solvers/event/event_solver.hpp"
 #include "harness/solvers/snapback/snapback_solver.hpp"
 #include "kernel/checksum.hpp"
@@ -36,6 +37,9 @@ namespace perigrain {
 namespace fs = std::filesystem;
 
 namespace {
+
+// Node fields per padded node: ux, uy, vx, vy, fx, fy; phase; grain; damage; constraint.
+constexpr double kNodeFieldBytes = 6 * 8 + 1 + 4 + 2 + 1;
 
 struct RunOptions {
   std::string scene_path;
@@ -409,6 +413,19 @@ int runScene(const RunOptions& o) {
   if (!o.layout.empty()) user_scene.solver.layout = o.layout;
   const UnitScales units = unitScales(user_scene);
   Scene scene = toSolverUnits(user_scene);
+  const bool event = scene.solver.method == "event";
+  // The event loop runs on EventOptions::threads (one). Set before the first
+  // parallel region, so that OpenMP's pool is no larger than the loop's teams: an
+  // idle larger pool made every region of the one-thread loop cost milliseconds
+  // on shared cores (docs/performance.md, "Event solver").
+  if (event) omp_set_num_threads(eventOptionsOf(scene).threads);
+  const std::int64_t available = event ? memAvailableBytes() : -1;
+  if (event)  // a scene far too large for the event solver is refused before it is meshed
+    refuseIfEventMemoryExceeds(
+        eventMemoryModel(std::lround(scene.sample.width * scene.sample.nodes_per_diameter),
+                         std::lround(scene.sample.height * scene.sample.nodes_per_diameter), scene.sample.horizon,
+                         kNodeFieldBytes),
+        available, scene.source);
   // Every rank builds the whole sample (packing, meshing: cheap and deterministic,
   // so all ranks hold the same bits), then keeps its own subdomain of it.
   Sample sample = buildSample(scene);
@@ -448,9 +465,21 @@ int runScene(const RunOptions& o) {
   BondState state = std::visit([&](const auto& l) { return makeInitialBondState(l, local.nodes, local.notch); }, any);
   const std::size_t bonds =
       static_cast<std::size_t>(sumInt64(comm, static_cast<std::int64_t>(countBonds(any, local, state))));
-  const double field_bytes = 6 * 8 + 1 + 4 + 2 + 1;
-  const double bytes = field_bytes * local.sd.paddedSize() / local.sd.ownedCount() +
+  const double bytes = kNodeFieldBytes * local.sd.paddedSize() / local.sd.ownedCount() +
                        std::visit([](const auto& l) { return l.bytesPerNode(); }, any);
+  // The event solver's memory, its factor from the symbolic analysis of the
+  // stiffness (a solver built for that and dropped; the run builds its own).
+  std::optional<EventMemoryEstimate> event_memory;
+  if (event) {
+    event_memory = std::visit(
+        [&](const auto& l) {
+          RunObserver none;
+          const EventSolver probe(l, physics, scene, local, dc, local.nodes, state, none);
+          return probe.memoryEstimate(static_cast<std::int64_t>(bytes * local.sd.ownedCount()));
+        },
+        any);
+    refuseIfEventMemoryExceeds(*event_memory, available, scene.source);
+  }
   const double dt_crit = comm.minDouble(
       std::visit([&](const auto& l) { return criticalTimeStep(l, physics, local.nodes, state); }, any));
   try {
@@ -466,12 +495,14 @@ int runScene(const RunOptions& o) {
   if (o.check) {
     if (root) {
       printConstants(scene, sample, dc, physics, bonds, bytes, dt_crit);
+      if (event_memory) fmt::print("event solver     {}\n", describeEventMemory(*event_memory, available));
       for (const auto& w : warnings) fmt::print("warning          {}\n", w);
     }
     return kExitOk;
   }
   if (!o.quiet && root)
     for (const auto& w : warnings) fmt::print(stderr, "perigrain run: warning: {}\n", w);
+  const int run_threads = omp_get_max_threads();
   if (!o.quiet && root) {
     const std::string ranks =
         comm.size() > 1 ? fmt::format("{} ranks ({} x {}) x ", comm.size(), comm.decomposition().px,
@@ -479,7 +510,7 @@ int runScene(const RunOptions& o) {
                         : std::string();
     fmt::print(stderr, "perigrain run: {} x {} nodes, {} bonds, {} grains (phi = {:.3f}), layout {}, {}{} threads -> {}\n",
                sample.sd.nx, sample.sd.ny, bonds, sample.grain_count, sample.meshed_phi, scene.solver.layout, ranks,
-               omp_get_max_threads(), restart ? o.restart : o.out_dir);
+               run_threads, restart ? o.restart : o.out_dir);
   }
   const fs::path dir(restart ? o.restart : o.out_dir);
   if (fs::exists(dir) && !fs::is_directory(dir))
@@ -654,7 +685,7 @@ int runScene(const RunOptions& o) {
   j["accuracy"] = accuracyPresetLines(scene, /*solver_units=*/true);  // what solver.accuracy picked
   j["stop_signal"] = out.stop_signal;  // 2 (SIGINT) / 15 (SIGTERM) when stopped early, else 0
   j["restarted_from_step"] = restarted_from >= 0 ? nlohmann::json(restarted_from) : nlohmann::json(nullptr);
-  j["threads"] = omp_get_max_threads();
+  j["threads"] = run_threads;
   j["state_checksum"] = fmt::format("{:016x}", checksum);
   writeFileAtomic((dir / "summary.json").string(), j.dump(2) + "\n");
   if (code == kExitUnstable) {

@@ -13,10 +13,12 @@
 //
 // Event loop:
 //  1. solve K·u1 = f1: with solver.event_preconditioner = "cholesky" (default)
-//     exactly, by a sparse Cholesky factor of K0 (unknowns in nested-dissection
-//     order) and a Woodbury low-rank update for the bonds broken since K0 (one
-//     triangular solve per break), accepted when its true residual meets
-//     solver.cg_tolerance, else polished by PCG; with "ic"/"jacobi" by PCG warm
+//     exactly, by a sparse LDL' factor of K (SuiteSparse CHOLMOD, METIS
+//     ordering, harness/solvers/event/sparse_ldl_factor.hpp) that every break downdates by
+//     its bond's rank-one stiffness, together with the forward solution of f1,
+//     so a solve is one backward pass; accepted when its true residual meets
+//     solver.cg_tolerance, else recomputed from a fresh forward pass, then a
+//     fresh factor, then polished by PCG; with "ic"/"jacobi" by PCG warm
 //     started from the previous u1;
 //  2. q_b = s_b(1)/s0_b for every intact bond; the most critical bond has the
 //     largest q (exact ties: the smallest (global owner node, canonical offset),
@@ -60,6 +62,8 @@
 #include "harness/io/stop_signal.hpp"
 #include "harness/sample/sample.hpp"
 #include "harness/scene/scene.hpp"
+#include "harness/solvers/event/event_memory.hpp"
+#include "harness/solvers/event/sparse_ldl_factor.hpp"
 #include "harness/solvers/grips.hpp"
 #include "harness/solvers/run_types.hpp"
 #include "kernel/exact_sum.hpp"
@@ -83,15 +87,15 @@ struct NodeDofs {
 };
 
 struct EventLinearOptions {
-  std::string preconditioner = "cholesky";  // "cholesky" (stale exact factor) | "ic" | "jacobi"
+  std::string preconditioner = "cholesky";  // "cholesky" (exact factor, downdated per break) | "ic" | "jacobi"
   bool matrix_free = false;                 // operator: layout traversal instead of the assembled matrix
   double tolerance = 1e-10;                 // ||K u - f|| / ||f||
   double regularization = 1e-10;            // delta·(mean diagonal) added to every diagonal entry
-  int refresh_iterations = 12;              // rebuild the preconditioner after a solve that took more
-  // "cholesky": between refactorisations the exact solution for the bonds broken
-  // since is a low-rank (Woodbury) update of the factorised one; refactorise after
-  // this many breaks.
-  int max_update_rank = 300;
+  int refresh_iterations = 12;              // "ic"/"jacobi": rebuild the preconditioner after a solve that took more
+  std::string ordering = "metis";           // "cholesky": fill-reducing ordering (sparse_ldl_factor.hpp)
+  // "cholesky": a downdate that keeps less than this fraction of the determinant
+  // (1 - c'·K^-1·c: a fragment or mechanism detaching) is followed by a refactorisation.
+  double downdate_alpha_floor = 1e-6;
   int max_iterations = 20000;
 };
 
@@ -104,9 +108,15 @@ struct CgStats {
 
 struct EventLinearTotals {
   std::int64_t solves = 0, iterations = 0, operator_applications = 0, preconditioner_builds = 0;
-  std::int64_t low_rank_solves = 0, cg_fallbacks = 0;
+  std::int64_t direct_solves = 0, cg_fallbacks = 0;  // "cholesky": solves accepted by the factor alone, PCG polishes
+  // "cholesky": numeric factorisations, of which after a failed residual check or
+  // a (near) singular downdate; downdates and the factor columns they touched.
+  std::int64_t factorizations = 0, refactor_residual = 0, refactor_detached = 0;
+  std::int64_t downdates = 0, downdate_path_columns = 0, forward_solves = 0;
   int max_iterations = 0;
-  double seconds_build = 0, seconds_solve = 0;
+  double seconds_build = 0, seconds_solve = 0;  // preconditioner/factor builds; solves incl. checks and PCG
+  double seconds_analysis = 0, seconds_factor = 0, seconds_downdate = 0, seconds_forward = 0,
+         seconds_backward = 0, seconds_check = 0;
 };
 
 class EventLinearSystem {
@@ -122,10 +132,10 @@ class EventLinearSystem {
   int dofCount() const;
   double regularization() const;  // the absolute delta added to the diagonal
   // Remove bond b from the matrix (its off-diagonal blocks become 0, the two
-  // diagonal blocks are re-summed in canonical order).
-  // prescribed_elongation: n·(u_p,j - u_p,i) of the bond in the prescribed
-  // (unit) field, needed by the low-rank update when the bond touches a grip.
-  void breakBond(int b, double prescribed_elongation = 0.0);
+  // diagonal blocks are re-summed in canonical order) and, with "cholesky", from
+  // the factor (one rank-one downdate). prescribed_elongation: n·(u_p,j - u_p,i)
+  // of the bond in the prescribed (unit) field: its share of the right-hand side.
+  void breakBond(int b, double prescribed_elongation);
   // y = (K + delta·I)·x on the assembled matrix.
   void applyAssembled(const double* x, double* y) const;
   // Solves (K + delta·I)·x = rhs from the initial guess x. If matrix_free is
@@ -134,6 +144,10 @@ class EventLinearSystem {
                 const std::function<void(const double*, double*)>* matrix_free);
   const EventLinearTotals& totals() const { return totals_; }
   std::int64_t nonZeros() const;
+  // "cholesky": the factor's size from the symbolic analysis; nullptr otherwise.
+  const SparseLdlSize* factorSize() const;
+  // Bytes of the assembled matrix and the per-bond and per-node tables.
+  std::int64_t matrixBytes() const;
 
  private:
   struct Impl;
@@ -150,6 +164,23 @@ namespace perigrain {
 
 struct EventOptions {
   EventLinearOptions linear;
+  // Threads of the event loop (run, solveAndProbe). One: most of an event is the
+  // factor's sequential work (the downdate and the backward pass), and on shared
+  // cores the other parts' parallel regions cost more than they save
+  // (docs/performance.md, "Event solver"). Any count gives the same bits.
+  int threads = 1;
+};
+
+// Sets the OpenMP thread count for a scope and restores it after.
+class ScopedThreadCount {
+ public:
+  explicit ScopedThreadCount(int threads) : saved_(omp_get_max_threads()) { omp_set_num_threads(std::max(1, threads)); }
+  ~ScopedThreadCount() { omp_set_num_threads(saved_); }
+  ScopedThreadCount(const ScopedThreadCount&) = delete;
+  ScopedThreadCount& operator=(const ScopedThreadCount&) = delete;
+
+ private:
+  int saved_;
 };
 
 inline EventOptions eventOptionsOf(const Scene& scene) {
@@ -202,9 +233,9 @@ class EventSolver {
       }
     // Unknowns numbered in a nested-dissection order of the grid (separators of
     // ceil(m) rows or columns, which no bond crosses, numbered after the two
-    // halves they separate): the sparse Cholesky factor then fills in like
-    // O(N log N) instead of a band. A fixed function of the grid, so the same
-    // for every layout and thread count.
+    // halves they separate): a fill-reducing order of its own (the "given"
+    // ordering of sparse_ldl_factor.hpp) and a local one for the PCG paths. A
+    // fixed function of the grid, so the same for every layout and thread count.
     std::vector<NodeDofs> dofs(padded_.size());
     {
       std::int32_t next = 0;
@@ -287,6 +318,7 @@ class EventSolver {
       }
     }
     dofs_ = dofs;
+    node_bonds_ = node_bonds;
     system_ = std::make_unique<EventLinearSystem>(std::move(lin), std::move(dofs), std::move(node_bonds), nk,
                                                   opt_.linear);
     // The prescribed field for lambda = 1 (grip y only).
@@ -307,8 +339,10 @@ class EventSolver {
   }
 
   RunOutcome run() {
+    const ScopedThreadCount threads(opt_.threads);
     start_ = std::chrono::steady_clock::now();
     applied_lambda_ = 0.0;
+    grips_connected_ = gripsConnected(layout_, nodes_, state_);
     record(0.0, 0.0, "start");
     bool in_avalanche = false;
     while (true) {
@@ -376,7 +410,7 @@ class EventSolver {
         record(strain, stress, "stopped");
         break;
       }
-      if (!gripsConnected(layout_, nodes_, state_)) {
+      if (!gripsStillConnectedAfter(c.bond)) {
         record(strain, stress, "disconnected");
         solveUnit();
         const double sigma_final = unitReaction();
@@ -394,27 +428,69 @@ class EventSolver {
     out_.released_energy = out_.broken.releasedEnergy(physics_, layout_.horizon());
     out_.kernel_passes = system_->totals().operator_applications + kernel_passes_;
     progress(out_.strain);
-    const auto& t = system_->totals();
-    std::fprintf(stderr,
-                 "event solver: %lld solves (%lld by low-rank update, %lld CG fallbacks), %lld CG iterations (max %d), "
-                 "%lld preconditioner builds (%.2f s), solves %.2f s, %s, %s operator, %d dofs, %lld nonzeros\n",
-                 static_cast<long long>(t.solves), static_cast<long long>(t.low_rank_solves),
-                 static_cast<long long>(t.cg_fallbacks), static_cast<long long>(t.iterations), t.max_iterations,
-                 static_cast<long long>(t.preconditioner_builds), t.seconds_build, t.seconds_solve,
-                 opt_.linear.preconditioner.c_str(), opt_.linear.matrix_free ? "matrix-free" : "assembled",
-                 system_->dofCount(), static_cast<long long>(system_->nonZeros()));
+    printTotals();
     return out_;
+  }
+
+  // One line on stderr: where the linear algebra went.
+  void printTotals() const {
+    const auto& t = system_->totals();
+    const SparseLdlSize* f = system_->factorSize();
+    std::string factor;
+    if (f)
+      factor = fmt::format("; factor nnz(L) {} ({:.1f} MiB): analysis {:.2f} s, {} factorisations {:.2f} s ({} after a "
+                           "residual check, {} after a detaching fragment), {} downdates {:.2f} s ({:.0f} columns "
+                           "each), {} forward passes {:.2f} s, backward passes {:.2f} s, residual checks {:.2f} s",
+                           f->factor_nonzeros, f->factor_bytes / 1048576.0, t.seconds_analysis, t.factorizations,
+                           t.seconds_factor, t.refactor_residual, t.refactor_detached, t.downdates,
+                           t.seconds_downdate,
+                           t.downdates > 0 ? static_cast<double>(t.downdate_path_columns) / t.downdates : 0.0,
+                           t.forward_solves, t.seconds_forward, t.seconds_backward, t.seconds_check);
+    std::fprintf(stderr,
+                 "event solver: %lld solves (%lld direct, %lld CG polishes), %lld CG iterations (max %d), %s, %s "
+                 "operator, %d dofs, %lld nonzeros%s\n",
+                 static_cast<long long>(t.solves), static_cast<long long>(t.direct_solves),
+                 static_cast<long long>(t.cg_fallbacks), static_cast<long long>(t.iterations), t.max_iterations,
+                 opt_.linear.preconditioner.c_str(), opt_.linear.matrix_free ? "matrix-free" : "assembled",
+                 system_->dofCount(), static_cast<long long>(system_->nonZeros()), factor.c_str());
+  }
+
+  // What the run will hold: the factor from the symbolic analysis (done by the
+  // constructor), the linear system, the event loop's own arrays, and
+  // `sample_bytes` of node fields and layout (the caller's count).
+  EventMemoryEstimate memoryEstimate(std::int64_t sample_bytes) const {
+    EventMemoryEstimate e;
+    e.unknowns = system_->dofCount();
+    if (const SparseLdlSize* f = system_->factorSize()) {
+      e.factor_nonzeros = f->factor_nonzeros;
+      e.factor_bytes = f->factor_bytes;
+      e.factorize_peak_bytes = f->factorize_peak_bytes;
+      e.workspace_bytes = f->workspace_bytes;
+    }
+    e.matrix_bytes = system_->matrixBytes();
+    // Per padded node: node_of_ and eight displacement/force arrays; per node: its
+    // index, dofs and search marks, its bonds; per unknown: the solution, the
+    // right-hand side and the solve's vectors (residual, PCG's four, the factor's five).
+    constexpr std::int64_t kVectorsPerUnknown = 12;
+    e.solver_bytes = static_cast<std::int64_t>(bonds_.size() * sizeof(Bond) + node_of_.size() * (4 + 8 * 8) +
+                                               padded_.size() * (8 + sizeof(NodeDofs) + 4 + 4) +
+                                               node_bonds_.size() * 4) +
+                     kVectorsPerUnknown * 8 * e.unknowns;
+    e.sample_bytes = sample_bytes;
+    return e;
   }
 
   const std::vector<EventRecord>& events() const { return events_; }
   const EventLinearTotals& linearTotals() const { return system_->totals(); }
   const EventLinearSystem& system() const { return *system_; }
   double unitStrain() const { return unit_strain_; }
+  int threads() const { return opt_.threads; }
   // The current unit solution (lambda = 1), padded arrays.
   const std::vector<double>& unitUx() const { return u1_x_; }
   const std::vector<double>& unitUy() const { return u1_y_; }
   // Solve for the current bond set and return (q_max, reaction at lambda = 1).
   std::pair<double, double> solveAndProbe() {
+    const ScopedThreadCount threads(opt_.threads);
     solveUnit();
     return {mostCritical().q, unitReaction()};
   }
@@ -468,12 +544,16 @@ class EventSolver {
   }
 
   void solveUnit() {
-    // f1 = F(u_p): the linear bond forces of the prescribed field at the free dofs.
-    linearBondForces(layout_, physics_, nodes_, state_, up_x_.data(), up_y_.data(), fx_.data(), fy_.data(),
-                     NodeBox::owned(sd_));
-    ++kernel_passes_;
-    rhs_.resize(x_.size());
-    gather(fx_, fy_, rhs_.data(), 1.0);
+    // f1 = F(u_p): the linear bond forces of the prescribed field at the free
+    // dofs; it changes only when a bond to a grip node breaks.
+    if (rhs_stale_) {
+      linearBondForces(layout_, physics_, nodes_, state_, up_x_.data(), up_y_.data(), fx_.data(), fy_.data(),
+                       NodeBox::owned(sd_));
+      ++kernel_passes_;
+      rhs_.resize(x_.size());
+      gather(fx_, fy_, rhs_.data(), 1.0);
+      rhs_stale_ = false;
+    }
     last_cg_ = system_->solve(rhs_, x_, opt_.linear.matrix_free ? &matrix_free_ : nullptr);
     if (!last_cg_.converged)
       throw InstabilityError("event solver: conjugate gradients did not converge at event " +
@@ -544,6 +624,39 @@ class EventSolver {
     const double inv = h.invLength(bd.k);
     const double a = (h.xiX(bd.k) * inv) * (up_x_[bd.j] - up_x_[bd.i]) + (h.xiY(bd.k) * inv) * (up_y_[bd.j] - up_y_[bd.i]);
     system_->breakBond(b, a);
+    if (nodes_.constraint[bd.i] != kFree || nodes_.constraint[bd.j] != kFree) rhs_stale_ = true;
+  }
+
+  // The grips after bond b broke. It can only disconnect them by disconnecting
+  // its own two ends, so a short search over intact bonds from one end for the
+  // other settles most breaks (in the bulk they share neighbours); otherwise
+  // the union-find over every bond decides.
+  bool gripsStillConnectedAfter(std::int32_t b) {
+    if (grips_connected_ && endsStillConnected(b)) return true;
+    return grips_connected_ = gripsConnected(layout_, nodes_, state_);
+  }
+  bool endsStillConnected(std::int32_t b) {
+    constexpr std::size_t kSearchNodes = 256;
+    const int nk = layout_.horizon().size();
+    const std::int32_t from = node_of_[bonds_[b].i], to = node_of_[bonds_[b].j];
+    if (seen_.empty()) seen_.assign(padded_.size(), 0);
+    ++search_epoch_;
+    queue_.assign(1, from);
+    seen_[from] = search_epoch_;
+    for (std::size_t head = 0; head < queue_.size() && queue_.size() <= kSearchNodes; ++head) {
+      const std::int32_t u = queue_[head];
+      for (int k = 0; k < nk; ++k) {
+        const std::int32_t e = node_bonds_[static_cast<std::size_t>(u) * nk + k];
+        if (e < 0 || bonds_[e].broken) continue;
+        const std::int32_t v = node_of_[bonds_[e].i] == u ? node_of_[bonds_[e].j] : node_of_[bonds_[e].i];
+        if (v == to) return true;
+        if (seen_[v] != search_epoch_) {
+          seen_[v] = search_epoch_;
+          queue_.push_back(v);
+        }
+      }
+    }
+    return false;
   }
 
   void setDisplacement(double lambda) {
@@ -618,6 +731,12 @@ class EventSolver {
   double applied_lambda_ = 0, last_lambda_ = 0, stress_ = 0;
   std::int64_t kernel_passes_ = 0;
   int snapshots_taken_ = 0;
+  bool rhs_stale_ = true;
+  bool grips_connected_ = true;
+  std::vector<std::int32_t> node_bonds_;  // per compact node, per canonical offset: bond id or -1
+  std::vector<std::uint32_t> seen_;       // endsStillConnected's visited marks (epoch stamps)
+  std::vector<std::int32_t> queue_;
+  std::uint32_t search_epoch_ = 0;
   std::chrono::steady_clock::time_point start_;
 };
 
