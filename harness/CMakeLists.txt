@@ -7,7 +7,8 @@
 #   verify    `perigrain verify`: physics and numerics checks
 #   study     `perigrain study`: parametric studies
 #   scale     `perigrain scale`: strong and weak scaling runs
-#   app       the `perigrain` binary: main and the run and pack commands
+#   run       one run of a scene: the driver's phases and the outputs
+#   app       the `perigrain` binary: main and the command lines of run and pack
 # Scripts shipped with the binary: copied to <build>/share/perigrain/<room>/ and
 # installed to <prefix>/share/perigrain/<room>/, where installedScript()
 # (harness/io/process.hpp) finds them relative to the binary.
@@ -40,6 +41,7 @@ add_subdirectory(solvers)
 add_subdirectory(verify)
 add_subdirectory(study)
 add_subdirectory(scale)
+add_subdirectory(run)
 add_subdirectory(app)
 
 # Every room, for the tests that drive the whole harness.

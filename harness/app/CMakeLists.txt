@@ -1,7 +1,7 @@
 # The `perigrain` binary: main (subcommands run, pack, scale, verify, study) and the
 # run and pack commands.
 add_library(perigrain_app STATIC run_command.cpp pack_command.cpp)
-target_link_libraries(perigrain_app PUBLIC perigrain_solvers perigrain_io CLI11::CLI11
+target_link_libraries(perigrain_app PUBLIC perigrain_run perigrain_sample CLI11::CLI11
   PRIVATE nlohmann_json::nlohmann_json fmt::fmt)
 
 add_executable(perigrain main.cpp)

@@ -1,0 +1,5 @@
+# One run of a scene: the driver's phases (run_driver), the outputs a run writes
+# (run_outputs) and the SI conversion (units).
+add_library(perigrain_run STATIC run_driver.cpp run_outputs.cpp units.cpp)
+target_link_libraries(perigrain_run PUBLIC perigrain_solvers perigrain_io
+  PRIVATE nlohmann_json::nlohmann_json fmt::fmt)

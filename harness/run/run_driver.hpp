@@ -1,0 +1,30 @@
+// `perigrain run` without its command line: one full quasi-static tensile
+// failure of a scene, from the scene file to the outputs, on every MPI rank.
+#pragma once
+#include <string>
+#include <vector>
+
+namespace perigrain {
+
+// Exit codes of `perigrain run`.
+inline constexpr int kExitOk = 0;           // full failure reached, all outputs written
+inline constexpr int kExitBadInput = 2;     // scene, packing or command line rejected; nothing written
+inline constexpr int kExitUnstable = 3;     // the run blew up; a diagnostic snapshot is written
+inline constexpr int kExitNotFinished = 4;  // max_steps / max_strain reached first; outputs written
+
+struct RunOptions {
+  std::string scene_path;  // "" = the embedded default scene
+  std::string layout;      // --layout: overrides solver.layout
+  std::string out_dir = "out";
+  std::vector<std::string> sets;  // --set section.key=value
+  bool quiet = false;
+  bool check = false;   // --check: print sizes and derived constants, run nothing
+  std::string restart;  // --restart DIR: continue the run in DIR from its last checkpoint
+  bool out_given = false;
+};
+
+// Runs the scene (or only checks it); returns the exit code. Bad input throws
+// SceneError (exit code 2 for the caller).
+int runScene(const RunOptions& options);
+
+}  // namespace perigrain

@@ -1,0 +1,22 @@
+// SI scenes: the solver works in nondimensional units (lengths in mean grain
+// diameters D, moduli in units of Em, densities in units of rho_m, time in
+// D·sqrt(rho_m/Em)). A scene is converted once, before the run, and the outputs
+// that carry units (time, energy per unit thickness, stress) are converted back.
+#pragma once
+#include <string>
+
+#include "harness/scene/scene.hpp"
+
+namespace perigrain {
+
+// One solver unit of time, energy and stress in the scene's units (1 when nondimensional).
+struct UnitScales {
+  double time = 1.0, energy = 1.0, stress = 1.0;
+  std::string name = "nondimensional";
+};
+
+UnitScales unitScales(const Scene& s);
+// The scene in solver units (itself when nondimensional).
+Scene toSolverUnits(Scene s);
+
+}  // namespace perigrain
