@@ -28,13 +28,13 @@ using perigrain::SceneError;
 
 struct Expected {
   const char* name;
-  double strain_rate, kappa_fraction, damping;
+  double strain_rate, kappa_fraction, damping, equilibrium_tolerance;
 };
-// docs/accuracy.md section 7, "The presets".
+// docs/accuracy.md, "Accuracy presets".
 constexpr Expected kDocumented[] = {
-    {"fast", 2e-5, 0.05, 0.3},
-    {"default", 7e-6, 0.05, 0.5},
-    {"fine", 5e-6, 0.05, 0.5},
+    {"fast", 1e-5, 0.05, 0.5, 3e-3},
+    {"default", 7e-6, 0.05, 0.5, 3e-3},
+    {"fine", 7e-6, 0.05, 0.5, 1e-3},
 };
 
 Scene parse(const std::string& text, const std::vector<std::string>& sets = {}) {
@@ -50,6 +50,7 @@ TEST(AccuracyPresets, TableIsTheDocumentedOne) {
     EXPECT_EQ(presets[i].strain_rate, kDocumented[i].strain_rate);
     EXPECT_EQ(presets[i].kappa_fraction, kDocumented[i].kappa_fraction);
     EXPECT_EQ(presets[i].damping, kDocumented[i].damping);
+    EXPECT_EQ(presets[i].equilibrium_tolerance, kDocumented[i].equilibrium_tolerance);
     EXPECT_GT(presets[i].peak_tolerance, 0);
     EXPECT_GT(presets[i].d_tolerance, 0);
     if (i > 0) {  // finer presets promise tighter tolerances
@@ -70,6 +71,7 @@ TEST(AccuracyPresets, EachPresetSetsItsKeysWhenTheSceneLeavesThemOut) {
       EXPECT_EQ(s->loading.strain_rate, e.strain_rate);
       EXPECT_EQ(s->solver.kappa_fraction, e.kappa_fraction);
       EXPECT_EQ(s->solver.damping, e.damping);
+      EXPECT_EQ(s->solver.equilibrium_tolerance, e.equilibrium_tolerance);
     }
   }
   // No accuracy key at all is "default".
@@ -99,6 +101,7 @@ TEST(AccuracyPresets, EmbeddedDefaultSceneLeavesTheKeysToThePreset) {
     t.loading.strain_rate = def.loading.strain_rate;
     t.solver.kappa_fraction = def.solver.kappa_fraction;
     t.solver.damping = def.solver.damping;
+    t.solver.equilibrium_tolerance = def.solver.equilibrium_tolerance;
     t.solver.accuracy = def.solver.accuracy;
     EXPECT_EQ(t, def);
   }
@@ -106,9 +109,9 @@ TEST(AccuracyPresets, EmbeddedDefaultSceneLeavesTheKeysToThePreset) {
 
 TEST(AccuracyPresets, AKeyTheSceneGivesWinsOverThePreset) {
   // In the file, before or after the accuracy key, and in another table.
-  const Scene a = parse("[loading]\nstrain_rate = 3e-5\n[solver]\naccuracy = \"fast\"\ndamping = 0.5\n");
+  const Scene a = parse("[loading]\nstrain_rate = 3e-5\n[solver]\naccuracy = \"fast\"\ndamping = 0.8\n");
   EXPECT_EQ(a.loading.strain_rate, 3e-5);
-  EXPECT_EQ(a.solver.damping, 0.5);
+  EXPECT_EQ(a.solver.damping, 0.8);
   EXPECT_EQ(a.solver.kappa_fraction, kDocumented[0].kappa_fraction);  // left to the preset
   // By --set, over a preset given in the file and over one given by --set.
   const Scene b = parse("[solver]\naccuracy = \"fine\"\n", {"solver.kappa_fraction=0.07"});
@@ -157,7 +160,7 @@ TEST(AccuracyPresets, SiScenesGetThePresetRateInTheirUnits) {
   const double t_unit = 0.001 * std::sqrt(2500 / 1e9);
   EXPECT_DOUBLE_EQ(s.loading.strain_rate * t_unit, kDocumented[0].strain_rate);
   const auto lines = perigrain::accuracyPresetLines(s);
-  ASSERT_EQ(lines.size(), 4u);
+  ASSERT_EQ(lines.size(), 5u);
   EXPECT_NE(lines[1].find("(preset \"fast\")"), std::string::npos) << lines[1];
   EXPECT_NE(lines[1].find("1/s"), std::string::npos) << lines[1];
   // The same scene in solver units (what the driver holds after toSolverUnits).
@@ -173,16 +176,17 @@ TEST(AccuracyPresets, SiScenesGetThePresetRateInTheirUnits) {
 }
 
 TEST(AccuracyPresets, LinesSayWhatThePresetPickedAndWhatTheSceneOverrode) {
-  const Scene s = parse("[solver]\naccuracy = \"fast\"\ndamping = 0.5\n");
+  const Scene s = parse("[solver]\naccuracy = \"fast\"\ndamping = 0.8\n");
   const auto lines = perigrain::accuracyPresetLines(s);
-  ASSERT_EQ(lines.size(), 4u);
+  ASSERT_EQ(lines.size(), 5u);
   EXPECT_NE(lines[0].find("solver.accuracy = \"fast\""), std::string::npos) << lines[0];
   EXPECT_NE(lines[0].find("%"), std::string::npos) << lines[0];  // the tolerance it states
-  EXPECT_NE(lines[1].find("loading.strain_rate = 2e-05 (preset \"fast\")"), std::string::npos) << lines[1];
+  EXPECT_NE(lines[1].find("loading.strain_rate = 1e-05 (preset \"fast\")"), std::string::npos) << lines[1];
   EXPECT_NE(lines[2].find("solver.kappa_fraction = 0.05 (preset \"fast\")"), std::string::npos) << lines[2];
-  EXPECT_NE(lines[3].find("solver.damping = 0.5 (given by the scene; the preset's 0.3 is overridden)"),
+  EXPECT_NE(lines[3].find("solver.damping = 0.8 (given by the scene; the preset's 0.5 is overridden)"),
             std::string::npos)
       << lines[3];
+  EXPECT_NE(lines[4].find("solver.equilibrium_tolerance = 0.003 (preset \"fast\")"), std::string::npos) << lines[4];
 }
 
 TEST(AccuracyPresets, ResolvedDumpRoundTripsAndMarksThePresetValues) {
@@ -209,7 +213,7 @@ TEST(AccuracyPresets, CheckPrintsThePresetsChoice) {
   ASSERT_EQ(r.exit_code, 0) << r.describe();
   const std::string out = r.out + r.err;
   EXPECT_NE(out.find("accuracy         solver.accuracy = \"fine\": peak stress within 2%"), std::string::npos) << out;
-  EXPECT_NE(out.find("accuracy         loading.strain_rate = 5e-06 (preset \"fine\")"), std::string::npos) << out;
+  EXPECT_NE(out.find("accuracy         loading.strain_rate = 7e-06 (preset \"fine\")"), std::string::npos) << out;
   EXPECT_NE(out.find("accuracy         solver.kappa_fraction = 0.05 (preset \"fine\")"), std::string::npos) << out;
   EXPECT_NE(out.find("accuracy         solver.damping = 1 (given by the scene; the preset's 0.5 is overridden)"),
             std::string::npos)

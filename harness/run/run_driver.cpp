@@ -486,6 +486,9 @@ void RunDriver::writeSummary(const GrainDamage& damage, std::uint64_t checksum) 
   j["kappa"] = dc_.kappa * units.energy;
   j["snapbacks"] = out.snapbacks;
   j["equilibria"] = out.equilibria;
+  // The first step with the crack across the sample (within a horizon of the right
+  // edge, away from the grips); -1 if it never got there.
+  j["crack_crossed_step"] = out.crack_crossed_step;
   j["max_equilibrium_residual"] = out.max_equilibrium_residual;  // over sigma_m dx
   j["relaxation"] = scene_.solver.relaxation;
   j["steps"] = out.steps;

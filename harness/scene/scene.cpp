@@ -656,12 +656,15 @@ Scene parseScene(std::string_view toml_text, const std::string& source_name,
 }
 
 const std::vector<AccuracyPreset>& accuracyPresets() {
-  // Chosen from `perigrain verify --pareto` (docs/accuracy.md section 7, table
-  // "presets"): the cheapest measured point within each tolerance.
+  // The cheapest measured settings within each tolerance of the exact quasi-static
+  // (event-solver) run of the default scene (docs/accuracy.md, "Accuracy presets").
   static const std::vector<AccuracyPreset> presets = {
-      {"fast", 2e-5, 0.05, 0.3, 1e-3, 0.20, 0.05, "default scene: peak +16.6%, d +0.013, 5382 kernel passes"},
-      {"default", 7e-6, 0.05, 0.5, 1e-3, 0.05, 0.03, "default scene: peak +3.3%, d -0.007, 6602 kernel passes"},
-      {"fine", 5e-6, 0.05, 0.5, 1e-3, 0.02, 0.02, "default scene: peak -0.8%, d -0.012, 9942 kernel passes"},
+      {"fast", 1e-5, 0.05, 0.5, 3e-3, 0.10, 0.10,
+       "default scene against the event solver: peak +5.7%, d +0.062, 5660 kernel passes"},
+      {"default", 7e-6, 0.05, 0.5, 3e-3, 0.03, 0.06,
+       "default scene against the event solver: peak +0.2%, d +0.052, 7540 kernel passes"},
+      {"fine", 7e-6, 0.05, 0.5, 1e-3, 0.02, 0.02,
+       "default scene against the event solver: peak -0.3%, d +0.010, 14713 kernel passes"},
   };
   return presets;
 }
@@ -676,8 +679,8 @@ std::vector<std::string> accuracyPresetLines(const Scene& scene, bool solver_uni
   std::vector<std::string> out;
   const AccuracyPreset* p = findAccuracyPreset(scene.solver.accuracy);
   if (!p) return {fmt::format("solver.accuracy = {}: unknown preset", tomlString(scene.solver.accuracy))};
-  out.push_back(fmt::format("solver.accuracy = {}: peak stress within {:g}%, d within {:g} of a slow reference "
-                            "({}; docs/accuracy.md section 7)",
+  out.push_back(fmt::format("solver.accuracy = {}: peak stress within {:g}%, d within {:g} of the exact quasi-static "
+                            "run ({}; docs/accuracy.md, \"Accuracy presets\")",
                             tomlString(p->name), 100 * p->peak_tolerance, p->d_tolerance, p->measured));
   const double t_unit = solver_units ? 1.0 : presetTimeUnit(scene);
   auto item = [&](std::string_view key, double value, double preset_value, std::string_view unit) {
@@ -691,6 +694,7 @@ std::vector<std::string> accuracyPresetLines(const Scene& scene, bool solver_uni
   item("loading.strain_rate", scene.loading.strain_rate, p->strain_rate / t_unit, si ? " 1/s" : "");
   item("solver.kappa_fraction", scene.solver.kappa_fraction, p->kappa_fraction, "");
   item("solver.damping", scene.solver.damping, p->damping, "");
+  item("solver.equilibrium_tolerance", scene.solver.equilibrium_tolerance, p->equilibrium_tolerance, "");
   return out;
 }
 

@@ -150,9 +150,9 @@ std::string_view embeddedDefaultSceneText();
 std::string resolvedSceneToml(const Scene& s);
 
 // solver.accuracy: each preset is the set of solver settings chosen from the
-// measured accuracy-against-cost front (`perigrain verify --pareto`,
-// docs/accuracy.md section 7) as the cheapest point that keeps the peak stress
-// and d within the preset's tolerance of a fine reference. A scene key that is
+// measured accuracy against cost (docs/accuracy.md, "Accuracy presets") as the
+// cheapest point that keeps the peak stress and d within the preset's tolerance
+// of the exact quasi-static run. A scene key that is
 // given (file or --set) wins over the preset; parseScene applies the preset to
 // the keys left out.
 struct AccuracyPreset {
@@ -161,10 +161,11 @@ struct AccuracyPreset {
   double kappa_fraction;  // solver.kappa_fraction
   double damping;         // solver.damping
   double equilibrium_tolerance;  // solver.equilibrium_tolerance
-  // What the preset was chosen to meet, against the fine reference of the
-  // measurement (relative peak stress error, |d - d_ref|), and the measured values.
+  // What the preset was chosen to meet, against the exact quasi-static (event
+  // solver) run of the default scene (relative peak stress error, |d - d_ref|),
+  // and the measured values.
   double peak_tolerance, d_tolerance;
-  std::string_view measured;  // one line: measured errors and cost (docs/accuracy.md section 7)
+  std::string_view measured;  // one line: measured errors and cost (docs/accuracy.md)
 };
 // "fast", "default", "fine" in that order.
 const std::vector<AccuracyPreset>& accuracyPresets();

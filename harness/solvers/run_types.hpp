@@ -16,16 +16,28 @@
 namespace perigrain {
 
 // Rightmost damaged column of this subdomain, as a global column index (-1 if no
-// node is damaged). Both solvers report crack extent = (max over ranks + 1) / nx_global.
-inline std::int64_t rightmostDamagedColumn(const NodeFields& nodes, const Subdomain& sd) {
+// node is damaged), over the rows that are not within `skip_rows` of the top or
+// bottom edge (the grips and a horizon next to them, where bonds may break
+// without the crack being there). Both solvers report crack extent =
+// (max over ranks + 1) / nx_global.
+inline std::int64_t rightmostDamagedColumn(const NodeFields& nodes, const Subdomain& sd, int skip_rows = 0) {
   int max_x = -1;
-  for (int ly = 0; ly < sd.ny; ++ly)
+  for (int ly = 0; ly < sd.ny; ++ly) {
+    const int gy = sd.y0 + ly;
+    if (gy < skip_rows || gy >= sd.ny_global - skip_rows) continue;
     for (int lx = sd.nx - 1; lx > max_x; --lx)
       if (nodes.damage[sd.index(lx, ly)] > 0) {
         max_x = lx;
         break;
       }
+  }
   return max_x < 0 ? -1 : sd.x0 + max_x;
+}
+
+// The crack has crossed the sample once it reaches within a horizon (plus the
+// column of the edge node) of the right edge.
+inline bool crackHasCrossed(double crack_extent, int nx_global, int ghost) {
+  return crack_extent >= 1.0 - static_cast<double>(ghost + 1) / nx_global;
 }
 
 struct HistoryRow {
@@ -80,6 +92,7 @@ struct RunOutcome {
   double peak_stress = 0, strain_at_peak = 0, final_stress = 0;  // normalised by sigma_m
   int snapbacks = 0;
   std::int64_t equilibria = 0;          // static equilibria reached (history rows "equilibrium")
+  std::int64_t crack_crossed_step = -1;  // first step with the crack across the sample (crackHasCrossed)
   double max_equilibrium_residual = 0;  // the largest residual among them
   BreakCounts broken;
   double released_energy = 0;

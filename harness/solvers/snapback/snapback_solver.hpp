@@ -97,7 +97,6 @@ class SnapBackSolver {
   static constexpr double kMaxCut = 0.5;
   // The damping follows the secant stiffness, down to this fraction of the intact one.
   static constexpr double kMinSecantRatio = 0.0025;
-  static constexpr double kMaxRateFactor = 1.0 / 0.05;  // = 1/sqrt(kMinSecantRatio)
 
   SnapBackSolver(const L& layout, const BondPhysics& physics, const Scene& scene, const Sample& sample,
                  const DerivedConstants& dc, NodeFields& nodes, BondState& state, RunObserver& observer,
@@ -167,7 +166,7 @@ class SnapBackSolver {
     double energy_since_cut = 0;    // since the last cut (kappa/2 while relaxing: cut again, deeper)
     double cut = 0;                 // the fraction of the strain the last cut took off
     double secant0 = 0;             // secant stiffness of the intact sample
-    double stiffness_ratio = 1;     // secant now / secant0 at the last relaxation (damping and rate follow it)
+    double stiffness_ratio = 1;     // secant now / secant0 at the last relaxation (the damping follows it)
     double dt = 0, damping = 0;     // Verlet step and viscous damping rate
     double adr_damping = 0;         // adaptive relaxation: c for the next pseudo step
     double work = 0;                // work of the grips on the sample (energy check)
@@ -209,6 +208,7 @@ class SnapBackSolver {
     f("o.kernel_passes", out_.kernel_passes);
     f("o.snapbacks", out_.snapbacks);
     f("o.equilibria", out_.equilibria);
+    f("o.crack_crossed_step", out_.crack_crossed_step);
     f("o.max_equilibrium_residual", out_.max_equilibrium_residual);
     f("o.time", out_.time);
     f("o.peak_stress", out_.peak_stress);
@@ -322,6 +322,8 @@ class SnapBackSolver {
   void check() {
     ++s_.checks;
     checkStability();
+    if (out_.crack_crossed_step < 0 && crackHasCrossed(crackExtent(), sd_.nx_global, sd_.ghost))
+      out_.crack_crossed_step = out_.steps;
     const bool at_rest = atEquilibrium();
     if (s_.mode == kFinal) {
       s_.final_hits = std::abs(s_.stress) <= kFailureStress * out_.peak_stress ? s_.final_hits + 1 : 0;
@@ -600,13 +602,10 @@ class SnapBackSolver {
     }
   }
 
-  // The applied strain rate, raised as the sample softens: the stress lags the
-  // grips by ~ secant stiffness x rate x response time, and the response time
-  // (the lowest mode's period) grows as 1/sqrt(stiffness), so rate/sqrt(ratio)
-  // keeps that lag what it is for the intact sample (at most kMaxRateFactor x).
-  double loadingRate() const {
-    return scene_.loading.strain_rate * std::min(kMaxRateFactor, 1.0 / std::sqrt(s_.stiffness_ratio));
-  }
+  // The applied strain rate. (Raising it as the sample softens was tried: the
+  // grips' reaction to their own speed, ~ rho·c·v, does not soften, and the
+  // spikes it made exceeded the peak stress.)
+  double loadingRate() const { return scene_.loading.strain_rate; }
 
   // Secant stiffness of the sample now, relative to the intact one. The damping
   // rate follows the lowest mode of the damaged sample, omega ~ sqrt(stiffness):
@@ -781,7 +780,7 @@ class SnapBackSolver {
 
   // Rightmost damaged column of the global grid (a max over ranks), over the width.
   double crackExtent() {
-    return (static_cast<double>(comm_.maxInt64(rightmostDamagedColumn(nodes_, sd_))) + 1.0) / sd_.nx_global;
+    return (static_cast<double>(comm_.maxInt64(rightmostDamagedColumn(nodes_, sd_, sample_.grip_rows + sd_.ghost))) + 1.0) / sd_.nx_global;
   }
 
   // One history row per step, handed on by flushRow() at the end of the step: of
