@@ -106,5 +106,15 @@ gtest_discover_tests(test_restart DISCOVERY_TIMEOUT 60
 perigrain_test(test_verify test_verify.cpp)
 add_test(NAME verify_quick COMMAND $<TARGET_FILE:perigrain> verify --quick --out ${CMAKE_BINARY_DIR}/verify_quick)
 set_tests_properties(verify_quick PROPERTIES TIMEOUT 600 ENVIRONMENT "OMP_NUM_THREADS=1")
+# The snap-back control on the small zoo scenes: termination, true equilibria,
+# kappa-sized relaxations (exit 1 if a scene fails). The full zoo and the presets
+# against the event solver's reference runs: label slow.
+add_test(NAME verify_quasi_static_quick
+         COMMAND $<TARGET_FILE:perigrain> verify --quasi-static --quick --jobs 1 --out ${CMAKE_BINARY_DIR}/verify_quasi_static_quick)
+set_tests_properties(verify_quasi_static_quick PROPERTIES TIMEOUT 600 ENVIRONMENT "OMP_NUM_THREADS=1")
+add_test(NAME verify_quasi_static
+         COMMAND $<TARGET_FILE:perigrain> verify --quasi-static --jobs 2 --out ${CMAKE_BINARY_DIR}/verify_quasi_static
+                 --reference-dir ${CMAKE_BINARY_DIR}/verify_reference)
+set_tests_properties(verify_quasi_static PROPERTIES TIMEOUT 7200 LABELS slow ENVIRONMENT "OMP_NUM_THREADS=1")
 perigrain_kernel_test(test_halo_pack test_halo_pack.cpp)
 perigrain_kernel_test(test_layout_registry test_layout_registry.cpp)

@@ -1,10 +1,11 @@
-// Crash safety of the outputs (issue 10): `perigrain run` on a small scene is killed
+// Crash safety of the outputs: `perigrain run` on a small scene is killed
 // with SIGKILL at >= 20 moments (fixed seed), spread over the whole run and
 // concentrated near its end, where the final outputs are written. After each kill
 // every file left in the output directory must be complete and readable:
 //   scene.resolved.toml   byte-identical to the uninterrupted run's
 //   history.csv           a prefix, at a line boundary, of the uninterrupted run's
 //   summary.json          parses, same state_checksum as the uninterrupted run
+//   broken_bonds.csv      byte-identical to the uninterrupted run's (written whole)
 //   fields.h5             opens; every snapshot's datasets read back
 //   fields.xmf            every HDF5 file it names exists and opens, every dataset
 //                         it names reads back with the size it states
@@ -151,7 +152,7 @@ std::string checkXmf(const fs::path& dir, const std::string& xml, std::set<std::
 }
 
 struct Reference {
-  std::string scene_resolved, history, checksum;
+  std::string scene_resolved, history, broken_bonds, checksum;
   double seconds = 0;
 };
 
@@ -176,6 +177,8 @@ KillReport inspect(const fs::path& dir, const Reference& ref) {
     } else if (name == "history.csv") {
       if (b.empty() || b.back() != '\n') bad("does not end with a complete line");
       else if (ref.history.compare(0, b.size(), b) != 0) bad("is not a prefix of the uninterrupted run's history");
+    } else if (name == "broken_bonds.csv") {
+      if (b != ref.broken_bonds) bad("differs from the uninterrupted run's (" + std::to_string(b.size()) + " bytes)");
     } else if (name == "summary.json") {
       const auto j = nlohmann::json::parse(b, nullptr, false);
       if (j.is_discarded()) bad("is not valid JSON");
@@ -216,10 +219,11 @@ TEST(CrashSafety, SigkillAtRandomMomentsLeavesOnlyCompleteFiles) {
     ASSERT_EQ(WEXITSTATUS(status), 0) << slurp(root / "stderr_ref");
     ref.scene_resolved = slurp(root / "ref" / "scene.resolved.toml");
     ref.history = slurp(root / "ref" / "history.csv");
+    ref.broken_bonds = slurp(root / "ref" / "broken_bonds.csv");
     ref.checksum = nlohmann::json::parse(slurp(root / "ref" / "summary.json")).value("state_checksum", "");
     const KillReport control = inspect(root / "ref", ref);
     ASSERT_TRUE(control.problems.empty()) << "the uninterrupted run's outputs fail the checks: " << control.problems[0];
-    for (const char* f : {"history.csv", "summary.json", "fields.h5", "fields.xmf", "crack.png", "stress_strain.png"})
+    for (const char* f : {"history.csv", "summary.json", "broken_bonds.csv", "fields.h5", "fields.xmf", "crack.png", "stress_strain.png"})
       ASSERT_TRUE(fs::exists(root / "ref" / f)) << f;
   }
   std::printf("uninterrupted run: %.2f s\n", ref.seconds);

@@ -631,7 +631,11 @@ TEST_F(DriverEndToEnd, SmallSampleFullFailureAndOutputs) {
   ASSERT_EQ(last.size(), 12u);
   EXPECT_EQ(last[10], "final");
   EXPECT_EQ(std::stoll(last[0]), s.at("steps").get<std::int64_t>());
-  EXPECT_LT(std::abs(std::stod(last[3])), 0.01 * peak) << "last history row: stress " << last[3];
+  // Full failure: below 1% of the peak, or, for a residual ligament held until its
+  // pieces should have come to rest, below the 5% under which it stopped stiffening.
+  const std::string reason = s.at("stop_reason").get<std::string>();
+  const double final_bound = reason.find("stayed below 5%") != std::string::npos ? 0.05 : 0.01;
+  EXPECT_LT(std::abs(std::stod(last[3])), final_bound * peak) << "last history row: stress " << last[3] << "; " << reason;
   double history_max = 0;
   std::int64_t previous_step = -1, equilibria = 0;
   const double tolerance = perigrain::loadScene((r.dir / "scene.resolved.toml").string()).solver.equilibrium_tolerance;

@@ -2,31 +2,41 @@
 // progress, snapshots and checkpoints (through a RunObserver), the outcome of a
 // run, and the instability it may stop on.
 #pragma once
+#include <algorithm>
 #include <array>
+#include <cmath>
 #include <cstdint>
 #include <limits>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include "harness/io/checkpoint.hpp"
 #include "kernel/grid.hpp"
+#include "kernel/horizon.hpp"
 #include "kernel/force_kernel.hpp"
 #include "kernel/materials.hpp"
 
 namespace perigrain {
 
-// Rightmost damaged column of this subdomain, as a global column index (-1 if no
-// node is damaged), over the rows that are not within `skip_rows` of the top or
-// bottom edge (the grips and a horizon next to them, where bonds may break
-// without the crack being there). Both solvers report crack extent =
-// (max over ranks + 1) / nx_global.
-inline std::int64_t rightmostDamagedColumn(const NodeFields& nodes, const Subdomain& sd, int skip_rows = 0) {
+// The broken-bond count n(x) from which a node belongs to the crack itself, not
+// to the damage around it: 0.3 of the node's bonds (at m = 3 the rows next to a
+// straight crack have n ~ 12 of 28; the crack-path measure of verify uses it too).
+inline int crackCoreDamage(const HorizonStencil& h) { return static_cast<int>(std::ceil(0.3 * h.size())); }
+
+// Rightmost column of this subdomain with a node of n(x) >= min_damage, as a
+// global column index (-1 if none), over the rows that are not within
+// `skip_rows` of the top or bottom edge (the grips and a horizon next to them,
+// where bonds may break without the crack being there). Both solvers report
+// crack extent = (max over ranks + 1) / nx_global.
+inline std::int64_t rightmostDamagedColumn(const NodeFields& nodes, const Subdomain& sd, int skip_rows = 0,
+                                           int min_damage = 1) {
   int max_x = -1;
   for (int ly = 0; ly < sd.ny; ++ly) {
     const int gy = sd.y0 + ly;
     if (gy < skip_rows || gy >= sd.ny_global - skip_rows) continue;
     for (int lx = sd.nx - 1; lx > max_x; --lx)
-      if (nodes.damage[sd.index(lx, ly)] > 0) {
+      if (nodes.damage[sd.index(lx, ly)] >= min_damage) {
         max_x = lx;
         break;
       }
@@ -34,10 +44,48 @@ inline std::int64_t rightmostDamagedColumn(const NodeFields& nodes, const Subdom
   return max_x < 0 ? -1 : sd.x0 + max_x;
 }
 
-// The crack has crossed the sample once it reaches within a horizon (plus the
-// column of the edge node) of the right edge.
-inline bool crackHasCrossed(double crack_extent, int nx_global, int ghost) {
+// The crack's front has reached within a horizon (plus the column of the edge
+// node) of the right edge: the cheap test before crackSpansWidth.
+inline bool crackReachesRightEdge(double crack_extent, int nx_global, int ghost) {
   return crack_extent >= 1.0 - static_cast<double>(ghost + 1) / nx_global;
+}
+
+// The crack has crossed the sample: its core (nodes of n(x) >= min_damage,
+// 8-connected) runs from within `reach` columns of the notch tip to within
+// `reach` columns of the right edge, in the rows away from the grips. Damage
+// ahead of the crack (cracked soft grains, diffuse damage) does not count until
+// the crack has joined it. `damage` is the global field, row-major.
+inline bool crackSpansWidth(const std::vector<std::uint16_t>& damage, int nx, int ny, int notch_columns,
+                            int reach, int skip_rows, int min_damage) {
+  std::vector<char> seen(damage.size(), 0);
+  std::vector<std::size_t> stack;
+  auto core = [&](int x, int y) {
+    return x >= 0 && x < nx && y >= skip_rows && y < ny - skip_rows &&
+           damage[static_cast<std::size_t>(y) * nx + x] >= min_damage;
+  };
+  for (int y = skip_rows; y < ny - skip_rows; ++y)
+    for (int x = 0; x < std::min(nx, notch_columns + reach); ++x)
+      if (core(x, y)) {
+        const std::size_t i = static_cast<std::size_t>(y) * nx + x;
+        seen[i] = 1;
+        stack.push_back(i);
+      }
+  while (!stack.empty()) {
+    const std::size_t i = stack.back();
+    stack.pop_back();
+    const int x = static_cast<int>(i % nx), y = static_cast<int>(i / nx);
+    if (x >= nx - 1 - reach) return true;
+    for (int dy = -1; dy <= 1; ++dy)
+      for (int dx = -1; dx <= 1; ++dx) {
+        if (!core(x + dx, y + dy)) continue;
+        const std::size_t j = static_cast<std::size_t>(y + dy) * nx + (x + dx);
+        if (!seen[j]) {
+          seen[j] = 1;
+          stack.push_back(j);
+        }
+      }
+  }
+  return false;
 }
 
 struct HistoryRow {

@@ -17,6 +17,7 @@
 #include "harness/io/atomic_file.hpp"
 #include "harness/io/process.hpp"
 #include "harness/scene/scene.hpp"
+#include "harness/verify/driver_run.hpp"
 
 namespace perigrain {
 
@@ -36,46 +37,15 @@ struct RunRecord {
   ordered_json summary;  // the run's summary.json, empty if it wrote none
 };
 
-// A run under dir whose resolved scene parses to the one asked for, and which
-// finished: the same physics (the event solver is deterministic), not rerun.
-bool finishedWithScene(const fs::path& dir, const std::vector<std::string>& sets) {
-  std::ifstream in(dir / "scene.resolved.toml");
-  if (!in || !fs::exists(dir / "summary.json")) return false;
-  std::ostringstream text;
-  text << in.rdbuf();
-  try {
-    Scene want = defaultScene(sets);
-    Scene had = parseScene(text.str(), (dir / "scene.resolved.toml").string());
-    had.source = want.source;
-    return had == want;
-  } catch (const SceneError&) {
-    return false;
-  }
-}
-
 RunRecord runCase(const ReferenceCase& c, const fs::path& out, const std::string& exe, bool reuse) {
   RunRecord r;
   r.c = c;
   const fs::path dir = out / "runs" / c.name;
   const std::vector<std::string> sets = c.sets();
-  r.reused = reuse && finishedWithScene(dir, sets);
-  if (!r.reused) {
-    std::error_code ec;
-    fs::remove_all(dir, ec);
-    // One thread each (the event loop's own count; the setup's passes too), so
-    // that the small runs can share the cores.
-    std::string cmd = "OMP_NUM_THREADS=1 " + shellQuote(exe) + " run --quiet --out " + shellQuote(dir.string());
-    for (const auto& s : sets) cmd += " --set " + shellQuote(s);
-    cmd += " > " + shellQuote((out / "logs" / (c.name + ".log")).string()) + " 2>&1";
-    const int status = std::system(cmd.c_str());
-    r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  }
-  std::ifstream in(dir / "summary.json");
-  if (in) {
-    auto j = ordered_json::parse(in, nullptr, false);
-    if (!j.is_discarded()) r.summary = std::move(j);
-  }
-  if (r.reused) r.exit_code = r.summary.value("full_failure", false) ? 0 : 4;
+  const DriverRun run = runDriverCase(exe, dir, sets, out / "logs" / (c.name + ".log"), reuse);
+  r.exit_code = run.exit_code;
+  r.reused = run.reused;
+  r.summary = run.summary;
   std::fprintf(stderr, "  %-40s exit %d%s  events %6lld  peak %.4f  d %.4f  %7.1f s\n", c.name.c_str(),
                r.exit_code, r.reused ? " (reused)" : "", static_cast<long long>(r.summary.value("steps", 0LL)),
                r.summary.value("peak_stress", 0.0), r.summary.value("grain_damage_d", 0.0),

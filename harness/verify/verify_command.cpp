@@ -25,6 +25,7 @@
 #include "harness/sample/packing.hpp"
 #include "harness/io/plot.hpp"
 #include "harness/verify/crack_path.hpp"
+#include "harness/verify/quasi_static.hpp"
 #include "harness/verify/reference.hpp"
 #include "harness/verify/verify_elastic.hpp"
 #include "harness/sample/sample.hpp"
@@ -1240,8 +1241,9 @@ int runVerify(bool full, bool pareto, bool reuse, const std::string& out_dir, co
 
 void addVerifyCommand(CLI::App& app) {
   struct Opts {
-    bool quick = false, full = false, pareto = false, reference = false, reuse = false;
+    bool quick = false, full = false, pareto = false, reference = false, quasi_static = false, reuse = false;
     std::string out = "out/verify";
+    std::string reference_dir = "out/reference";
     std::string only;
     int jobs = 2;
   };
@@ -1254,7 +1256,13 @@ void addVerifyCommand(CLI::App& app) {
   v->add_flag("--reference", o->reference,
               "The event solver's exact quasi-static reference runs for the snap-back validation (phi x psi x "
               "packings at 16 nodes per diameter, one sample at 50; tens of minutes; --out default out/reference)");
-  v->add_option("--jobs", o->jobs, "--reference: small runs at a time, one thread each")
+  v->add_flag("--quasi-static", o->quasi_static,
+              "Is the snap-back control quasi-static? The scene zoo (termination, true equilibria, kappa-sized "
+              "relaxations) and the presets against the event solver's runs of --reference-dir (made if missing); "
+              "with --quick the small zoo scenes only (--out default out/quasi_static)");
+  v->add_option("--reference-dir", o->reference_dir, "--quasi-static: where the --reference runs are (or go)")
+      ->capture_default_str();
+  v->add_option("--jobs", o->jobs, "--reference, --quasi-static: runs at a time, one thread each")
       ->capture_default_str()
       ->check(CLI::Range(1, 64));
   v->add_flag("--reuse", o->reuse,
@@ -1263,9 +1271,28 @@ void addVerifyCommand(CLI::App& app) {
   v->add_option("--out", o->out, "Output directory (verify.json, accuracy_*.png, runs/)")->capture_default_str();
   v->add_option("--only", o->only, "Run one section: elasticity, fracture_energy, lefm, composites, stability, snapback");
   v->callback([o, v] {
-    if (o->quick + o->full + o->pareto + o->reference > 1) {
-      std::fprintf(stderr, "perigrain verify: --quick, --full, --pareto and --reference exclude each other\n");
+    if (o->full + o->pareto + o->reference + o->quasi_static > 1 ||
+        (o->quick && (o->full || o->pareto || o->reference))) {
+      std::fprintf(stderr, "perigrain verify: --full, --pareto, --reference and --quasi-static exclude each other "
+                           "(--quick goes alone or with --quasi-static)\n");
       throw CLI::RuntimeError(2);
+    }
+    if (o->quasi_static) {
+      int code;
+      try {
+        QuasiStaticOptions q;
+        q.out = v->count("--out") ? o->out : std::string("out/quasi_static");
+        q.reference = o->reference_dir;
+        q.quick = o->quick;
+        q.reuse = o->reuse;
+        q.jobs = o->jobs;
+        code = runQuasiStatic(q);
+      } catch (const std::exception& e) {
+        std::fprintf(stderr, "perigrain verify: error: %s\n", e.what());
+        code = 1;
+      }
+      if (code != 0) throw CLI::RuntimeError(code);
+      return;
     }
     if (o->reference) {
       int code;

@@ -679,7 +679,7 @@ class EventSolver {
   }
 
   double crackExtent() const {  // one rank: the subdomain is the whole grid
-    return (static_cast<double>(rightmostDamagedColumn(nodes_, sd_, sample_.grip_rows + sd_.ghost)) + 1.0) / sd_.nx_global;
+    return (static_cast<double>(rightmostDamagedColumn(nodes_, sd_, sample_.grip_rows + sd_.ghost, crackCoreDamage(layout_.horizon()))) + 1.0) / sd_.nx_global;
   }
 
   void record(double strain, double stress, const char* event) {

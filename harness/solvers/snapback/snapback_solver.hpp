@@ -48,6 +48,7 @@
 #include <cstdint>
 #include <cstring>
 #include <limits>
+#include <numbers>
 #include <optional>
 #include <string>
 
@@ -93,10 +94,17 @@ class SnapBackSolver {
   static constexpr double kNoStiffnessCeiling = 0.05;
   static constexpr double kNoStiffnessStrain = 0.25;
   static constexpr int kFinalHits = 2;
+  static constexpr double kFinalWaitPeriods = 5.0;
   // The deepest cut of the strain when the crack runs on after cuts.
   static constexpr double kMaxCut = 0.5;
   // The damping follows the secant stiffness, down to this fraction of the intact one.
   static constexpr double kMinSecantRatio = 0.0025;
+  // Once the crack has crossed, what is left to break are ligaments: loading runs
+  // kCrossedRateFactor times faster from an equilibrium at which the sample
+  // carries at most kCrossedRateCeiling of the peak (above it the grips' drag
+  // reaction, ~ rate, would exceed the peak).
+  static constexpr double kCrossedRateFactor = 10.0;
+  static constexpr double kCrossedRateCeiling = 0.1;
 
   SnapBackSolver(const L& layout, const BondPhysics& physics, const Scene& scene, const Sample& sample,
                  const DerivedConstants& dc, NodeFields& nodes, BondState& state, RunObserver& observer,
@@ -174,7 +182,7 @@ class SnapBackSolver {
     double plateau_strain = -1, plateau_stress = 0;  // start of the no-stiffness window (-1: none)
     std::int64_t total_breaks = 0, last_break_step = -1000, last_connect_check_break = -1;
     std::int64_t last_checkpoint_step = 0, equilibrium_hits = 0, final_hits = 0, snapshots_taken = 0;
-    std::int64_t checks = 0, mode = kLoading, jump_pending = 0, by_ligament = 0;
+    std::int64_t checks = 0, mode = kLoading, jump_pending = 0, by_ligament = 0, final_since = 0, fast_tail = 0;
   };
 
   template <class F>
@@ -204,6 +212,8 @@ class SnapBackSolver {
     f("s.mode", s_.mode);
     f("s.jump_pending", s_.jump_pending);
     f("s.by_ligament", s_.by_ligament);
+    f("s.final_since", s_.final_since);
+    f("s.fast_tail", s_.fast_tail);
     f("o.steps", out_.steps);
     f("o.kernel_passes", out_.kernel_passes);
     f("o.snapbacks", out_.snapbacks);
@@ -322,22 +332,42 @@ class SnapBackSolver {
   void check() {
     ++s_.checks;
     checkStability();
-    if (out_.crack_crossed_step < 0 && crackHasCrossed(crackExtent(), sd_.nx_global, sd_.ghost))
-      out_.crack_crossed_step = out_.steps;
+    if (out_.crack_crossed_step < 0 && crackHasCrossed()) out_.crack_crossed_step = out_.steps;
     const bool at_rest = atEquilibrium();
     if (s_.mode == kFinal) {
-      s_.final_hits = std::abs(s_.stress) <= kFailureStress * out_.peak_stress ? s_.final_hits + 1 : 0;
-      if (s_.final_hits >= kFinalHits)
-        finish(s_.by_ligament ? "full failure: below 5% of the peak the stress the sample carries stopped growing "
-                                "with the strain (a residual ligament remains), then it fell below 1% of the peak"
-                              : "full failure: grips disconnected and the stress fell below 1% of the peak");
-      else if (s_.by_ligament && at_rest)
-        resumeLoading();  // came to rest carrying more than 1% of the peak: a load path after all
+      checkFinal(at_rest);
       return;
     }
     if (at_rest) onEquilibrium();
     if (!done_) checkNoStiffness();
     if (!done_) checkConnectivity();
+  }
+
+  // With the grips held: done once the reaction is below kFailureStress of the
+  // peak at kFinalHits checks in a row, or after kFinalWaitPeriods periods of the
+  // intact sample's lowest mode (a hinge or a floating piece that takes longer to
+  // come to rest changes nothing). A sample held after no_stiffness that comes to
+  // rest carrying more than kNoStiffnessCeiling of the peak is a load path after
+  // all: loading resumes.
+  void checkFinal(bool at_rest) {
+    s_.final_hits = std::abs(s_.stress) <= kFailureStress * out_.peak_stress ? s_.final_hits + 1 : 0;
+    const double period_steps = 2.0 * std::numbers::pi / dc_.lowest_omega / out_.dt;
+    const bool waited = out_.steps - s_.final_since >= kFinalWaitPeriods * period_steps;
+    if (s_.by_ligament && at_rest && s_.stress > kNoStiffnessCeiling * out_.peak_stress) {
+      resumeLoading();
+      return;
+    }
+    if (s_.final_hits < kFinalHits && !waited) return;
+    if (!s_.by_ligament)
+      finish(s_.final_hits >= kFinalHits ? "full failure: grips disconnected and the stress fell below 1% of the peak"
+                                         : "full failure: grips disconnected; the pieces still moved after being held "
+                                           "for five periods of the intact sample's lowest mode");
+    else if (s_.final_hits >= kFinalHits)
+      finish("full failure: below 5% of the peak the stress the sample carries stopped growing with the strain (a "
+             "residual ligament remains), then it fell below 1% of the peak");
+    else
+      finish("full failure: below 5% of the peak the stress the sample carries stopped growing with the strain (a "
+             "residual ligament remains) and stayed below 5% of the peak while held");
   }
 
   // See kNoStiffnessCeiling. The stress the sample carries is the grip reaction
@@ -361,10 +391,9 @@ class SnapBackSolver {
     if (s_.strain - s_.plateau_strain < kNoStiffnessStrain * out_.strain_at_peak) return;
     if (carried - s_.plateau_stress <= kFailureStress * out_.peak_stress) {
       record("no_stiffness");
+      if (out_.crack_crossed_step < 0) out_.crack_crossed_step = out_.steps;  // no load path across it
       s_.by_ligament = 1;
-      s_.mode = kFinal;
-      s_.jump_pending = 0;
-      s_.final_hits = 0;
+      enterFinal();
     }
     s_.plateau_strain = s_.strain;
     s_.plateau_stress = carried;
@@ -411,6 +440,7 @@ class SnapBackSolver {
              "ligament connects the grips)");
       return;
     }
+    s_.fast_tail = out_.crack_crossed_step >= 0 && s_.stress <= kCrossedRateCeiling * out_.peak_stress;
     // At the next step: nothing is breaking, jump to the next break.
     s_.jump_pending = scene_.loading.elastic_jump ? 1 : 0;
   }
@@ -423,9 +453,22 @@ class SnapBackSolver {
     s_.last_connect_check_break = s_.total_breaks;
     if (gripsConnectedGlobal(layout_, nodes_, state_, comm_)) return;
     record("disconnected");
+    if (out_.crack_crossed_step < 0) out_.crack_crossed_step = out_.steps;  // it has, by now
+    enterFinal();
+  }
+
+  // The grips hold still; the pieces are stopped where they are (their motion
+  // would only take time to die out, and the reaction with it).
+  void enterFinal() {
     s_.mode = kFinal;
+    s_.final_since = out_.steps;
     s_.jump_pending = 0;
     s_.final_hits = 0;
+    for (std::size_t i = 0; i < nodes_.size(); ++i) {
+      nodes_.vx[i] = 0.0;
+      nodes_.vy[i] = 0.0;
+    }
+    s_.adr_damping = 0.0;
   }
 
   // Bonds have broken and the stress has been higher than it is now.
@@ -602,10 +645,10 @@ class SnapBackSolver {
     }
   }
 
-  // The applied strain rate. (Raising it as the sample softens was tried: the
-  // grips' reaction to their own speed, ~ rho·c·v, does not soften, and the
-  // spikes it made exceeded the peak stress.)
-  double loadingRate() const { return scene_.loading.strain_rate; }
+  // The applied strain rate; see kCrossedRateFactor. (Raising it as the sample
+  // softens, before the crack has crossed, was tried: the grips' reaction to their
+  // own speed, ~ rho·c·v, does not soften, and its spikes exceeded the peak.)
+  double loadingRate() const { return scene_.loading.strain_rate * (s_.fast_tail ? kCrossedRateFactor : 1.0); }
 
   // Secant stiffness of the sample now, relative to the intact one. The damping
   // rate follows the lowest mode of the damaged sample, omega ~ sqrt(stiffness):
@@ -778,9 +821,24 @@ class SnapBackSolver {
     }
   }
 
+  // See crackSpansWidth: decided on rank 0 from the gathered damage, once the
+  // crack's front is at the right edge. Collective.
+  bool crackHasCrossed() {
+    if (!crackReachesRightEdge(crackExtent(), sd_.nx_global, sd_.ghost)) return false;
+    const std::vector<std::uint16_t> damage = gatherOwned(comm_, nodes_.damage);
+    std::uint8_t crossed = 0;
+    if (comm_.rank() == 0) {
+      const int notch_columns = static_cast<int>(std::lround(sample_.notch.length / sd_.dx));
+      crossed = crackSpansWidth(damage, sd_.nx_global, sd_.ny_global, notch_columns, sd_.ghost,
+                                sample_.grip_rows + sd_.ghost, crackCoreDamage(layout_.horizon()));
+    }
+    comm_.broadcast(&crossed, 1);
+    return crossed != 0;
+  }
+
   // Rightmost damaged column of the global grid (a max over ranks), over the width.
   double crackExtent() {
-    return (static_cast<double>(comm_.maxInt64(rightmostDamagedColumn(nodes_, sd_, sample_.grip_rows + sd_.ghost))) + 1.0) / sd_.nx_global;
+    return (static_cast<double>(comm_.maxInt64(rightmostDamagedColumn(nodes_, sd_, sample_.grip_rows + sd_.ghost, crackCoreDamage(layout_.horizon())))) + 1.0) / sd_.nx_global;
   }
 
   // One history row per step, handed on by flushRow() at the end of the step: of
