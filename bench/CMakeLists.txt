@@ -6,7 +6,7 @@ target_link_libraries(bench_force_kernel PRIVATE perigrain_layouts benchmark::be
 add_executable(bench_machine bench_machine.cpp)
 target_link_libraries(bench_machine PRIVATE perigrain_flags benchmark::benchmark OpenMP::OpenMP_CXX)
 
-# Hand-placed node arrays: the L1 way-predictor conflicts behind the 350 x 350 slowdown (issue 6).
+# Hand-placed node arrays: the L1 way-predictor conflicts behind the 350 x 350 slowdown.
 add_executable(bench_node_placement bench_node_placement.cpp)
 target_link_libraries(bench_node_placement PRIVATE perigrain_flags benchmark::benchmark)
 

@@ -25,7 +25,7 @@ perigrain_kernel_test(test_lattice_sum test_lattice_sum.cpp)
 perigrain_kernel_test(test_equivalence test_equivalence.cpp)
 perigrain_test(test_scene test_scene.cpp)
 target_compile_definitions(test_scene PRIVATE PERIGRAIN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-# solver.accuracy presets: resolution, explicit keys winning, bad names (issue 8 item 7).
+# solver.accuracy presets: resolution, explicit keys winning, bad names.
 perigrain_test(test_accuracy_presets test_accuracy_presets.cpp)
 target_compile_definitions(test_accuracy_presets PRIVATE PERIGRAIN_BIN="$<TARGET_FILE:perigrain>")
 add_dependencies(test_accuracy_presets perigrain)
@@ -34,9 +34,9 @@ perigrain_test(test_driver test_driver.cpp)
 target_compile_definitions(test_driver PRIVATE PERIGRAIN_BIN="$<TARGET_FILE:perigrain>" PERIGRAIN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(test_driver perigrain)
 perigrain_kernel_test(test_stencil_fast test_stencil_fast.cpp)
-# Placement of the NodeFields double arrays (no L1 way-predictor conflicts; issue 6).
+# Placement of the NodeFields double arrays (no L1 way-predictor conflicts).
 perigrain_kernel_test(test_node_fields_layout test_node_fields_layout.cpp)
-# --- reliability (issue 10) ---
+# --- reliability ---
 foreach(t test_checkpoint test_stop_signal)
   add_executable(${t} ${t}.cpp)
   target_link_libraries(${t} PRIVATE perigrain_io perigrain_layouts GTest::gtest_main)
@@ -67,11 +67,11 @@ perigrain_kernel_test(test_fast_mode test_fast_mode.cpp)
 # Its driver cases run `perigrain run --set solver.precision=fast` (~10 s in all).
 target_compile_definitions(test_fast_mode PRIVATE PERIGRAIN_BIN="$<TARGET_FILE:perigrain>")
 add_dependencies(test_fast_mode perigrain)
-# --- parametric study (issue 7): parser/presets fast; the smoke preset end to end (seconds) ---
+# --- parametric study: parser/presets fast; the smoke preset end to end (seconds) ---
 perigrain_test(test_study test_study.cpp)
 target_compile_definitions(test_study PRIVATE PERIGRAIN_BIN="$<TARGET_FILE:perigrain>" PERIGRAIN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(test_study perigrain)
-# --- MPI (issue 5): the equivalence matrix under mpiexec -n 1..4 x OMP threads 1, 2 ---
+# --- MPI: the equivalence matrix under mpiexec -n 1..4 x OMP threads 1, 2 ---
 # The root/oversubscription settings of ci/env.sh are repeated as ENVIRONMENT so that
 # `ctest` alone works (as root, with more ranks than cores).
 set(PERIGRAIN_MPI_ENV OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
@@ -93,7 +93,7 @@ target_compile_definitions(test_mpi_driver PRIVATE PERIGRAIN_BIN="$<TARGET_FILE:
 add_dependencies(test_mpi_driver perigrain)
 gtest_discover_tests(test_mpi_driver DISCOVERY_TIMEOUT 60
                      PROPERTIES TIMEOUT 300 ENVIRONMENT "${PERIGRAIN_MPI_ENV};OMP_NUM_THREADS=1")
-# Checkpoint/restart and instability end to end (issue 10); one case continues a
+# Checkpoint/restart and instability end to end; one case continues a
 # serial checkpoint on 2 MPI ranks.
 add_executable(test_restart test_restart.cpp)
 target_link_libraries(test_restart PRIVATE GTest::gtest_main nlohmann_json::nlohmann_json)
@@ -101,7 +101,7 @@ target_compile_definitions(test_restart PRIVATE PERIGRAIN_BIN="$<TARGET_FILE:per
 add_dependencies(test_restart perigrain)
 gtest_discover_tests(test_restart DISCOVERY_TIMEOUT 60
                      PROPERTIES TIMEOUT 300 ENVIRONMENT "${PERIGRAIN_MPI_ENV};OMP_NUM_THREADS=1")
-# perigrain verify (issue 8): unit checks of the verification helpers, and the
+# perigrain verify: unit checks of the verification helpers, and the
 # quick verification itself (fails when any check in verify.json fails).
 perigrain_test(test_verify test_verify.cpp)
 add_test(NAME verify_quick COMMAND $<TARGET_FILE:perigrain> verify --quick --out ${CMAKE_BINARY_DIR}/verify_quick)

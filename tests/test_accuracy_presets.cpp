@@ -1,4 +1,4 @@
-// solver.accuracy presets (issue 8 item 7): what each preset sets, that a key the
+// solver.accuracy presets: what each preset sets, that a key the
 // scene gives wins over the preset (in the file or by --set), that the embedded
 // default scene leaves the preset's keys to it, SI conversion of the preset's rate,
 // the lines the driver prints, the resolved dump round trip, and bad names.

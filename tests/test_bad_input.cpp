@@ -1,4 +1,4 @@
-// Bad input, end to end (issue 10): the `perigrain` binary run as a user runs it on
+// Bad input, end to end: the `perigrain` binary run as a user runs it on
 // rejected scenes, packing files and command lines. Each case must exit with code 2,
 // not crash (no signal, no "terminate called"), print a message naming where
 // (file:line:column, or the packing file:line) and what (the key and the allowed
@@ -200,7 +200,7 @@ TEST_P(BadInputTable, ExitsTwoWithMessageAndLeavesNothing) {
 INSTANTIATE_TEST_SUITE_P(Kinds, BadInputTable, ::testing::ValuesIn(cases()),
                          [](const ::testing::TestParamInfo<BadInput>& i) { return i.param.name; });
 
-// The table must keep covering every source of input (issue 10: >= 20 kinds in total
+// The table must keep covering every source of input (>= 20 kinds in total
 // across scene, packing, checkpoint and command line; checkpoint kinds are in
 // tests/test_checkpoint.cpp).
 TEST(BadInputTableShape, CoversEverySourceOfInput) {

@@ -1,4 +1,4 @@
-// Checkpoint / restart and instability of `perigrain run`, end to end (issue 10):
+// Checkpoint / restart and instability of `perigrain run`, end to end:
 //  - a run killed (SIGKILL) or stopped (SIGTERM) and continued with --restart ends
 //    bitwise identical to the uninterrupted run: history.csv, state_checksum and
 //    fields.h5 byte for byte, with another layout, thread count or rank count;

@@ -1,4 +1,4 @@
-// Tests of `perigrain study` (issue 7): the study-file parser and presets (fast), and the
+// Tests of `perigrain study`: the study-file parser and presets (fast), and the
 // smoke preset end to end through the binary (a few seconds): aggregation against the
 // runs' own summary.json counts and against the damage field, resuming after a deleted
 // run and after a SIGTERM, failed runs recorded and not retried, runs that did not reach

@@ -1,4 +1,4 @@
-// `perigrain scale`: the strong/weak scaling harness (issue 5).
+// `perigrain scale`: the strong/weak scaling harness.
 //  perigrain scale --out DIR [--steps S] [--strong-grid N] [--weak-grid N]
 //                  [--max-ranks R] [--threads 1,2] [--layout L] [--mpiexec PATH]
 // launches `mpiexec -n R perigrain scale-kernel ...` for every ranks x threads

@@ -1,4 +1,4 @@
-# Fuzz targets (issue 10). Every target is one LLVMFuzzerTestOneInput source:
+# Fuzz targets. Every target is one LLVMFuzzerTestOneInput source:
 #  - with PERIGRAIN_FUZZ=ON (clang, see the `fuzz` preset and ci/fuzz.sh) it is linked
 #    with libFuzzer (-fsanitize=fuzzer) as tests/fuzz/<target>;
 #  - in every test build it is linked with replay_main.cpp as <target>_replay, and
