@@ -55,13 +55,15 @@ target_link_libraries(test_event_compare PRIVATE perigrain_harness GTest::gtest_
 target_compile_definitions(test_event_compare PRIVATE PERIGRAIN_EVENT_COMPARE PERIGRAIN_BIN="$<TARGET_FILE:perigrain>")
 gtest_discover_tests(test_event_compare DISCOVERY_TIMEOUT 60
   PROPERTIES TIMEOUT 7200 LABELS slow ENVIRONMENT "PERIGRAIN_COMPARE_SMALL=1")
-foreach(t test_bad_input test_crash_safety)
+foreach(t test_bad_input test_crash_safety test_faults)
   add_executable(${t} ${t}.cpp)
   target_link_libraries(${t} PRIVATE GTest::gtest_main nlohmann_json::nlohmann_json hdf5::hdf5)
   target_compile_definitions(${t} PRIVATE PERIGRAIN_BIN="$<TARGET_FILE:perigrain>")
   add_dependencies(${t} perigrain)
 endforeach()
 gtest_discover_tests(test_bad_input DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+# Full disk (tmpfs), reused and busy output directories, the output-size estimate.
+gtest_discover_tests(test_faults DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 gtest_discover_tests(test_crash_safety DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900 LABELS slow)
 perigrain_kernel_test(test_fast_mode test_fast_mode.cpp)
 # Its driver cases run `perigrain run --set solver.precision=fast` (~10 s in all).

@@ -11,6 +11,7 @@
 //                         it names reads back with the size it states
 //   *.png                 signature and a final IEND chunk
 //   *.tmp                 allowed (a write in progress; never named by the XDMF)
+//   .perigrain.lock       allowed (the lock of the output directory)
 // Any other file is a failure. Label slow (about a minute).
 #include <gtest/gtest.h>
 #include <hdf5.h>
@@ -172,6 +173,7 @@ KillReport inspect(const fs::path& dir, const Reference& ref) {
     const std::string b = slurp(e.path());
     auto bad = [&](const std::string& why) { r.problems.push_back(name + ": " + why); };
     if (name.ends_with(".tmp")) continue;
+    if (name == ".perigrain.lock") continue;  // the run's advisory lock (harness/run/output_dir.hpp)
     if (name == "scene.resolved.toml") {
       if (b != ref.scene_resolved) bad("differs from the uninterrupted run's (" + std::to_string(b.size()) + " bytes)");
     } else if (name == "history.csv") {

@@ -4,9 +4,12 @@
 
 #include <fmt/format.h>
 
+#include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <memory>
 
+#include "harness/io/atomic_file.hpp"
 #include "harness/parallel/mpi_comm.hpp"
 #include "harness/run/run_driver.hpp"
 #include "harness/scene/scene.hpp"
@@ -27,6 +30,9 @@ void addRunCommand(CLI::App& app) {
                   "--layout may differ, and the rank count)")
       ->option_text("DIR");
   run->add_option("--set", o->sets, "Override a scene key: section.key=value (repeatable)");
+  run->add_flag("--overwrite", o->overwrite,
+                "Replace another run's outputs in --out (only the files a run writes; without it such a directory is "
+                "refused)");
   run->add_flag("--quiet", o->quiet, "No progress on stderr");
   run->add_flag("--check", o->check, "Validate the scene, print sizes and derived constants, run nothing");
   auto keys = std::make_shared<bool>(false);
@@ -44,6 +50,9 @@ void addRunCommand(CLI::App& app) {
       // Input is parsed identically on every rank: all ranks fail here, rank 0 says why.
       if (worldRank() == 0) fmt::print(stderr, "perigrain run: error: {}\n", e.what());
       code = kExitBadInput;
+    } catch (const FileError& e) {
+      if (worldRank() == 0) fmt::print(stderr, "perigrain run: error: {}\n", e.what());
+      code = kExitOutputFailed;
     } catch (const std::filesystem::filesystem_error& e) {
       if (worldRank() == 0) fmt::print(stderr, "perigrain run: error: cannot use the output directory: {}\n", e.what());
       code = kExitBadInput;
@@ -55,6 +64,13 @@ void addRunCommand(CLI::App& app) {
       }
       fmt::print(stderr, "perigrain run: error: {}\n", e.what());
       code = 1;
+    }
+    // After a failed write HDF5 may still hold the file whose flush failed, and its
+    // own exit handler crashes closing it again (1.10): nothing is left to write,
+    // so the process ends here, its message and summary already out.
+    if (code == kExitOutputFailed && worldSize() == 1) {
+      std::fflush(nullptr);
+      std::_Exit(code);
     }
     if (code != 0) throw CLI::RuntimeError(code);
   });

@@ -102,21 +102,17 @@ bool validKey(std::string_view k) {
   return true;
 }
 
-// The file helpers of harness/io/atomic_file.hpp, reporting as CheckpointError.
-void writeAll(const std::string& path, const std::string& bytes) {
-  try {
-    writeFileDurably(path, bytes);
-  } catch (const FileError& e) {
-    throw CheckpointError(path, CheckpointProblem::kIo, e.what());
-  }
-}
+// The file helpers of harness/io/atomic_file.hpp. A failed write is an output
+// failure (FileError: no space, I/O error), not a bad checkpoint; the previous
+// checkpoints are untouched by it. Reads report as CheckpointError.
+void writeAll(const std::string& path, const std::string& bytes) { writeFileDurably(path, bytes); }
 
 void renameOver(const std::string& from, const std::string& to) {
   try {
     renameDurably(from, to);
-  } catch (const FileError& e) {
+  } catch (const FileError&) {
     ::unlink(from.c_str());
-    throw CheckpointError(to, CheckpointProblem::kIo, e.what());
+    throw;
   }
 }
 
@@ -348,7 +344,7 @@ void writeCheckpoint(const std::string& dir, const CheckpointData& data) {
   std::error_code ec;
   if (fs::exists(cur, ec)) {
     if (::unlink(prev.c_str()) != 0 && errno != ENOENT)
-      throw CheckpointError(prev, CheckpointProblem::kIo, std::string("cannot remove: ") + std::strerror(errno));
+      throw FileError("cannot remove", prev, errno);
     if (::link(cur.c_str(), prev.c_str()) != 0) {
       // Filesystems without hard links: copy (ckpt.bin stays in place meanwhile).
       const std::string old = readAll(cur);

@@ -23,6 +23,17 @@ static_assert(std::is_same_v<hid_t, std::int64_t>, "FieldsWriter stores hid_t as
 
 namespace {
 
+// errno at the last failed HDF5 call (the sec2 driver's write sets it: ENOSPC,
+// EIO, EDQUOT...), for the FileError the writer throws.
+thread_local int last_hdf5_errno = 0;
+
+// An HDF5 failure of the writer as a FileError on its file (a library error
+// stack is never printed: the writer turns it off). FileErrors pass unchanged.
+[[noreturn]] void throwAsFileError(const std::runtime_error& e, const std::string& path) {
+  if (const auto* f = dynamic_cast<const FileError*>(&e)) throw *f;
+  throw FileError(std::string(e.what()) + " writing", path, last_hdf5_errno != 0 ? last_hdf5_errno : EIO);
+}
+
 // ---- HDF5 helpers -------------------------------------------------------------------
 
 // Closes an HDF5 identifier with the matching H5?close when it leaves scope, so that an
@@ -30,7 +41,10 @@ namespace {
 class H5Id {
  public:
   H5Id(hid_t id, herr_t (*close)(hid_t), const std::string& what) : id_(id), close_(close) {
-    if (id_ < 0) throw std::runtime_error("HDF5: " + what + " failed");
+    if (id_ < 0) {
+      last_hdf5_errno = errno;
+      throw std::runtime_error("HDF5: " + what + " failed");
+    }
   }
   H5Id(const H5Id&) = delete;
   H5Id& operator=(const H5Id&) = delete;
@@ -45,7 +59,10 @@ class H5Id {
 };
 
 void check(herr_t status, const std::string& what) {
-  if (status < 0) throw std::runtime_error("HDF5: " + what + " failed");
+  if (status < 0) {
+    last_hdf5_errno = errno;
+    throw std::runtime_error("HDF5: " + what + " failed");
+  }
 }
 
 // One process's contiguous share of a dataset's rows. The serial writer owns all rows.
@@ -71,7 +88,10 @@ hid_t createRows(hid_t loc, const std::string& name, hid_t file_type, hsize_t ro
   H5Id dcpl(H5Pcreate(H5P_DATASET_CREATE), H5Pclose, "H5Pcreate dcpl");
   check(H5Pset_obj_track_times(dcpl, 0), "H5Pset_obj_track_times");
   hid_t dset = H5Dcreate2(loc, name.c_str(), file_type, space, H5P_DEFAULT, dcpl, H5P_DEFAULT);
-  if (dset < 0) throw std::runtime_error("HDF5: cannot create dataset " + name);
+  if (dset < 0) {
+    last_hdf5_errno = errno;
+    throw std::runtime_error("HDF5: cannot create dataset " + name);
+  }
   return dset;
 }
 
@@ -127,8 +147,10 @@ MPI_Comm commOf(const void* c) { return *static_cast<const MPI_Comm*>(c); }
 #endif
 }  // namespace
 
-FieldsWriter::FieldsWriter(const std::string& out_dir, const StaticFields& fields, const FieldsBlock& b)
+FieldsWriter::FieldsWriter(const std::string& out_dir, const StaticFields& fields, const FieldsBlock& b) try
     : out_dir_(out_dir), nx_(fields.nx), ny_(fields.ny), dx_(fields.dx), comm_(b.mpi_comm) {
+  H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);  // failures are reported as FileError, once
+  last_hdf5_errno = 0;
   if (fields.nx <= 0 || fields.ny <= 0) throw std::invalid_argument("FieldsWriter: grid must be at least 1 x 1");
   const std::size_t n = static_cast<std::size_t>(fields.nx) * static_cast<std::size_t>(fields.ny);
   bx0_ = comm_ ? b.x0 : 0;
@@ -181,7 +203,10 @@ FieldsWriter::FieldsWriter(const std::string& out_dir, const StaticFields& field
 #endif
     file_id_ = H5Fcreate(partial.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, fapl);
   }
-  if (file_id_ < 0) throw std::runtime_error("HDF5: cannot create '" + partial + "'");
+  if (file_id_ < 0) {
+    last_hdf5_errno = errno;
+    throw std::runtime_error("HDF5: cannot create the file");
+  }
 
   try {
     const hid_t file = file_id_;
@@ -217,6 +242,8 @@ FieldsWriter::FieldsWriter(const std::string& out_dir, const StaticFields& field
     closeFile();
     throw;
   }
+} catch (const std::runtime_error& e) {
+  throwAsFileError(e, (std::filesystem::path(out_dir) / kPartialName).string());
 }
 
 FieldsWriter::~FieldsWriter() { closeFile(); }
@@ -228,7 +255,7 @@ void FieldsWriter::closeFile() noexcept {
 
 void FieldsWriter::writeSnapshot(std::int64_t step, double time, double strain,
                                  std::span<const std::uint16_t> damage, std::span<const double> ux,
-                                 std::span<const double> uy) {
+                                 std::span<const double> uy) try {
   if (finished_ || file_id_ < 0) throw std::logic_error("FieldsWriter::writeSnapshot after finish()");
   const auto rows = static_cast<std::size_t>(row_count_);
   if (damage.size() != rows || ux.size() != rows || uy.size() != rows)
@@ -275,9 +302,11 @@ void FieldsWriter::writeSnapshot(std::int64_t step, double time, double strain,
   }
   snapshots_.push_back({step, time, strain});
   if (root_) writeXmf(kPartialName);
+} catch (const std::runtime_error& e) {
+  throwAsFileError(e, (std::filesystem::path(out_dir_) / kPartialName).string());
 }
 
-void FieldsWriter::finish() {
+void FieldsWriter::finish() try {
   if (finished_) return;
   if (file_id_ < 0) throw std::logic_error("FieldsWriter::finish: file is not open");
   const hid_t file = file_id_;
@@ -313,6 +342,8 @@ void FieldsWriter::finish() {
 #ifdef H5_HAVE_PARALLEL
   if (comm_) MPI_Barrier(commOf(comm_));  // nobody reads fields.h5 before rank 0 renamed it
 #endif
+} catch (const std::runtime_error& e) {
+  throwAsFileError(e, (std::filesystem::path(out_dir_) / kPartialName).string());
 }
 
 // XDMF 3 written by hand. One uniform 2DSMesh grid per snapshot (explicit XYZ geometry

@@ -1,5 +1,6 @@
 # One run of a scene: the driver's phases (run_driver), the outputs a run writes
-# (run_outputs) and the SI conversion (units).
-add_library(perigrain_run STATIC run_driver.cpp run_outputs.cpp units.cpp)
+# (run_outputs), the output directory's guard and lock (output_dir) and the SI
+# conversion (units).
+add_library(perigrain_run STATIC output_dir.cpp run_driver.cpp run_outputs.cpp units.cpp)
 target_link_libraries(perigrain_run PUBLIC perigrain_solvers perigrain_io
   PRIVATE nlohmann_json::nlohmann_json fmt::fmt)

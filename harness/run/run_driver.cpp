@@ -23,6 +23,7 @@
 #include "harness/io/stop_signal.hpp"
 #include "harness/parallel/gather.hpp"
 #include "harness/parallel/mpi_comm.hpp"
+#include "harness/run/output_dir.hpp"
 #include "harness/run/run_outputs.hpp"
 #include "harness/run/units.hpp"
 #include "harness/sample/sample.hpp"
@@ -146,9 +147,13 @@ class RunDriver {
     prepareLayout();
     if (o_.check) return printCheck();
     announce();
-    openOutputs();
-    solve();
-    return finish();
+    try {
+      openOutputs();
+      solve();
+      return finish();
+    } catch (const FileError& e) {
+      return outputFailed(e);
+    }
   }
 
  private:
@@ -163,6 +168,13 @@ class RunDriver {
   int finish();
   void writeSummary(const GrainDamage& damage, std::uint64_t checksum) const;
   void writeDiagnostic() const;
+  void claimOutputDir();
+  OutputSize outputSizeOf(const Scene& scene) const {
+    const bool checkpoints = scene.output.checkpoint_every > 0 || scene.output.checkpoint_minutes > 0;
+    return estimateOutputSize(whole_->sd.ownedCount(), scene.output.snapshots + 1, whole_->horizon.forwardCount(),
+                              checkpoints);
+  }
+  int outputFailed(const FileError& e);
 
   const RunOptions& o_;
   const bool restart_;
@@ -200,8 +212,10 @@ class RunDriver {
   std::string resume_name_;
   std::int64_t restarted_from_ = -1;
   std::optional<RunOutputs> outputs_;
+  std::optional<OutputDirLock> lock_;  // rank 0, for the whole run
   SolveResult result_;
 };
+
 
 
 // The scene as written (with --set and --layout) and in solver units; a scene far
@@ -294,6 +308,9 @@ int RunDriver::printCheck() const {
   if (comm_->rank() != 0) return kExitOk;
   printConstants(scene_, *whole_, dc_, *physics_, bonds_, bytes_per_node_, dt_crit_);
   if (event_memory_) fmt::print("event solver     {}\n", describeEventMemory(*event_memory_, available_));
+  const OutputSize out = outputSizeOf(scene_);
+  fmt::print("outputs          about {:.1f} MB on disk ({:.1f} MB at most, while checkpoints are kept)\n",
+             out.final_bytes / 1e6, out.peak_bytes / 1e6);
   for (const auto& w : warnings_) fmt::print("warning          {}\n", w);
   return kExitOk;
 }
@@ -308,6 +325,62 @@ void RunDriver::announce() const {
   fmt::print(stderr, "perigrain run: {} x {} nodes, {} bonds, {} grains (phi = {:.3f}), layout {}, {}{} threads -> {}\n",
              whole_->sd.nx, whole_->sd.ny, bonds_, whole_->grain_count, whole_->meshed_phi, scene_.solver.layout, ranks,
              run_threads_, restart_ ? o_.restart : o_.out_dir);
+}
+
+// Rank 0 locks --out (a second concurrent run is refused) and, unless --restart
+// or --overwrite, refuses a directory that holds another run's outputs; with
+// --overwrite it removes those files only. Collective: a refusal throws on every rank.
+void RunDriver::claimOutputDir() {
+  std::string refusal;
+  if (comm_->rank() == 0) {
+    try {
+      lock_.emplace(dir_);
+      const std::vector<std::string> old = existingRunOutputs(dir_);
+      if (!restart_ && !old.empty()) {
+        if (!o_.overwrite) {
+          std::string list;
+          for (std::size_t i = 0; i < old.size() && i < 4; ++i) list += (i ? ", " : "") + old[i];
+          throw SceneError("--out", 0, 0, "--out",
+                           fmt::format("--out {}: holds another run's outputs ({}{}); allowed: a new or empty "
+                                       "directory, --overwrite to replace them, or --restart {} to continue that run",
+                                       dir_.string(), list, old.size() > 4 ? ", ..." : "", dir_.string()));
+        }
+        removeRunOutputs(dir_);
+      }
+    } catch (const SceneError& e) {
+      refusal = e.detail;
+    }
+  }
+  std::int64_t size = static_cast<std::int64_t>(refusal.size());
+  comm_->broadcast(&size, sizeof size);
+  refusal.resize(static_cast<std::size_t>(size));
+  comm_->broadcast(refusal.data(), refusal.size());
+  if (!refusal.empty()) throw SceneError("--out", 0, 0, "--out", refusal);
+}
+
+// An output or checkpoint could not be written: one line naming the file and the
+// reason, the space free there against what the run's outputs take, and how to
+// go on. A summary.json saying so is attempted (it fails too on a full disk).
+// Under MPI the other ranks may wait in a collective: the job ends with the code.
+int RunDriver::outputFailed(const FileError& e) {
+  const std::int64_t need = outputSizeOf(scene_).peak_bytes;
+  const std::int64_t free_bytes = freeBytesAt(e.path());
+  const bool checkpoint = fs::exists(dir_ / kCheckpointName) || fs::exists(dir_ / kCheckpointPrevName);
+  fmt::print(stderr, "perigrain run: error: {}; {} free there, the run's outputs take about {:.1f} MB; {}\n", e.what(),
+             free_bytes >= 0 ? fmt::format("{:.1f} MB", free_bytes / 1e6) : std::string("unknown space"), need / 1e6,
+             checkpoint ? fmt::format("free space, then continue with --restart {}", dir_.string())
+                        : std::string("free space, then run again with --overwrite"));
+  try {
+    nlohmann::ordered_json j;
+    j["full_failure"] = false;
+    j["stop_reason"] = std::string("output failed: ") + e.what();
+    j["exit_code"] = kExitOutputFailed;
+    j["stop_signal"] = 0;
+    writeFileAtomic((dir_ / "summary.json").string(), j.dump(2) + "\n");
+  } catch (const FileError&) {
+  }
+  if (comm_->size() > 1) abortAllRanks(kExitOutputFailed);
+  return kExitOutputFailed;
 }
 
 // --restart: the newest valid checkpoint of DIR (every rank reads the same file);
@@ -358,6 +431,7 @@ void RunDriver::openOutputs() {
     throw SceneError("--out", 0, 0, "--out",
                      fmt::format("--out {}: exists and is not a directory; allowed: a directory path", o_.out_dir));
   scene_hash_ = checkpointSceneHash(user_scene_);
+  claimOutputDir();
   if (restart_) findCheckpoint();
   if (root) {
     fs::create_directories(dir_);

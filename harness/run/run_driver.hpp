@@ -11,6 +11,8 @@ inline constexpr int kExitOk = 0;           // full failure reached, all outputs
 inline constexpr int kExitBadInput = 2;     // scene, packing or command line rejected; nothing written
 inline constexpr int kExitUnstable = 3;     // the run blew up; a diagnostic snapshot is written
 inline constexpr int kExitNotFinished = 4;  // max_steps / max_strain reached first; outputs written
+inline constexpr int kExitOutputFailed = 5;  // an output or checkpoint could not be written (no space, I/O
+                                             // error, permission); files already complete stay complete
 
 struct RunOptions {
   std::string scene_path;  // "" = the embedded default scene
@@ -21,6 +23,7 @@ struct RunOptions {
   bool check = false;   // --check: print sizes and derived constants, run nothing
   std::string restart;  // --restart DIR: continue the run in DIR from its last checkpoint
   bool out_given = false;
+  bool overwrite = false;  // --overwrite: replace another run's outputs in --out
 };
 
 // Runs the scene (or only checks it); returns the exit code. Bad input throws

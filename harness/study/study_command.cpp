@@ -119,6 +119,7 @@ std::vector<std::string> runArgs(const Study& s, const StudyRun& r, const std::s
     a.push_back("--set");
     a.push_back(x);
   }
+  a.push_back("--overwrite");  // a run the study starts again replaces its own earlier attempt
   a.push_back("--out");
   a.push_back(out);
   a.push_back("--quiet");

@@ -40,7 +40,7 @@ DriverRun runDriverCase(const std::string& exe, const fs::path& dir, const std::
     std::error_code ec;
     fs::remove_all(dir, ec);
     fs::create_directories(log.parent_path(), ec);
-    std::string cmd = "OMP_NUM_THREADS=1 " + shellQuote(exe) + " run --quiet --out " + shellQuote(dir.string());
+    std::string cmd = "OMP_NUM_THREADS=1 " + shellQuote(exe) + " run --quiet --overwrite --out " + shellQuote(dir.string());
     for (const auto& s : sets) cmd += " --set " + shellQuote(s);
     cmd += " > " + shellQuote(log.string()) + " 2>&1";
     const int status = std::system(cmd.c_str());

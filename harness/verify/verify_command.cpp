@@ -145,7 +145,7 @@ RunResult runDriver(Ctx& ctx, const std::string& name, const std::vector<std::st
     std::error_code ec;
     fs::remove_all(dir, ec);
     std::string cmd =
-        "OMP_NUM_THREADS=1 " + shellQuote(ctx.exe.string()) + " run --quiet --out " + shellQuote(dir.string());
+        "OMP_NUM_THREADS=1 " + shellQuote(ctx.exe.string()) + " run --quiet --overwrite --out " + shellQuote(dir.string());
     if (!layout.empty()) cmd += " --layout " + layout;
     for (const auto& s : sets) cmd += " --set " + shellQuote(s);
     cmd += " > " + shellQuote((ctx.out / "runs" / (name + ".log")).string()) + " 2>&1";
