@@ -152,6 +152,31 @@ TEST_F(Restart, TwoRankCheckpointContinuesSerially) {
   ASSERT_EQ(r.exit_code, 0) << r.describe();
   expectSameRun(ref, dir, /*same_h5_bytes=*/false);
 }
+
+// A lost rank: one of 2 or 3 ranks SIGKILLed after the second checkpoint ends the
+// whole job within seconds (mpiexec takes the others down), and --restart from the
+// checkpoint, serially or at another rank count, ends with the uninterrupted run's state.
+TEST_F(Restart, LostRankEndsTheJobAndTheCheckpointContinues) {
+  const fs::path ref = reference();
+  for (const int ranks : {2, 3}) {
+    SCOPED_TRACE(std::to_string(ranks) + " ranks");
+    const fs::path dir = work() / ("lost_rank_" + std::to_string(ranks));
+    const ProcResult lost = runProgram(
+        MPIEXEC, {"-n", std::to_string(ranks), PERIGRAIN_BIN, "run", "scene.toml", "--quiet", "--out", dir.string()},
+        work(), root_ / "capture", {}, 120,
+        SignalPlan{SIGKILL, dir / "ckpt.prev.bin", 0.0, /*to_children=*/true, /*only_child=*/ranks - 1});
+    ASSERT_FALSE(lost.timed_out) << "the job did not end after losing a rank: " << lost.describe();
+    EXPECT_NE(lost.exit_code, 0) << lost.describe();
+    ASSERT_FALSE(fs::exists(dir / "summary.json")) << "the run finished before the rank was killed";
+    ASSERT_TRUE(fs::exists(dir / "ckpt.bin"));
+    const std::vector<std::string> again =
+        ranks == 2 ? std::vector<std::string>{"run", "--restart", dir.string(), "--quiet"}
+                   : std::vector<std::string>{"-n", "2", PERIGRAIN_BIN, "run", "--restart", dir.string(), "--quiet"};
+    const ProcResult r = ranks == 2 ? run(again) : runProgram(MPIEXEC, again, work(), root_ / "capture");
+    ASSERT_EQ(r.exit_code, 0) << r.describe();
+    expectSameRun(ref, dir, /*same_h5_bytes=*/false);
+  }
+}
 #endif
 
 TEST_F(Restart, KilledBeforeTheFirstCheckpointStartsFromTheBeginning) {

@@ -7,6 +7,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstring>
 #include <filesystem>
@@ -75,6 +76,7 @@ struct SignalPlan {
   fs::path when_exists;
   double delay_s = 0;
   bool to_children = false;  // signal the process's children (the ranks under mpiexec), not the process
+  int only_child = -1;       // with to_children: signal only this one of them (by pid order), e.g. one rank
 };
 
 // Direct children of `pid` (Linux: /proc/PID/task/PID/children).
@@ -142,9 +144,17 @@ inline ProcResult runProgram(const std::string& program, const std::vector<std::
       if (!seen && fs::exists(stop.when_exists)) seen = std::chrono::steady_clock::now();
       if (seen && std::chrono::steady_clock::now() - *seen > std::chrono::duration<double>(stop.delay_s)) {
         if (stop.to_children) {
-          const auto children = childrenOf(pid);
-          for (pid_t c : children) kill(c, stop.signal);
-          signalled = !children.empty();
+          auto children = childrenOf(pid);
+          std::sort(children.begin(), children.end());
+          if (stop.only_child >= 0) {
+            if (static_cast<int>(children.size()) > stop.only_child) {
+              kill(children[static_cast<std::size_t>(stop.only_child)], stop.signal);
+              signalled = true;
+            }
+          } else {
+            for (pid_t c : children) kill(c, stop.signal);
+            signalled = !children.empty();
+          }
         } else {
           kill(pid, stop.signal);
           signalled = true;
