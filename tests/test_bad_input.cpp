@@ -150,6 +150,8 @@ std::vector<BadInput> cases() {
       cli("set_precision_unknown", {"run", "--set", "solver.precision=half", "--out", "OUT"},
           {"--set 'solver.precision=half'", "(column 18)", "solver.precision", "\"exact\", \"fast\""}),
       cli("pack_grains_negative", {"pack", "--grains", "-5", "--seed", "1", "--out", "OUT"}, {"--grains", ">= 1"}),
+      cli("pack_grains_two_billion", {"pack", "--grains", "2000000000", "--seed", "1", "--out", "OUT"},
+          {"--grains", "<= 10000000"}),
       cli("pack_grains_not_a_number", {"pack", "--grains", "abc", "--out", "OUT"}, {"--grains", "abc"}),
       cli("pack_dispersion_2", {"pack", "--grains", "10", "--dispersion", "2", "--out", "OUT"},
           {"--dispersion", "[0, 0.5)"}),

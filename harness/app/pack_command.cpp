@@ -38,7 +38,12 @@ std::string num(double v) {
 void runPack(const PackArgs& a) {
   // Range checks here rather than with CLI::Range, whose ValidationError exits
   // with CLI11's code (105): bad values must exit with 2.
-  if (a.grains < 1) badValue("--grains must be >= 1 (got " + std::to_string(a.grains) + ")");
+  // ~200 bytes per disk (positions, radii, velocities, forces, cell lists) and
+  // FIRE steps that grow with N: ten million disks is ~2 GB and hours here.
+  constexpr int kMaxGrains = 10'000'000;
+  if (a.grains < 1 || a.grains > kMaxGrains)
+    badValue("--grains must be >= 1 and <= " + std::to_string(kMaxGrains) + " (got " + std::to_string(a.grains) +
+             "; a packing needs about 200 bytes per disk)");
   if (!(a.dispersion >= 0 && a.dispersion < 0.5))
     badValue("--dispersion must be in [0, 0.5) (got " + num(a.dispersion) + ")");
   if (!(a.aspect > 0)) badValue("--aspect must be > 0 (got " + num(a.aspect) + ")");
