@@ -99,11 +99,10 @@ std::vector<BadInput> cases() {
       scene("layout_in_scene_unknown", "[solver]\nlayout = \"foo\"\n", {"solver.layout", "\"stencil\", \"mask\", \"csr\""}),
       scene("accuracy_unknown", "[solver]\naccuracy = \"ultra\"\n",
             {"s.toml:2:12", "solver.accuracy", "\"fast\", \"default\", \"fine\""}),
-      scene("precision_unknown", "[solver]\nprecision = \"half\"\n",
-            {"s.toml:2:13", "solver.precision", "\"exact\", \"fast\""}),
-      // Fast arithmetic is a snap-back kernel option; the event solver's linear solves would ignore it.
-      scene("precision_fast_with_event_solver", "[solver]\nmethod = \"event\"\nprecision = \"fast\"\n",
-            {"s.toml:3:13", "solver.precision", "snap-back solver only", "\"exact\""}),
+      // solver.precision is not a key (the force pass has one arithmetic): a scene that sets it is refused and
+      // the key named, never silently ignored.
+      scene("precision_is_not_a_key", "[solver]\nprecision = \"exact\"\n",
+            {"s.toml:2:1", "unknown key 'solver.precision'", "allowed in [solver]"}),
       scene("history_every_0", "[output]\nhistory_every = 0\n", {"output.history_every", "1 <= history_every"}),
       scene("snapshots_negative", "[output]\nsnapshots = -1\n", {"output.snapshots", "0 <= snapshots <= 10000"}),
       scene("checkpoint_every_negative", "[output]\ncheckpoint_every = -5\n",
@@ -147,8 +146,8 @@ std::vector<BadInput> cases() {
       cli("restart_with_out", {"run", "--restart", ".", "--out", "OUT"}, {"--out", "stay in DIR"}),
       cli("set_accuracy_unknown", {"run", "--set", "solver.accuracy=ultra", "--out", "OUT"},
           {"--set 'solver.accuracy=ultra'", "(column 17)", "solver.accuracy", "\"fast\", \"default\", \"fine\""}),
-      cli("set_precision_unknown", {"run", "--set", "solver.precision=half", "--out", "OUT"},
-          {"--set 'solver.precision=half'", "(column 18)", "solver.precision", "\"exact\", \"fast\""}),
+      cli("set_precision_is_not_a_key", {"run", "--set", "solver.precision=exact", "--out", "OUT"},
+          {"--set 'solver.precision=exact'", "unknown key 'solver.precision'", "allowed keys in [solver]"}),
       cli("pack_grains_negative", {"pack", "--grains", "-5", "--seed", "1", "--out", "OUT"}, {"--grains", ">= 1"}),
       cli("pack_grains_two_billion", {"pack", "--grains", "2000000000", "--seed", "1", "--out", "OUT"},
           {"--grains", "<= 10000000"}),

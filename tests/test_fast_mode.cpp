@@ -6,19 +6,13 @@
 //    and 1, 2, 3 threads, with breaking on a heterogeneous sample;
 //  - its accuracy against exact mode on that sample: largest relative force
 //    error of one pass, and, over a 300-step pull with breaking, the broken-bond
-//    set difference (printed; docs/performance.md quotes them);
-//  - through the driver (`perigrain run --set solver.precision=fast`): a full
-//    failure bitwise identical across the three layouts and 1, 2 threads, on the
-//    Fast path (its checksum differs from exact mode's), with d and the peak
-//    stress within the measured tolerance of exact mode.
+//    set difference (printed; docs/performance.md quotes them).
 #include <gtest/gtest.h>
 #include <omp.h>
-#include <unistd.h>
 
 #include <cmath>
 #include <cstdio>
 #include <cstring>
-#include <filesystem>
 #include <random>
 #include <string>
 #include <vector>
@@ -30,7 +24,6 @@
 #include "layouts/grid_stencil_layout.hpp"
 #include "layouts/horizon_mask_layout.hpp"
 #include "tests/sample_builder.hpp"
-#include "support/run_process.hpp"
 
 namespace perigrain {
 namespace {
@@ -220,103 +213,6 @@ TEST(FastMode, PullRunBrokenSetAgainstExact) {
   EXPECT_GT(be, 100);
   EXPECT_LE(diff, static_cast<std::size_t>(be) / 100 + 1);
 }
-
-#ifdef PERIGRAIN_BIN
-// ---- through the driver: solver.precision = "fast" in `perigrain run`
-namespace fs = std::filesystem;
-
-// A 3 x 3 D cut of the default scene (36 x 36 nodes) at solver.accuracy = "fast",
-// run to full failure: ~1 s per run on one core.
-const std::vector<std::string> kDriverScene = {"--set", "sample.width=3",          "--set", "sample.height=3",
-                                               "--set", "sample.nodes_per_diameter=12", "--set", "solver.accuracy=fast",
-                                               "--set", "output.snapshots=0"};
-
-using perigrain_test::readFile;
-using perigrain_test::summaryValue;
-
-struct DriverRun {
-  int exit_code = -1;
-  std::string history, summary, log;
-  double number(const std::string& key) const { return std::stod(summaryValue(summary, key)); }
-};
-
-DriverRun driverRun(const fs::path& base, const std::string& precision, const std::string& layout, int threads) {
-  const std::string name = precision + "_" + layout + "_t" + std::to_string(threads);
-  std::vector<std::string> args = {"run"};
-  args.insert(args.end(), kDriverScene.begin(), kDriverScene.end());
-  args.insert(args.end(), {"--set", "solver.precision=" + precision, "--layout", layout, "--quiet", "--out", name});
-  const perigrain_test::ProcResult p =
-      perigrain_test::runPerigrain(args, base, base / "capture", {{"OMP_NUM_THREADS", std::to_string(threads)}});
-  DriverRun r;
-  r.exit_code = p.exit_code;
-  r.history = readFile(base / name / "history.csv");
-  r.summary = readFile(base / name / "summary.json");
-  r.log = p.describe();
-  return r;
-}
-
-class FastModeDriver : public ::testing::Test {
- protected:
-  void SetUp() override {
-    base_ = fs::temp_directory_path() /
-            ("perigrain_fast_mode_" + std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()) +
-             "_" + std::to_string(::getpid()));
-    fs::remove_all(base_);
-    fs::create_directories(base_);
-  }
-  void TearDown() override { fs::remove_all(base_); }
-  fs::path base_;
-};
-
-TEST_F(FastModeDriver, FullFailureBitwiseAcrossLayoutsAndThreads) {
-  const DriverRun ref = driverRun(base_, "fast", "stencil", 1);
-  ASSERT_EQ(ref.exit_code, 0) << ref.log;
-  EXPECT_EQ(summaryValue(ref.summary, "precision"), "\"fast\"");
-  EXPECT_EQ(summaryValue(ref.summary, "full_failure"), "true");
-  EXPECT_GT(ref.number("broken_bonds_total"), 500);
-  EXPECT_GT(ref.history.size(), 1000u);
-  const std::vector<std::pair<std::string, int>> others = {
-      {"stencil", 2}, {"mask", 1}, {"mask", 2}, {"csr", 1}, {"csr", 2}};
-  for (const auto& [layout, threads] : others) {
-    const DriverRun r = driverRun(base_, "fast", layout, threads);
-    const std::string what = layout + " x" + std::to_string(threads);
-    ASSERT_EQ(r.exit_code, 0) << what << "\n" << r.log;
-    EXPECT_EQ(summaryValue(r.summary, "precision"), "\"fast\"") << what;
-    EXPECT_EQ(r.history, ref.history) << "history.csv differs: " << what;
-    EXPECT_EQ(summaryValue(r.summary, "state_checksum"), summaryValue(ref.summary, "state_checksum")) << what;
-  }
-}
-
-// Fast against exact mode on the same full failure. Measured on this scene with
-// sample.grains.seed = 1..7 (docs/performance.md, "Fast mode"): the same steps and
-// broken-bond counts, d identical, peak stress within 9.8e-12 relative (on the
-// 8 x 8 D default scene and at 24 nodes/D: 3.0e-12 and 4.1e-12, the damage field
-// identical at every snapshot). The tolerances leave room without hiding a real
-// change: 1e-9 on the peak (100x the largest measured), 2e-3 on d (a few bonds breaking differently: one bond moves
-// d by at most 2/N_tot ~ 7e-4 here).
-TEST_F(FastModeDriver, FullFailureAgainstExactMode) {
-  const DriverRun exact = driverRun(base_, "exact", "stencil", 2);
-  const DriverRun fast = driverRun(base_, "fast", "stencil", 2);
-  ASSERT_EQ(exact.exit_code, 0) << exact.log;
-  ASSERT_EQ(fast.exit_code, 0) << fast.log;
-  EXPECT_EQ(summaryValue(exact.summary, "precision"), "\"exact\"");
-  EXPECT_EQ(summaryValue(fast.summary, "precision"), "\"fast\"");
-  // The Fast path ran: fast arithmetic is deterministic but not bitwise exact
-  // arithmetic, so over a full run its state differs in the last bits. Equal
-  // checksums would mean solver.precision reached no force pass.
-  EXPECT_NE(summaryValue(fast.summary, "state_checksum"), summaryValue(exact.summary, "state_checksum"));
-  const double pe = exact.number("peak_stress"), pf = fast.number("peak_stress");
-  const double de = exact.number("grain_damage_d"), df = fast.number("grain_damage_d");
-  std::printf("driver, fast vs exact: peak %.17g vs %.17g (rel %.3g), d %.6f vs %.6f, steps %s vs %s, "
-              "broken %s vs %s\n",
-              pf, pe, pf / pe - 1, df, de, summaryValue(fast.summary, "steps").c_str(),
-              summaryValue(exact.summary, "steps").c_str(), summaryValue(fast.summary, "broken_bonds_total").c_str(),
-              summaryValue(exact.summary, "broken_bonds_total").c_str());
-  EXPECT_EQ(summaryValue(fast.summary, "full_failure"), "true");
-  EXPECT_LE(std::abs(pf / pe - 1), 1e-9);
-  EXPECT_LE(std::abs(df - de), 2e-3);
-}
-#endif  // PERIGRAIN_BIN
 
 }  // namespace
 }  // namespace perigrain

@@ -114,28 +114,4 @@ TEST_P(MpiDriver, MatchesSerialRunByteForByte) {
 
 INSTANTIATE_TEST_SUITE_P(Ranks, MpiDriver, ::testing::Values(2, 3));
 
-// solver.precision = "fast": every rank runs the Fast kernel on its subdomain, and
-// the run is still the serial one bit for bit (history and checksum).
-TEST(MpiDriverFast, FastPrecisionMatchesSerialOnTwoRanks) {
-  const fs::path base = fs::temp_directory_path() / ("perigrain_mpi_driver_fast_" + std::to_string(::getpid()));
-  fs::remove_all(base);
-  fs::create_directories(base);
-  const std::string scene = std::string(kScene) + " --set solver.precision=fast";
-  const fs::path serial = base / "serial", mpi = base / "n2", log = base / "mpi.log";
-  ASSERT_EQ(runCommand(std::string(PERIGRAIN_BIN) + " run" + scene + " --quiet --out " + serial.string()), 4);
-  ASSERT_EQ(runCommand(std::string(MPIEXEC) + " -n 2 " + PERIGRAIN_BIN + " run" + scene + " --quiet --out " +
-                       mpi.string() + " 2> " + log.string()),
-            4)
-      << readFile(log);
-  const std::string h_serial = readFile(serial / "history.csv");
-  EXPECT_GT(h_serial.size(), 200u);
-  EXPECT_EQ(readFile(mpi / "history.csv"), h_serial) << "history.csv differs at 2 ranks (fast precision)";
-  const std::string s_serial = readFile(serial / "summary.json"), s_mpi = readFile(mpi / "summary.json");
-  EXPECT_EQ(summaryValue(s_serial, "precision"), "\"fast\"");
-  EXPECT_EQ(summaryValue(s_mpi, "precision"), "\"fast\"");
-  EXPECT_EQ(summaryValue(s_mpi, "ranks"), "2");
-  EXPECT_EQ(summaryValue(s_mpi, "state_checksum"), summaryValue(s_serial, "state_checksum"));
-  fs::remove_all(base);
-}
-
 }  // namespace

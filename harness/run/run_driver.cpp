@@ -83,10 +83,6 @@ void printConstants(const Scene& scene, const Sample& s, const DerivedConstants&
   fmt::print("damping          gamma = {:.6g} (zeta = {} of omega_1 = {:.6g})\n", dc.gamma, scene.solver.damping,
              dc.lowest_omega);
   for (const auto& l : accuracyPresetLines(scene, /*solver_units=*/true)) fmt::print("accuracy         {}\n", l);
-  fmt::print("precision        {}\n",
-             scene.solver.precision == "fast"
-                 ? "fast (solver.precision: float sqrt and divide + two Newton steps in double; docs/performance.md)"
-                 : "exact (solver.precision: IEEE double sqrt and divide)");
   fmt::print("memory           {:.1f} MiB ({:.1f} bytes per node)\n", bytes * s.sd.ownedCount() / (1 << 20), bytes);
 }
 
@@ -572,7 +568,6 @@ void RunDriver::writeSummary(const GrainDamage& damage, std::uint64_t checksum) 
   j["dt_crit"] = out.dt_crit * units.time;
   j["wall_seconds"] = wall;
   j["layout"] = scene_.solver.layout;
-  j["precision"] = scene_.solver.precision;  // arithmetic of the force pass: "exact" | "fast"
   j["ranks"] = comm_->size();
   j["warnings"] = warnings_;
   j["accuracy"] = accuracyPresetLines(scene_, /*solver_units=*/true);  // what solver.accuracy picked

@@ -645,13 +645,6 @@ Scene parseScene(std::string_view toml_text, const std::string& source_name,
   const AccuracyPreset& preset = *findAccuracyPreset(s.solver.accuracy);
   for (const SceneKey& k : sceneKeys())
     if (k.default_from == SceneDefault::kPreset) k.set(s, readKey(r, k, s).value_or(SceneValue(k.preset(preset, s))));
-  // The event solver's static solves are linear algebra on the assembled (or
-  // matrix-free exact) stiffness: the fast force pass is not used there, so the
-  // key would be silently ignored. Refused instead.
-  if (s.solver.method == "event" && s.solver.precision == "fast")
-    r.fail("solver.precision",
-           "solver.precision = \"fast\" applies to the snap-back solver only (solver.method = \"snapback\"); "
-           "allowed with solver.method = \"event\": \"exact\"");
   return s;
 }
 

@@ -101,11 +101,6 @@ struct Scene {
     std::int64_t max_steps = 2000000;
     std::string accuracy = "default";  // "fast" | "default" | "fine": accuracyPresets()
     std::string layout = "stencil";    // "csr" | "stencil" | "mask"
-    // Arithmetic of the force pass (kernel/fast_bond_physics.hpp): "exact" (IEEE
-    // sqrt and divide) or "fast" (float sqrt and divide + two Newton steps in double: deterministic,
-    // not bitwise exact mode). Physics, unlike the layout: part of the checkpoint
-    // hash. Snap-back solver only (the event solver refuses "fast").
-    std::string precision = "exact";   // "exact" | "fast"
     // solver.method = "event" (harness/solvers/event/event_solver.hpp): PCG tolerance ||K u - f|| / ||f||,
     // preconditioner and operator of the static solves.
     double cg_tolerance = 1e-10;

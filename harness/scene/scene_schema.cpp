@@ -198,8 +198,6 @@ const SceneKey kKeys[] = {
      "", PG_FIELD(solver.accuracy), nullptr, "fast|default|fine"},
     {"solver.layout", kString, "bond storage of the kernel (same results, different speed); --layout overrides", "",
      PG_FIELD(solver.layout), nullptr, kLayoutChoices},
-    {"solver.precision", kString, "arithmetic of the force pass (snap-back only)", "", PG_FIELD(solver.precision),
-     nullptr, "exact|fast"},
     {"solver.cg_tolerance", kNumber, "event solver: residual ||K u - f|| / ||f||", "1e-14 <= cg_tolerance <= 1e-3",
      PG_FIELD(solver.cg_tolerance), PG_NUMBER_OK(x >= 1e-14 && x <= 1e-3), {}, SceneDefault::kMember, nullptr,
      [](const Scene&) { return std::string("event solver: ||K u - f|| / ||f||"); }},

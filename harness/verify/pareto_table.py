@@ -46,8 +46,6 @@ def table(points, ref, mark_front):
         p = points[i]
         name = p["preset"] and f"**preset {p['preset']}**" or (
             "event solver" if p["method"] == "event" else "sweep")
-        if p.get("precision") == "fast":
-            name += ", fast arithmetic"
         rate = "—" if p["method"] == "event" else f"{p['strain_rate']:g}"
         kap = "—" if p["method"] == "event" else f"{p['kappa_fraction']:g}"
         damp = "—" if p["method"] == "event" else f"{p['damping']:g}"

@@ -123,7 +123,7 @@ RunResult runDriver(Ctx& ctx, const std::string& name, const std::vector<std::st
     if (!layout.empty()) want.solver.layout = layout;
     std::error_code e2;
     // The same scene, compared as parsed (not as text): a resolved file written
-    // before a key existed (e.g. solver.precision) parses to that key's default.
+    // before a key existed parses to that key's default.
     bool same = false;
     if (in) {
       try {
@@ -875,9 +875,6 @@ void checkSnapback(Ctx& ctx) {
 //     measured) and the settings before the presets, against a slow reference on it.
 // Errors: |peak/peak_ref - 1|, |d - d_ref| and the crack-path distance (mean
 // |y_c - y_c,ref| in dx); cost: kernel passes (noise-free), wall seconds (noisy).
-// Exact against fast arithmetic (solver.precision): A has two points and B the
-// "default" preset twice, once per precision; the fast ones are charted as their
-// own series and checked against their exact twins (they never pick a preset).
 void checkPareto(Ctx& ctx) {
   std::fprintf(stderr, "7. accuracy presets: the accuracy-against-cost front\n");
   const double m = 3;
@@ -886,7 +883,7 @@ void checkPareto(Ctx& ctx) {
   auto kap = [](double k) { return fmt::format("solver.kappa_fraction={}", k); };
   auto damp = [](double z) { return fmt::format("solver.damping={}", z); };
   struct Point {
-    std::string name, label, preset, method = "snapback", precision = "exact";
+    std::string name, label, preset, method = "snapback";
     double rate = NAN, kappa = NAN, damping = NAN;
     std::vector<std::string> sets;
     RunResult r;
@@ -913,15 +910,6 @@ void checkPareto(Ctx& ctx) {
       base.insert(base.end(), {rate(r), kap(k), damp(z)});
     }
     p.sets = std::move(base);
-    return p;
-  };
-  // The same point with solver.precision = "fast" (kernel/fast_bond_physics.hpp):
-  // the same kernel passes, a cheaper pass; its error against the same reference.
-  auto fastTwin = [](Point p) {
-    p.precision = "fast";
-    p.name += "_fast";
-    p.label += ", fast arithmetic";
-    p.sets.push_back("solver.precision=fast");
     return p;
   };
   auto runAll = [&](std::vector<Point>& pts) {
@@ -953,7 +941,6 @@ void checkPareto(Ctx& ctx) {
         }
       }
       out.push_back({{"name", p.name}, {"label", p.label}, {"method", p.method}, {"preset", p.preset},
-                     {"precision", p.precision},
                      {"strain_rate", p.rate}, {"kappa_fraction", p.kappa}, {"damping", p.damping},
                      {"peak", p.r.peak}, {"d", p.r.d}, {"peak_rel_err", p.e_peak}, {"d_abs_err", p.e_d},
                      {"path_dist_dx", p.e_path}, {"path_shared", p.shared}, {"kernel_passes", p.r.passes},
@@ -984,9 +971,6 @@ void checkPareto(Ctx& ctx) {
   a.push_back(point("pareto_small", small, 2e-5, 0.1, 0.3));
   a.push_back(point("pareto_small", small, 5e-5, 0.1, 0.3));
   a.push_back(point("pareto_small", small, 0, 0, 0, "", "event"));
-  // Fast arithmetic at the settings of the "default" and "fast" presets' neighbours.
-  a.push_back(fastTwin(point("pareto_small", small, 5e-6, 0.05, 0.5)));
-  a.push_back(fastTwin(point("pareto_small", small, 2e-5, 0.05, 0.3)));
 
   // ---- B. the selection on the default scene (8 x 8 D)
   const std::vector<std::string> full_scene = {"output.snapshots=0"};
@@ -1000,9 +984,6 @@ void checkPareto(Ctx& ctx) {
            {5e-6, 0.05, 1.0}, {5e-6, 0.01, 0.5}, {3e-6, 0.05, 0.5}})
     b.push_back(point("pareto_default", full_scene, r, k, z));
   for (const auto& ap : accuracyPresets()) b.push_back(point("pareto_default", full_scene, 0, 0, 0, std::string(ap.name)));
-  // The default run (preset "default") in fast arithmetic: after the exact presets,
-  // so that the preset look-ups below find the exact ones.
-  b.push_back(fastTwin(point("pareto_default", full_scene, 0, 0, 0, "default")));
 
   // The exact quasi-static event solver on the default scene: a second reference,
   // for the crack path only. The slow snap-back reference is critically damped and
@@ -1043,28 +1024,12 @@ void checkPareto(Ctx& ctx) {
              "both approximate the quasi-static limit: the event solver exactly, up to its linearised bonds "
              "(0.13%); the snap-back to its rate and kappa error (<= 1%, the check above): 2%"});
   }
-  // solver.precision = "fast" against its exact twin (the same settings): what the
-  // cheaper arithmetic costs in accuracy on a full failure.
-  for (const std::vector<Point>* pts : {&a, &b})
-    for (const Point& p : *pts) {
-      if (p.precision != "fast") continue;
-      const std::string twin = p.name.substr(0, p.name.size() - std::string_view("_fast").size());
-      const auto it = std::find_if(pts->begin(), pts->end(), [&](const Point& q) { return q.name == twin; });
-      const bool ok = it != pts->end() && it->r.exit_code == 0 && p.r.exit_code == 0;
-      const std::string why =
-          "measured on full failures (docs/performance.md, Fast mode): the same steps, broken bonds and damage "
-          "field as exact mode, peak within 1e-11 relative; 1e-9 peak / 2e-3 d (a few bonds) leave room";
-      ctx.add({"pareto.fast_vs_exact_" + twin + "_peak", ok ? p.r.peak : NAN, ok ? it->r.peak : NAN, 1e-9, "relative",
-               NAN, "peak of the same point in exact arithmetic", why});
-      ctx.add({"pareto.fast_vs_exact_" + twin + "_d", ok ? p.r.d : NAN, ok ? it->r.d : NAN, 2e-3, "absolute", NAN,
-               "d of the same point in exact arithmetic", why});
-    }
   // B: each preset within its tolerance of the default scene's reference, and the
   // cheapest of the candidates that meet that tolerance (5% slack in passes).
   ordered_json pj = ordered_json::array();
   for (const auto& ap : accuracyPresets()) {
     const auto it = std::find_if(b.begin(), b.end(),
-                                 [&](const Point& p) { return p.preset == ap.name && p.precision == "exact"; });
+                                 [&](const Point& p) { return p.preset == ap.name; });
     if (it == b.end()) continue;
     const std::string n(ap.name);
     ctx.add({"pareto.preset_" + n + "_peak", it->e_peak, 0.0, ap.peak_tolerance, "absolute", NAN,
@@ -1076,7 +1041,7 @@ void checkPareto(Ctx& ctx) {
     std::int64_t cheapest = std::numeric_limits<std::int64_t>::max();
     std::string cheapest_name;
     for (const auto& p : b)
-      if (p.preset.empty() && p.precision == "exact" && p.e_peak <= ap.peak_tolerance && p.e_d <= ap.d_tolerance &&
+      if (p.preset.empty() && p.e_peak <= ap.peak_tolerance && p.e_d <= ap.d_tolerance &&
           p.kappa <= 0.05 && p.damping >= 0.3 && p.r.passes < cheapest) {
         cheapest = p.r.passes;
         cheapest_name = p.label;
@@ -1119,15 +1084,13 @@ void checkPareto(Ctx& ctx) {
   // Charts: log10 of max(peak error, d error) against log10 kernel passes, with
   // the front (the lowest error at each cost) and the presets marked.
   auto chart = [&](const std::string& file, const std::vector<Point>& pts, const std::string& title) {
-    std::vector<double> cost, err, fx, fy, px, py, qx, qy;
+    std::vector<double> cost, err, fx, fy, px, py;
     for (const auto& p : pts) {
       if (p.method == "event" || !std::isfinite(p.e_peak)) continue;
       const double c = std::log10(std::max<double>(1, static_cast<double>(p.r.passes)));
       const double e = std::log10(std::max(1e-4, std::max(p.e_peak, p.e_d)));
-      // Fast arithmetic: the same passes as its exact twin (the gain is per pass:
-      // see the wall-time chart), so it stays off this front.
-      std::vector<double>& xs = p.precision == "fast" ? qx : p.preset.empty() ? cost : px;
-      std::vector<double>& ys = p.precision == "fast" ? qy : p.preset.empty() ? err : py;
+      std::vector<double>& xs = p.preset.empty() ? cost : px;
+      std::vector<double>& ys = p.preset.empty() ? err : py;
       xs.push_back(c);
       ys.push_back(e);
     }
@@ -1135,7 +1098,6 @@ void checkPareto(Ctx& ctx) {
     std::vector<Series> s = {{cost, err, palette(0), "snap-back runs (rate, kappa, damping)", true, false},
                              {fx, fy, palette(1), "Pareto front", true}};
     if (!px.empty()) s.push_back({px, py, palette(2), "presets fast / default / fine", true, false});
-    if (!qx.empty()) s.push_back({qx, qy, palette(4), "solver.precision = fast", true, false});
     renderLinePlot(ctx.fig(file), s, title, "log10 kernel passes", "log10 max(|peak/peak_ref - 1|, |d - d_ref|)");
   };
   chart("accuracy_pareto.png", a, "A: default scene cut to 4x4 D (64x64), ref. rate 1e-6");
@@ -1159,18 +1121,17 @@ void checkPareto(Ctx& ctx) {
                    "mean |y_crack - y_crack,ref| (dx)");
   }
   {
-    std::vector<double> wx, wy, ex, ey, fx, fy;
+    std::vector<double> wx, wy, ex, ey;
     for (const auto& p : a) {
       if (!std::isfinite(p.e_peak)) continue;
-      auto& xs = p.method == "event" ? ex : p.precision == "fast" ? fx : wx;
-      auto& ys = p.method == "event" ? ey : p.precision == "fast" ? fy : wy;
+      auto& xs = p.method == "event" ? ex : wx;
+      auto& ys = p.method == "event" ? ey : wy;
       xs.push_back(std::log10(std::max(1e-3, p.r.wall)));
       ys.push_back(std::log10(std::max(1e-4, std::max(p.e_peak, p.e_d))));
     }
     renderLinePlot(ctx.fig("accuracy_pareto_wall.png"),
                    {{wx, wy, palette(0), "snap-back runs", true, false},
-                    {ex, ey, palette(3), "event solver (exact quasi-static)", true, false},
-                    {fx, fy, palette(4), "snap-back, solver.precision = fast", true, false}},
+                    {ex, ey, palette(3), "event solver (exact quasi-static)", true, false}},
                    "A against wall time (1 thread, loaded 2-vCPU VM)", "log10 wall seconds",
                    "log10 max(|peak/peak_ref - 1|, |d - d_ref|)");
   }

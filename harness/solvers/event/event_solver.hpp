@@ -210,14 +210,6 @@ class EventSolver {
               const EventOptions* options = nullptr)
       : layout_(layout), physics_(physics), scene_(scene), sample_(sample), dc_(dc), nodes_(nodes), state_(state),
         obs_(observer), sd_(layout.subdomain()), opt_(options ? *options : eventOptionsOf(scene)) {
-    // The static solves are linear algebra on the exact stiffness: the fast force
-    // pass would be ignored here. parseScene refuses the combination with the
-    // key's location; this catches a Scene built in code.
-    if (scene.solver.precision != "exact")
-      throw SceneError(scene.source, 0, 0, "solver.precision",
-                       fmt::format("solver.precision = \"{}\" applies to the snap-back solver only (solver.method = "
-                                   "\"snapback\"); allowed with solver.method = \"event\": \"exact\"",
-                                   scene.solver.precision));
     const HorizonStencil& h = layout_.horizon();
     const int nf = h.forwardCount(), nk = h.size();
     unit_strain_ = dc_.strain_m;

@@ -291,9 +291,7 @@ class SnapBackSolver {
       s_.adr_damping = AdaptiveRelaxation::damping(num.value(), den.value());
     } else {
       const VerletParameters p{s_.dt, s_.damping};
-      c = fast_precision_ ? advanceOneStepOverlapped<KernelPrecision::Fast>(layout_, physics_, nodes_, state_, p,
-                                                                             boxes_, halo, &timers_)
-                          : advanceOneStepOverlapped(layout_, physics_, nodes_, state_, p, boxes_, halo, &timers_);
+      c = advanceOneStepOverlapped(layout_, physics_, nodes_, state_, p, boxes_, halo, &timers_);
     }
     ++out_.steps;
     ++out_.kernel_passes;
@@ -556,8 +554,7 @@ class SnapBackSolver {
   // ---------------------------------------------------------------- forces, grips, reductions
 
   BreakCounts forcePass(CommHalo& halo) {
-    return fast_precision_ ? overlappedForcePass<KernelPrecision::Fast>(layout_, physics_, nodes_, state_, boxes_, halo)
-                           : overlappedForcePass(layout_, physics_, nodes_, state_, boxes_, halo);
+    return overlappedForcePass(layout_, physics_, nodes_, state_, boxes_, halo);
   }
 
   // Forces at the current displacements (no time step).
@@ -894,10 +891,6 @@ class SnapBackSolver {
   const Subdomain& sd_;
   DomainComm& comm_;
   OverlapBoxes boxes_;
-  // solver.precision: every force pass takes the Exact or the Fast instantiation
-  // of the kernel (kernel/fast_bond_physics.hpp). The other passes over the bonds
-  // (dt_crit, stretch ratios, stretching bonds) stay exact: they set no forces.
-  const bool fast_precision_ = scene_.solver.precision == "fast";
   const bool adr_ = scene_.solver.relaxation == "adr";
   AdaptiveRelaxation relaxation_;
   StepTimers timers_;
