@@ -4,7 +4,7 @@
 # see the same load, and prints the minimum wall and CPU ns per directed bond per
 # (benchmark, binary). Binaries must have distinct file names (copy the old one).
 #   bench/ab_compare.sh FILTER ROUNDS BIN...
-#   e.g. bench/ab_compare.sh 'ForceAndDamage<GridStencilLayout, ExactMode, Homogeneous>/n:700/threads:[12]' 3 \
+#   e.g. bench/ab_compare.sh 'ForceAndDamage<GridStencilLayout, Homogeneous>/n:700/threads:[12]' 3 \
 #          /tmp/old/bench_force_kernel build/release/bench/bench_force_kernel
 set -euo pipefail
 F=$1; R=$2; shift 2

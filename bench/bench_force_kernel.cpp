@@ -1,7 +1,6 @@
 // Kernel benchmarks, templated over the layouts (every one registered in
-// layouts/layout_registry.hpp: GridStencilLayout, HorizonMaskLayout, CsrLayout),
-// the precision (exact, the default, or the opt-in fast mode of
-// kernel/fast_bond_physics.hpp) and the sample:
+// layouts/layout_registry.hpp: GridStencilLayout, HorizonMaskLayout, CsrLayout)
+// and the sample:
 //   Homogeneous  one material under a homogeneous stretch below s0: every bond
 //                evaluated, none breaking
 //   Grains       grains of 50 nodes per mean diameter at phi ~ 0.5 in a matrix
@@ -12,7 +11,7 @@
 // Benchmarks:
 //   BM_ForceAndDamage  one force-and-damage pass (computeForcesAndDamage)
 //   BM_TimeStep        one explicit step: Verlet drift, the pass, kick (what
-//                      advanceOneStep does, with the precision chosen here)
+//                      advanceOneStep does)
 //   BM_HaloPack        the halo exchange of ux, uy as harness/ runs it
 //                      (kernel/halo_pack.hpp): pack towards the eight neighbours,
 //                      unpack from them; one subdomain, periodic (it exchanges
@@ -41,12 +40,6 @@
 namespace perigrain {
 namespace {
 
-struct ExactMode {
-  static constexpr KernelPrecision kPrecision = KernelPrecision::Exact;
-};
-struct FastMode {
-  static constexpr KernelPrecision kPrecision = KernelPrecision::Fast;
-};
 struct Homogeneous {};
 struct Grains {};
 struct Tensile {};
@@ -141,7 +134,7 @@ void setCounters(benchmark::State& bs, const S& s, const L& layout, double bonds
   bs.counters["threads"] = threads;
 }
 
-template <class L, class Mode, class Kind>
+template <class L, class Kind>
 void BM_ForceAndDamage(benchmark::State& bs) {
   const int n = static_cast<int>(bs.range(0)), threads = static_cast<int>(bs.range(1));
   BenchSample<Kind> s(n, 3.0);
@@ -152,7 +145,7 @@ void BM_ForceAndDamage(benchmark::State& bs) {
   omp_set_num_threads(threads);
   std::int64_t broken = 0;
   for (auto _ : bs) {
-    broken += computeForcesAndDamage<Mode::kPrecision>(*layout, s.physics, s.nodes, state, NodeBox::owned(s.sd)).total();
+    broken += computeForcesAndDamage(*layout, s.physics, s.nodes, state, NodeBox::owned(s.sd)).total();
     benchmark::DoNotOptimize(s.nodes.fx.data());
     benchmark::ClobberMemory();
   }
@@ -161,7 +154,7 @@ void BM_ForceAndDamage(benchmark::State& bs) {
   omp_set_num_threads(1);
 }
 
-template <class L, class Mode, class Kind>
+template <class L, class Kind>
 void BM_TimeStep(benchmark::State& bs) {
   const int n = static_cast<int>(bs.range(0)), threads = static_cast<int>(bs.range(1));
   BenchSample<Kind> s(n, 3.0);
@@ -172,11 +165,11 @@ void BM_TimeStep(benchmark::State& bs) {
   omp_set_num_threads(threads);
   const VerletParameters p{0.5 * criticalTimeStep(*layout, s.physics, s.nodes, state), 0.0};
   const NodeBox owned = NodeBox::owned(s.sd);
-  computeForcesAndDamage<Mode::kPrecision>(*layout, s.physics, s.nodes, state, owned);
+  computeForcesAndDamage(*layout, s.physics, s.nodes, state, owned);
   std::int64_t broken = 0;
   for (auto _ : bs) {
     verletFirstHalf(s.nodes, s.physics, s.sd, owned, p);
-    broken += computeForcesAndDamage<Mode::kPrecision>(*layout, s.physics, s.nodes, state, owned).total();
+    broken += computeForcesAndDamage(*layout, s.physics, s.nodes, state, owned).total();
     verletSecondHalf(s.nodes, s.physics, s.sd, owned, p);
     benchmark::ClobberMemory();
   }
@@ -227,7 +220,7 @@ void lammpsGrid(benchmark::internal::Benchmark* b) {
 }
 
 // The unqualified C++ name of T (gcc and clang spell T in __PRETTY_FUNCTION__),
-// so that the names read as BENCHMARK_TEMPLATE's: BM_TimeStep<GridStencilLayout, ExactMode, Homogeneous>.
+// so that the names read as BENCHMARK_TEMPLATE's: BM_TimeStep<GridStencilLayout, Homogeneous>.
 template <class T>
 std::string_view typeName() {
   const std::string_view f = __PRETTY_FUNCTION__;
@@ -237,36 +230,30 @@ std::string_view typeName() {
   return colons == std::string_view::npos ? name : name.substr(colons + 2);
 }
 
-template <class L, class Mode, class Kind>
+template <class L, class Kind>
 std::string benchName(std::string_view bench) {
-  return std::string(bench) + "<" + std::string(typeName<L>()) + ", " + std::string(typeName<Mode>()) + ", " +
-         std::string(typeName<Kind>()) + ">";
+  return std::string(bench) + "<" + std::string(typeName<L>()) + ", " + std::string(typeName<Kind>()) + ">";
 }
 
-template <class L, class Mode, class Kind>
+template <class L, class Kind>
 void addPass(void (*sizes)(benchmark::internal::Benchmark*)) {
-  benchmark::RegisterBenchmark(benchName<L, Mode, Kind>("BM_ForceAndDamage").c_str(), BM_ForceAndDamage<L, Mode, Kind>)
+  benchmark::RegisterBenchmark(benchName<L, Kind>("BM_ForceAndDamage").c_str(), BM_ForceAndDamage<L, Kind>)
       ->Apply(sizes);
 }
-template <class L, class Mode, class Kind>
+template <class L, class Kind>
 void addStep(void (*sizes)(benchmark::internal::Benchmark*)) {
-  benchmark::RegisterBenchmark(benchName<L, Mode, Kind>("BM_TimeStep").c_str(), BM_TimeStep<L, Mode, Kind>)
-      ->Apply(sizes);
+  benchmark::RegisterBenchmark(benchName<L, Kind>("BM_TimeStep").c_str(), BM_TimeStep<L, Kind>)->Apply(sizes);
 }
 
 void registerBenchmarks() {
-  // The pass over grid sizes, every layout, both precisions.
-  RegisteredLayouts::forEach([](auto l) { addPass<typename decltype(l)::type, ExactMode, Homogeneous>(gridSizes); });
-  RegisteredLayouts::forEach([](auto l) { addPass<typename decltype(l)::type, FastMode, Homogeneous>(gridSizes); });
+  // The pass over grid sizes, every layout.
+  RegisteredLayouts::forEach([](auto l) { addPass<typename decltype(l)::type, Homogeneous>(gridSizes); });
   // Heterogeneous sample: grains, four bond classes.
-  RegisteredLayouts::forEach([](auto l) { addPass<typename decltype(l)::type, ExactMode, Grains>(bigGrid); });
-  addPass<GridStencilLayout, FastMode, Grains>(bigGrid);
+  RegisteredLayouts::forEach([](auto l) { addPass<typename decltype(l)::type, Grains>(bigGrid); });
   // A full time step.
-  RegisteredLayouts::forEach([](auto l) { addStep<typename decltype(l)::type, ExactMode, Homogeneous>(bigGrid); });
-  addStep<GridStencilLayout, FastMode, Homogeneous>(bigGrid);
+  RegisteredLayouts::forEach([](auto l) { addStep<typename decltype(l)::type, Homogeneous>(bigGrid); });
   // The LAMMPS deck (tools/lammps/run_side_by_side.sh): 500 x 500, 0.1% tension.
-  addStep<GridStencilLayout, ExactMode, Tensile>(lammpsGrid);
-  addStep<GridStencilLayout, FastMode, Tensile>(lammpsGrid);
+  addStep<GridStencilLayout, Tensile>(lammpsGrid);
   // The halo exchange (one thread: each rank packs its own halo).
   benchmark::RegisterBenchmark("BM_HaloPack", BM_HaloPack)
       ->Arg(200)

@@ -1,7 +1,7 @@
 #!/usr/bin/python3
 """Turn Google Benchmark JSON from bench_force_kernel (and optionally bench_machine)
 into the markdown tables of docs/performance.md and a plot of ns per directed bond
-against grid size, per layout, precision and thread count, with this machine's
+against grid size, per layout and thread count, with this machine's
 floors drawn:
   - divider floor: exact sqrt + divide per evaluated bond (bench_machine), each bond
     evaluated once = half of it per directed bond, per core;
@@ -36,8 +36,7 @@ def parse(doc):
         targs = [t.strip() for t in (m.group(2) or "").split(",")]
         args = dict(re.findall(r"(\w+):(\d+)", m.group(3)))
         r = dict(bench=m.group(1), layout=targs[0].replace("Layout", ""),
-                 mode=(targs[1].replace("Mode", "").lower() if len(targs) > 1 else ""),
-                 sample=(targs[2].lower() if len(targs) > 2 else ""),
+                 sample=(targs[1].lower() if len(targs) > 1 else ""),
                  n=int(args.get("n", 0)), threads=int(args.get("threads", 1)),
                  wall_ns=b["real_time"] * UNIT[b["time_unit"]], cpu_ns=b["cpu_time"] * UNIT[b["time_unit"]])
         for k in ("ns_per_bond", "bonds_per_second", "bytes_per_node", "ns_per_ghost_node", "ghost_nodes",
@@ -82,17 +81,17 @@ def main(argv):
     ctx = doc.get("context", {})
     print(f"Machine: {ctx.get('host_name', '?')}, {ctx.get('num_cpus', '?')} CPUs at "
           f"{ctx.get('mhz_per_cpu', '?')} MHz, load average {ctx.get('load_avg', '?')}, run {ctx.get('date', '?')}\n")
-    key = lambda r: (r["sample"], r["layout"], r["mode"], r["n"], r["threads"])
+    key = lambda r: (r["sample"], r["layout"], r["n"], r["threads"])
     for bench, title in (("ForceAndDamage", "Force-and-damage pass"), ("TimeStep", "Full time step")):
         sel = sorted((r for r in rows if r["bench"] == bench), key=key)
         if not sel:
             continue
         print(f"**{title}**\n")
-        print("| sample | layout | precision | grid | threads | ns per directed bond | CPU ns/bond (1 thread) "
+        print("| sample | layout | grid | threads | ns per directed bond | CPU ns/bond (1 thread) "
               "| directed bonds / s | bytes per node |")
-        print("|---|---|---|---|---|---|---|---|---|")
+        print("|---|---|---|---|---|---|---|---|")
         for r in sel:
-            print(f"| {r['sample']} | {r['layout']} | {r['mode']} | {r['n']}×{r['n']} | {r['threads']} | "
+            print(f"| {r['sample']} | {r['layout']} | {r['n']}×{r['n']} | {r['threads']} | "
                   f"{r['ns_per_bond']:.3f} | {fmt_cpu(r)} | {r['bonds_per_second'] / 1e9:.3f} G | "
                   f"{r['bytes_per_node']:.1f} |")
         print()
@@ -130,13 +129,12 @@ def main(argv):
         fig, ax = plt.subplots(figsize=(9, 5.5))
         sel = [r for r in rows if r["bench"] == "ForceAndDamage" and r["sample"] == "homogeneous"]
         for layout in sorted({r["layout"] for r in sel}):
-            for mode in sorted({r["mode"] for r in sel}):
-                for t in sorted({r["threads"] for r in sel}):
-                    pts = sorted((r["n"] * r["n"], r["ns_per_bond"]) for r in sel
-                                 if r["layout"] == layout and r["mode"] == mode and r["threads"] == t)
-                    if pts:
-                        ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o" if mode == "exact" else "s",
-                                linestyle="-" if t == 1 else "--", label=f"{layout}, {mode}, {t} thread(s)")
+            for t in sorted({r["threads"] for r in sel}):
+                pts = sorted((r["n"] * r["n"], r["ns_per_bond"]) for r in sel
+                             if r["layout"] == layout and r["threads"] == t)
+                if pts:
+                    ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o",
+                            linestyle="-" if t == 1 else "--", label=f"{layout}, {t} thread(s)")
         if ("sqrtdiv", 1) in mach:
             f = mach[("sqrtdiv", 1)]
             ax.axhline(f / 2, color="k", lw=0.8, ls=":", label=f"exact sqrt+div floor, each bond once, 1 core ({f / 2:.2f} ns)")

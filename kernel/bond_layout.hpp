@@ -85,10 +85,10 @@ struct BondLayoutArchetype {
 static_assert(BondLayout<BondLayoutArchetype>);
 
 // ---- EvaluateOnceLayout: a layout with its own force-and-damage sweep ----------------
-// sweepForces<P>(view, box, scratch, log) computes the forces and damage of the
+// sweepForces(view, box, scratch, log) computes the forces and damage of the
 // owned nodes of `box` (one thread's share of a pass) evaluating each bond once:
 // it writes fx, fy of every node of box (each sum from +0.0), increments n(x) and
-// records breaks through `log`, bitwise as ForceAndDamageVisitor<P> through
+// records breaks through `log`, bitwise as ForceAndDamageVisitor through
 // traverse(box) would, and reads the bond state only. Boxes of one pass are
 // disjoint and run concurrently, each with its own scratch: sweepScratch(threads)
 // hands out the layout's per-thread scratch for `threads` threads (called before
@@ -100,14 +100,12 @@ concept EvaluateOnceLayout =
     BondLayout<L> && requires(const L& layout, int threads, const KernelView& view, NodeBox box,
                               typename L::SweepScratch& scratch, BreakLog& log) {
       { layout.sweepScratch(threads) } -> std::same_as<std::span<typename L::SweepScratch>>;
-      layout.template sweepForces<KernelPrecision::Exact>(view, box, scratch, log);
-      layout.template sweepForces<KernelPrecision::Fast>(view, box, scratch, log);
+      layout.sweepForces(view, box, scratch, log);
     };
 
 struct EvaluateOnceLayoutArchetype : BondLayoutArchetype {
   using SweepScratch = SweepScratchArchetype;
   std::span<SweepScratch> sweepScratch(int threads) const;
-  template <KernelPrecision P>
   void sweepForces(const KernelView& view, NodeBox box, SweepScratch& scratch, BreakLog& log) const;
 };
 static_assert(EvaluateOnceLayout<EvaluateOnceLayoutArchetype>);

@@ -9,8 +9,6 @@
 #include <cmath>
 #include <numbers>
 
-#include "kernel/fast_bond_physics.hpp"
-
 namespace perigrain {
 
 // Poisson ratio of bond-based peridynamics in 2D (plane stress): fixed at 1/3 (paper, Sec. 2).
@@ -62,10 +60,6 @@ constexpr bool bondBreaks(double s, double s0) { return s >= s0; }
 // the scalar fm = k·s/r that multiplies y. One division.
 constexpr double bondForceOverLength(double k, double s, double r) { return k * s / r; }
 
-// The arithmetic of a force pass: Exact (IEEE sqrt and divide, the default) or
-// the opt-in Fast (kernel/fast_bond_physics.hpp).
-enum class KernelPrecision { Exact, Fast };
-
 // What a bond does under its deformed vector y: stretch s (Eq. 2) and the scalar
 // fm = k·s/r (Eq. 1, 3, 7) with which it pulls on y's tail, f_i = fm·y.
 struct BondResponse {
@@ -73,22 +67,13 @@ struct BondResponse {
 };
 
 // THE evaluation of an intact bond, for every pass and layout: from y and the
-// constants of its offset (|xi|, 1/|xi|) and class (k). Exact: r = sqrt(y·y),
-// s = (r - |xi|)/|xi|, fm = k·s/r. Fast: 1/r from fastInvSqrt, r = r2·(1/r),
-// the same s, fm = k·s·(1/r). Both are symmetric under y -> -y. Always inlined:
+// constants of its offset (|xi|, 1/|xi|) and class (k): r = sqrt(y·y) (IEEE),
+// s = (r - |xi|)/|xi|, fm = k·s/r. Symmetric under y -> -y. Always inlined:
 // the sweeps' loops vectorise only with it inside them.
-template <KernelPrecision P>
 [[gnu::always_inline]] inline BondResponse bondResponse(double yx, double yy, double len0, double inv_len0, double k) {
-  if constexpr (P == KernelPrecision::Fast) {
-    const double r2 = std::fma(yx, yx, yy * yy);
-    const double ir = fastInvSqrt(r2);
-    const double s = bondStretch(r2 * ir, len0, inv_len0);
-    return {s, k * s * ir};
-  } else {
-    const double r = deformedLength(yx, yy);
-    const double s = bondStretch(r, len0, inv_len0);
-    return {s, bondForceOverLength(k, s, r)};
-  }
+  const double r = deformedLength(yx, yy);
+  const double s = bondStretch(r, len0, inv_len0);
+  return {s, bondForceOverLength(k, s, r)};
 }
 
 // Elastic energy stored in one bond (reference-notes): w = (1/2) k s^2 |xi|.

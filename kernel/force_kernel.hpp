@@ -20,12 +20,11 @@
 namespace perigrain {
 
 // The physics of a directed bond i -> j inside the generic pass: its response
-// (bondResponse<P>: stretch, Eq. 2, and fm, Eq. 1, 3, 7), the irreversible break
+// (bondResponse: stretch, Eq. 2, and fm, Eq. 1, 3, 7), the irreversible break
 // test (Eq. 5) and the force accumulated into node i with one explicit FMA per
 // component, in the order the layout visits. Bond state is only READ during a
 // pass; bonds found breaking go to the BreakLog and are cleared after the pass,
 // so what a node sees never depends on another thread's progress.
-template <KernelPrecision P = KernelPrecision::Exact>
 class ForceAndDamageVisitor {
  public:
   ForceAndDamageVisitor(const KernelView& v, BreakLog& log) : v_(v), log_(log) {}
@@ -33,7 +32,7 @@ class ForceAndDamageVisitor {
   void bond(std::size_t i, std::size_t j, int k, std::size_t slot) {
     if (!v_.state->intact(slot)) return;
     const KernelView::Bond b = v_.bondOf(i, j, k);
-    const BondResponse r = v_.responseOf<P>(b, k);
+    const BondResponse r = v_.responseOf(b, k);
     if (bondBreaks(r.s, v_.s0_of_class[b.cls])) [[unlikely]] {
       const bool forward = k >= v_.forward_begin;  // i owns the bond
       log_.record(forward ? i : j, forward ? j : i, slot, b.cls, v_.shell[k], forward, !forward);
@@ -50,7 +49,7 @@ class ForceAndDamageVisitor {
 
 // The generic force-and-damage pass over one box: zeroed forces, then the
 // visitor through the layout's traversal (each bond evaluated from both ends).
-template <KernelPrecision P = KernelPrecision::Exact, BondLayout L>
+template <BondLayout L>
 void genericForcesAndDamage(const L& layout, const KernelView& view, NodeBox box, BreakLog& log) {
   const Subdomain& sd = layout.subdomain();
   for (int ly = box.ly0; ly < box.ly1; ++ly) {
@@ -58,7 +57,7 @@ void genericForcesAndDamage(const L& layout, const KernelView& view, NodeBox box
     std::fill_n(view.fx + row, box.lx1 - box.lx0, 0.0);
     std::fill_n(view.fy + row, box.lx1 - box.lx0, 0.0);
   }
-  ForceAndDamageVisitor<P> visitor(view, log);
+  ForceAndDamageVisitor visitor(view, log);
   if (!box.empty()) layout.traverse(box, visitor);
 }
 
@@ -95,10 +94,7 @@ void forEachThreadBlock(const NodeBox& box, int threads, Block&& block) {
 // bonds while the halo is in flight, then the boundary strips): a box computed later
 // must still see the bonds the earlier box found breaking as intact, or the node
 // across the box edge would miss its n(x) count.
-//
-// Precision P (bondResponse, kernel/bond_physics.hpp): Exact (default) or the
-// opt-in Fast mode, computeForcesAndDamage<KernelPrecision::Fast>(...).
-template <KernelPrecision P = KernelPrecision::Exact, BondLayout L>
+template <BondLayout L>
 BreakCounts computeForcesAndDamageDeferred(const L& layout, const BondPhysics& physics, NodeFields& nodes,
                                            const BondState& state, NodeBox box, std::vector<std::size_t>& broken_out) {
   const KernelView view(nodes, physics, layout.horizon(), layout.subdomain(), state);
@@ -107,10 +103,10 @@ BreakCounts computeForcesAndDamageDeferred(const L& layout, const BondPhysics& p
   if constexpr (EvaluateOnceLayout<L>) {
     const auto scratch = layout.sweepScratch(threads);
     forEachThreadBlock(box, threads, [&](int t, NodeBox b) {
-      layout.template sweepForces<P>(view, b, scratch[t], logs[t]);
+      layout.sweepForces(view, b, scratch[t], logs[t]);
     });
   } else {
-    forEachThreadBlock(box, threads, [&](int t, NodeBox b) { genericForcesAndDamage<P>(layout, view, b, logs[t]); });
+    forEachThreadBlock(box, threads, [&](int t, NodeBox b) { genericForcesAndDamage(layout, view, b, logs[t]); });
   }
   BreakCounts total;
   for (const BreakLog& log : logs) {
@@ -120,11 +116,11 @@ BreakCounts computeForcesAndDamageDeferred(const L& layout, const BondPhysics& p
   return total;
 }
 
-template <KernelPrecision P = KernelPrecision::Exact, BondLayout L>
+template <BondLayout L>
 BreakCounts computeForcesAndDamage(const L& layout, const BondPhysics& physics, NodeFields& nodes, BondState& state,
                                    NodeBox box) {
   std::vector<std::size_t> broken;
-  const BreakCounts total = computeForcesAndDamageDeferred<P>(layout, physics, nodes, state, box, broken);
+  const BreakCounts total = computeForcesAndDamageDeferred(layout, physics, nodes, state, box, broken);
   for (std::size_t slot : broken) state.breakBond(slot);
   return total;
 }
@@ -191,7 +187,7 @@ ExactSum elasticEnergy(const L& layout, const BondPhysics& physics, NodeFields& 
   ExactSum sum;
   forEachIntactBond(layout, physics, nodes, state, [&](const KernelView& v, std::size_t i, std::size_t j, int k) {
     const KernelView::Bond b = v.bondOf(i, j, k);
-    sum.add(0.5 * bondEnergy(v.k_of_class[b.cls], v.responseOf<KernelPrecision::Exact>(b, k).s, v.len[k]));
+    sum.add(0.5 * bondEnergy(v.k_of_class[b.cls], v.responseOf(b, k).s, v.len[k]));
   });
   return sum;
 }
@@ -203,7 +199,7 @@ double maxStretchRatio(const L& layout, const BondPhysics& physics, NodeFields& 
   double max = -std::numeric_limits<double>::infinity();
   forEachIntactBond(layout, physics, nodes, state, [&](const KernelView& v, std::size_t i, std::size_t j, int k) {
     const KernelView::Bond b = v.bondOf(i, j, k);
-    max = std::max(max, v.responseOf<KernelPrecision::Exact>(b, k).s / v.s0_of_class[b.cls]);
+    max = std::max(max, v.responseOf(b, k).s / v.s0_of_class[b.cls]);
   });
   return max;
 }

@@ -85,9 +85,8 @@ struct KernelView {
   int classOf(std::size_t i, std::size_t j) const {
     return static_cast<int>(BondPhysics::classify(phase[i], grain[i], phase[j], grain[j]));
   }
-  template <KernelPrecision P>
   BondResponse responseOf(const Bond& b, int k) const {
-    return bondResponse<P>(b.yx, b.yy, len[k], inv_len[k], k_of_class[b.cls]);
+    return bondResponse(b.yx, b.yy, len[k], inv_len[k], k_of_class[b.cls]);
   }
 
   KernelView(NodeFields& nodes, const BondPhysics& physics, const HorizonStencil& h, const Subdomain& sd,

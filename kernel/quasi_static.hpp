@@ -64,7 +64,7 @@ std::int64_t stretchingNearCritical(const L& layout, const BondPhysics& physics,
   std::int64_t count = 0;
   forEachIntactBond(layout, physics, nodes, state, [&](const KernelView& v, std::size_t i, std::size_t j, int k) {
     const KernelView::Bond b = v.bondOf(i, j, k);
-    if (v.responseOf<KernelPrecision::Exact>(b, k).s < threshold * v.s0_of_class[b.cls]) return;
+    if (v.responseOf(b, k).s < threshold * v.s0_of_class[b.cls]) return;
     if (b.yx * (vx[j] - vx[i]) + b.yy * (vy[j] - vy[i]) > 0.0) ++count;
   });
   return count;

@@ -15,15 +15,12 @@ namespace perigrain {
 
 // Advances free nodes by one step. Prescribed (grip) displacements must be set
 // by the caller before the call; they enter the forces of this step.
-// P: the arithmetic of the force pass (kernel/fast_bond_physics.hpp); Exact by
-// default, so advanceOneStep(...) is the exact step and
-// advanceOneStep<KernelPrecision::Fast>(...) the opt-in fast one.
-template <KernelPrecision P = KernelPrecision::Exact, BondLayout L>
+template <BondLayout L>
 BreakCounts advanceOneStep(const L& layout, const BondPhysics& physics, NodeFields& nodes, BondState& state,
                            const VerletParameters& p) {
   const NodeBox owned = NodeBox::owned(layout.subdomain());
   verletFirstHalf(nodes, physics, layout.subdomain(), owned, p);
-  const BreakCounts broken = computeForcesAndDamage<P>(layout, physics, nodes, state, owned);
+  const BreakCounts broken = computeForcesAndDamage(layout, physics, nodes, state, owned);
   verletSecondHalf(nodes, physics, layout.subdomain(), owned, p);
   return broken;
 }
@@ -73,20 +70,20 @@ struct NoHalo {
 // The force pass of one step, overlapped with the halo exchange. Per-node bond
 // sums stay in canonical offset order inside every box, and breaks are applied
 // only after all boxes, so the result is bitwise that of one pass over the owned
-// box (tests/test_mpi.cpp checks it for every layout). P as in advanceOneStep.
-template <KernelPrecision P = KernelPrecision::Exact, BondLayout L, class Halo>
+// box (tests/test_mpi.cpp checks it for every layout).
+template <BondLayout L, class Halo>
 BreakCounts overlappedForcePass(const L& layout, const BondPhysics& physics, NodeFields& nodes, BondState& state,
                                 const OverlapBoxes& boxes, Halo& halo, StepTimers* timers = nullptr) {
   using Clock = std::chrono::steady_clock;
   auto t0 = Clock::now();
   std::vector<std::size_t> broken;
   halo.start();
-  BreakCounts total = computeForcesAndDamageDeferred<P>(layout, physics, nodes, state, boxes.interior, broken);
+  BreakCounts total = computeForcesAndDamageDeferred(layout, physics, nodes, state, boxes.interior, broken);
   auto t1 = Clock::now();
   halo.finish();
   auto t2 = Clock::now();
   for (const NodeBox& b : boxes.boundary)
-    total += computeForcesAndDamageDeferred<P>(layout, physics, nodes, state, b, broken);
+    total += computeForcesAndDamageDeferred(layout, physics, nodes, state, b, broken);
   for (std::size_t slot : broken) state.breakBond(slot);
   auto t3 = Clock::now();
   if (timers) {
@@ -97,8 +94,8 @@ BreakCounts overlappedForcePass(const L& layout, const BondPhysics& physics, Nod
   return total;
 }
 
-// One step: drift, overlapped force pass, kick (precision P).
-template <KernelPrecision P = KernelPrecision::Exact, BondLayout L, class Halo>
+// One step: drift, overlapped force pass, kick.
+template <BondLayout L, class Halo>
 BreakCounts advanceOneStepOverlapped(const L& layout, const BondPhysics& physics, NodeFields& nodes, BondState& state,
                                      const VerletParameters& p, const OverlapBoxes& boxes, Halo& halo,
                                      StepTimers* timers = nullptr) {
@@ -107,7 +104,7 @@ BreakCounts advanceOneStepOverlapped(const L& layout, const BondPhysics& physics
   auto t0 = Clock::now();
   verletFirstHalf(nodes, physics, layout.subdomain(), owned, p);
   auto t1 = Clock::now();
-  const BreakCounts broken = overlappedForcePass<P>(layout, physics, nodes, state, boxes, halo, timers);
+  const BreakCounts broken = overlappedForcePass(layout, physics, nodes, state, boxes, halo, timers);
   auto t2 = Clock::now();
   verletSecondHalf(nodes, physics, layout.subdomain(), owned, p);
   auto t3 = Clock::now();

@@ -71,11 +71,9 @@ class CsrLayout {
   // Evaluate-once pass (EvaluateOnceLayout, kernel/bond_layout.hpp).
   using SweepScratch = CsrSweepScratch;
   std::span<SweepScratch> sweepScratch(int threads) const { return scratch_.forThreads(threads); }
-  template <KernelPrecision P>
   void sweepForces(const KernelView& v, NodeBox box, SweepScratch& scratch, BreakLog& log) const;
 
  private:
-  template <KernelPrecision P>
   friend class CsrSweep;
 
   Subdomain sd_;
@@ -93,7 +91,6 @@ class CsrLayout {
 static_assert(EvaluateOnceLayout<CsrLayout>);
 
 // One thread's CSR sweep over one box (the pass described above).
-template <KernelPrecision P>
 class CsrSweep {
  public:
   CsrSweep(const CsrLayout& layout, const KernelView& v, NodeBox box, CsrSweepScratch& scratch, BreakLog& log)
@@ -148,7 +145,7 @@ class CsrSweep {
   BondResponse response(std::size_t q, int f, double uxj, double uyj, double k) const {
     const double yx = deformedComponent(plan_.xi_x[f], uxj, v_.ux[q]);
     const double yy = deformedComponent(plan_.xi_y[f], uyj, v_.uy[q]);
-    return bondResponse<P>(yx, yy, plan_.len[f], plan_.inv_len[f], k);
+    return bondResponse(yx, yy, plan_.len[f], plan_.inv_len[f], k);
   }
 
   // An owner with all F bonds (the interior): the F responses in one fixed-trip
@@ -212,9 +209,8 @@ class CsrSweep {
   std::size_t ring_mask_ = 0;
 };
 
-template <KernelPrecision P>
-void CsrLayout::sweepForces(const KernelView& v, NodeBox box, SweepScratch& scratch, BreakLog& log) const {
-  if (!box.empty()) CsrSweep<P>(*this, v, box, scratch, log).run();
+inline void CsrLayout::sweepForces(const KernelView& v, NodeBox box, SweepScratch& scratch, BreakLog& log) const {
+  if (!box.empty()) CsrSweep(*this, v, box, scratch, log).run();
 }
 
 }  // namespace perigrain

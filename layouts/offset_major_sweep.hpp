@@ -9,7 +9,7 @@
 //  - the visitor's y at p, xi(-f) + (u_j - u_p), is -(xi_f + (u_p - u_j)), the
 //    owner's y negated (deformedComponent, kernel/bond_physics.hpp), up to the
 //    sign of an exact zero; so r (squares), s, the class (classify is
-//    symmetric), the break decision and fm (bondResponse<P>) are the same bits
+//    symmetric), the break decision and fm (bondResponse) are the same bits
 //    at both ends;
 //  - every node accumulates fx = fma(fm, yx, fx) (and fy) over its 2F offsets in
 //    increasing canonical k from +0.0, as the visitor does; a bond that is absent,
@@ -35,10 +35,6 @@
 // the strip width. Each row and forward offset is cut into segments whose bonds
 // share one class (one classify call on the inputs all of them have) and are all
 // intact, or not: each takes a lean loop variant (LoopKind).
-//
-// Fast mode (P = KernelPrecision::Fast) is the same loops with bondResponse<Fast>;
-// the scalar paths (edges, break re-detection) use the same function, so fast
-// mode is as deterministic as exact mode (tests/test_fast_mode.cpp).
 //
 // Damage bookkeeping is BreakLog::record (kernel/kernel_view.hpp) at the one
 // evaluation: each end that lies in the box counts the bond; the slot is
@@ -131,7 +127,7 @@ inline constexpr LoopKind summing(LoopKind kind, int negated, bool first) {
   return kind;
 }
 
-template <KernelPrecision P, RowStateBits Bits>
+template <RowStateBits Bits>
 class OffsetMajorSweep {
  public:
   OffsetMajorSweep(const KernelView& v, const SweepPlan& plan, Bits& bits, NodeBox box,
@@ -230,7 +226,7 @@ class OffsetMajorSweep {
     const double yx = deformedComponent(plan_.xi_x[f], v_.ux[j], v_.ux[q]);
     const double yy = deformedComponent(plan_.xi_y[f], v_.uy[j], v_.uy[q]);
     const int cls = v_.classOf(j, q);
-    const BondResponse b = bondResponse<P>(yx, yy, plan_.len[f], plan_.inv_len[f], v_.k_of_class[cls]);
+    const BondResponse b = bondResponse(yx, yy, plan_.len[f], plan_.inv_len[f], v_.k_of_class[cls]);
     const SweptBond kept = sweptBond(b, v_.s0_of_class[cls], v_.state->intact(bits_.slot(f, j)));
     return {kept.fm, yx, yy, kept.breaks, cls};
   }
@@ -550,7 +546,7 @@ class OffsetMajorSweep {
           kc = c == 0 ? k0 : c == 1 ? k1 : c == 2 ? k2 : k3;
           s0c = c == 0 ? q0 : c == 1 ? q1 : c == 2 ? q2 : q3;
         }
-        const BondResponse b = bondResponse<P>(yx, yy, st.l0, st.il0, kc);
+        const BondResponse b = bondResponse(yx, yy, st.l0, st.il0, kc);
         // sweptBond as bitwise masks, not short-circuit: the (possibly trapping)
         // compare then runs unconditionally and gcc if-converts the loop.
         const std::uint64_t in = kKind.all_intact ? 1 : intact[t];
@@ -599,7 +595,7 @@ class OffsetMajorSweep {
 // Forces and damage of the nodes of `box` (one thread's share of a pass), by the
 // sweep above, reading the state bits through `bits`; boxes wider than
 // kStencilStripWidth are cut into column strips.
-template <KernelPrecision P, RowStateBits Bits>
+template <RowStateBits Bits>
 void offsetMajorSweepForces(const KernelView& v, const SweepPlan& plan, Bits& bits, NodeBox box,
                             StencilSweepScratch& scratch, BreakLog& log) {
   if (box.empty()) return;
@@ -609,7 +605,7 @@ void offsetMajorSweepForces(const KernelView& v, const SweepPlan& plan, Bits& bi
     NodeBox b = box;
     b.lx0 = box.lx0 + static_cast<int>(static_cast<long>(width) * s / strips);
     b.lx1 = box.lx0 + static_cast<int>(static_cast<long>(width) * (s + 1) / strips);
-    detail::OffsetMajorSweep<P, Bits>(v, plan, bits, b, scratch, log).run();
+    detail::OffsetMajorSweep<Bits>(v, plan, bits, b, scratch, log).run();
   }
 }
 
@@ -621,10 +617,9 @@ class OffsetMajorSweepPass {
  public:
   using SweepScratch = StencilSweepScratch;
   std::span<SweepScratch> sweepScratch(int threads) const { return scratch_.forThreads(threads); }
-  template <KernelPrecision P>
   void sweepForces(const KernelView& v, NodeBox box, SweepScratch& scratch, BreakLog& log) const {
     auto bits = static_cast<const L&>(*this).rowBits(*v.state);
-    offsetMajorSweepForces<P>(v, plan_, bits, box, scratch, log);
+    offsetMajorSweepForces(v, plan_, bits, box, scratch, log);
   }
 
  protected:

@@ -65,7 +65,6 @@ gtest_discover_tests(test_bad_input DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 # Full disk (tmpfs), reused and busy output directories, the output-size estimate.
 gtest_discover_tests(test_faults DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 gtest_discover_tests(test_crash_safety DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900 LABELS slow)
-perigrain_kernel_test(test_fast_mode test_fast_mode.cpp)
 # --- parametric study: parser/presets fast; the smoke preset end to end (seconds) ---
 perigrain_test(test_study test_study.cpp)
 target_compile_definitions(test_study PRIVATE PERIGRAIN_BIN="$<TARGET_FILE:perigrain>" PERIGRAIN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -5,7 +5,7 @@
 // bit in fx, fy, n(x), the bond state after the pass and the break counts, on
 // random heterogeneous samples where bonds of every class break during the
 // pass, for arbitrary sub-boxes, m = 3, 2.5, 4 (and 7 for the mask layout), with
-// and without real (halo) ghost nodes, 1, 2, 3 threads, exact and fast arithmetic.
+// and without real (halo) ghost nodes, 1, 2, 3 threads.
 #include <gtest/gtest.h>
 #include <omp.h>
 
@@ -114,12 +114,12 @@ BondState initialState(const Layout& layout, const Sample& s, std::uint64_t seed
 // The generic path: the visitor through layout.traverse, one thread, breaks
 // applied after the pass, exactly as computeForcesAndDamage does for a layout
 // without an evaluate-once sweep.
-template <KernelPrecision P, class Layout>
+template <class Layout>
 BreakCounts genericPass(const Layout& layout, const BondPhysics& physics, NodeFields& nodes, BondState& state,
                         NodeBox box) {
   const KernelView view(nodes, physics, layout.horizon(), layout.subdomain(), state);
   BreakLog log(view);
-  genericForcesAndDamage<P>(layout, view, box, log);
+  genericForcesAndDamage(layout, view, box, log);
   for (std::size_t slot : log.brokenSlots()) state.breakBond(slot);
   return log.counts();
 }
@@ -157,9 +157,8 @@ std::string describe(double m, bool halo, int threads, const NodeBox& b) {
          std::to_string(b.ly1) + ")";
 }
 
-// One pass of each path from the same start, in precision P; everything they
-// write must agree.
-template <class Layout, KernelPrecision P = KernelPrecision::Exact>
+// One pass of each path from the same start; everything they write must agree.
+template <class Layout>
 void expectPassIdentical(const Sample& s, const Layout& layout, const BondState& start, NodeBox box, int threads,
                          const std::string& what, BreakCounts* total = nullptr) {
   NodeFields ref_nodes = s.nodes, fast_nodes = s.nodes;
@@ -170,9 +169,9 @@ void expectPassIdentical(const Sample& s, const Layout& layout, const BondState&
   fast_nodes.fy = ref_nodes.fy;
   BondState ref_state = start, fast_state = start;
   omp_set_num_threads(1);
-  const BreakCounts ref = genericPass<P>(layout, s.physics, ref_nodes, ref_state, box);
+  const BreakCounts ref = genericPass(layout, s.physics, ref_nodes, ref_state, box);
   omp_set_num_threads(threads);
-  const BreakCounts fast = computeForcesAndDamage<P>(layout, s.physics, fast_nodes, fast_state, box);
+  const BreakCounts fast = computeForcesAndDamage(layout, s.physics, fast_nodes, fast_state, box);
   omp_set_num_threads(1);
   EXPECT_TRUE(bitwiseEqual(ref_nodes.fx, fast_nodes.fx)) << what << ": fx differs";
   EXPECT_TRUE(bitwiseEqual(ref_nodes.fy, fast_nodes.fy)) << what << ": fy differs";
@@ -182,7 +181,7 @@ void expectPassIdentical(const Sample& s, const Layout& layout, const BondState&
   if (total != nullptr) *total += ref;
 }
 
-template <class Layout, KernelPrecision P = KernelPrecision::Exact>
+template <class Layout>
 void everyBox(double m) {
   for (bool halo : {false, true}) {
     Sample s = makeSample(m, 70, 40, halo, 11 + static_cast<std::uint64_t>(4 * m) + halo);
@@ -192,11 +191,11 @@ void everyBox(double m) {
     BreakCounts broken;
     for (const NodeBox& box : boxesOf(s.sd))
       for (int threads : {1, 2, 3})
-        expectPassIdentical<Layout, P>(s, layout, start, box, threads,
-                                       std::string(Layout::kName) + (P == KernelPrecision::Fast ? " fast " : " ") +
-                                           describe(m, halo, threads, box),
-                            box.lx1 - box.lx0 == s.sd.nx && box.ly1 - box.ly0 == s.sd.ny && threads == 1 ? &broken
-                                                                                                        : nullptr);
+        expectPassIdentical<Layout>(s, layout, start, box, threads,
+                                    std::string(Layout::kName) + " " + describe(m, halo, threads, box),
+                                    box.lx1 - box.lx0 == s.sd.nx && box.ly1 - box.ly0 == s.sd.ny && threads == 1
+                                        ? &broken
+                                        : nullptr);
     // The full-box pass broke bonds of every class, so every branch of the
     // break bookkeeping ran.
     for (BondClass c : {BondClass::Matrix, BondClass::Grain, BondClass::Interface, BondClass::InterGrain})
@@ -209,12 +208,6 @@ class StencilFast : public ::testing::TestWithParam<double> {};
 TEST_P(StencilFast, MatchesGenericVisitorBitwiseOnEveryBox) { everyBox<GridStencilLayout>(GetParam()); }
 TEST_P(StencilFast, MaskMatchesGenericVisitorBitwiseOnEveryBox) { everyBox<HorizonMaskLayout>(GetParam()); }
 TEST_P(StencilFast, CsrMatchesGenericVisitorBitwiseOnEveryBox) { everyBox<CsrLayout>(GetParam()); }
-// Fast arithmetic: every sweep against the visitor in fast arithmetic too.
-TEST_P(StencilFast, FastPrecisionMatchesGenericVisitorBitwiseOnEveryBox) {
-  everyBox<GridStencilLayout, KernelPrecision::Fast>(GetParam());
-  everyBox<HorizonMaskLayout, KernelPrecision::Fast>(GetParam());
-  everyBox<CsrLayout, KernelPrecision::Fast>(GetParam());
-}
 
 INSTANTIATE_TEST_SUITE_P(HorizonFactors, StencilFast, ::testing::Values(3.0, 2.5, 4.0));
 
@@ -237,7 +230,7 @@ void consecutivePasses() {
     ref_nodes.uy = fast_nodes.uy = s.nodes.uy;
     omp_set_num_threads(1);
     const BreakCounts ref =
-        genericPass<KernelPrecision::Exact>(layout, s.physics, ref_nodes, ref_state, NodeBox::owned(s.sd));
+        genericPass(layout, s.physics, ref_nodes, ref_state, NodeBox::owned(s.sd));
     omp_set_num_threads(2);
     const BreakCounts fast = computeForcesAndDamage(layout, s.physics, fast_nodes, fast_state, NodeBox::owned(s.sd));
     omp_set_num_threads(1);

@@ -58,9 +58,9 @@ echo "== LAMMPS ($(lmp -h | grep -m1 'Large-scale' | sed 's/.*Simulator - //')) 
 read -r l1 b1 c1 < <(lammps_run 1)
 read -r l2 b2 c2 < <(lammps_run 2)
 
-echo "== PeriGrain BM_TimeStep (stencil layout, exact and fast mode), ${N}x${N}" >&2
+echo "== PeriGrain BM_TimeStep (stencil layout), ${N}x${N}" >&2
 "$BUILD/bench/bench_force_kernel" \
-  --benchmark_filter="BM_TimeStep<GridStencilLayout, (Exact|Fast)Mode, Tensile>/n:$N/" \
+  --benchmark_filter="BM_TimeStep<GridStencilLayout, Tensile>/n:$N/" \
   --benchmark_min_time=2 --benchmark_out="$WORK/pg.json" --benchmark_out_format=json >/dev/null 2>"$WORK/pg.err"
 
 python3 - "$WORK/pg.json" "$N" "$STEPS" "$expected" "$l1" "$b1" "$l2" "$b2" "$c1" <<'EOF'
@@ -73,24 +73,23 @@ rows = {}
 for b in doc["benchmarks"]:
     if b.get("run_type", "iteration") != "iteration":
         continue
-    mode = "fast" if "FastMode" in b["name"] else "exact"
-    rows[(mode, int(b["threads"]))] = b["ns_per_bond"]
+    rows[int(b["threads"])] = b["ns_per_bond"]
     # 1 thread: CPU time per directed bond too (robust when other jobs share the cores)
     bonds = b["bonds_per_second"] * b["real_time"] * {"ms": 1e-3, "us": 1e-6, "ns": 1e-9}[b["time_unit"]]
-    rows[(mode, "cpu", int(b["threads"]))] = b["cpu_time"] / bonds * {"ms": 1e6, "us": 1e3, "ns": 1.0}[b["time_unit"]]
+    rows[("cpu", int(b["threads"]))] = b["cpu_time"] / bonds * {"ms": 1e6, "us": 1e3, "ns": 1.0}[b["time_unit"]]
 if b1 != expected or b2 != expected:
     print(f"WARNING: LAMMPS counts {b1}/{b2} directed bonds, the lattice sum gives {expected}")
 lmp = {1: l1 / steps / b1 * 1e9, 2: l2 / steps / b2 * 1e9}
 print(f"{N}x{N} square lattice, horizon 3 spacings, {expected} directed bonds "
       f"(LAMMPS 'total # of bonds' = {b1}); ns per directed bond per time step, wall clock")
-print("| ranks | LAMMPS peri/pmb | PeriGrain exact | ratio | PeriGrain fast | ratio |")
-print("|---|---|---|---|---|---|")
+print("| ranks | LAMMPS peri/pmb | PeriGrain | ratio |")
+print("|---|---|---|---|")
 for r in (1, 2):
-    e, f = rows.get(("exact", r)), rows.get(("fast", r))
-    print(f"| {r} | {lmp[r]:.2f} | {e:.3f} | {lmp[r] / e:.1f}x | {f:.3f} | {lmp[r] / f:.1f}x |")
+    e = rows[r]
+    print(f"| {r} | {lmp[r]:.2f} | {e:.3f} | {lmp[r] / e:.1f}x |")
 # On a shared machine wall time depends on what else runs: the one-rank CPU-time
 # ratio (LAMMPS: loop time x its reported CPU use) is the steadier number.
 lc = l1 * c1 / steps / b1 * 1e9
-e, f = rows[("exact", "cpu", 1)], rows[("fast", "cpu", 1)]
-print(f"| 1 (CPU time) | {lc:.2f} | {e:.3f} | {lc / e:.1f}x | {f:.3f} | {lc / f:.1f}x |")
+e = rows[("cpu", 1)]
+print(f"| 1 (CPU time) | {lc:.2f} | {e:.3f} | {lc / e:.1f}x |")
 EOF
