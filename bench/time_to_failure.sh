@@ -11,6 +11,10 @@
 # boundaries are exact at events, the first break is known to within
 # history_every steps) and summary.json (steps, kernel_passes, wall_seconds).
 # Wall time per phase is apportioned by steps (every step costs one force pass).
+# Then where the wall time went, measured: summary.json "time_split" (seconds
+# per solver phase: force pass, halo wait, integration, grips and reaction,
+# reductions, checks, connectivity, jumps and cuts, output; plus setup and
+# finish) and wall / force pass.
 #
 # usage: bench/time_to_failure.sh [SCENE] [--set key=value ...]
 #   PERIGRAIN_BIN (default build/release/perigrain), OUT (default out/ttf);
@@ -76,5 +80,16 @@ for k, v in phase.items():
     print(f"| {k} | {v} | {100.0 * v / max(1, steps_total):.1f}% | {wall * v / max(1, steps_total):.1f} s |")
 print(f"loading steps with no new break (to within the history rows): {quiet_loading} "
       f"({100.0 * quiet_loading / max(1, steps_total):.1f}% of the steps)")
+ts = s.get("time_split")
+if ts:
+    total = float(ts["total"])
+    print(f"threads {s.get('threads', '?')}, ranks {s.get('ranks', 1)}: where the {total:.2f} s went (time_split)")
+    print("| phase | seconds | share of wall |")
+    print("|---|---|---|")
+    for k, v in ts["seconds"].items():
+        print(f"| {k} | {v:.3f} | {100.0 * v / total:.1f}% |")
+    print(f"| (unattributed) | {ts['unattributed']:.3f} | {100.0 * ts['unattributed'] / total:.1f}% |")
+    r = ts["wall_over_force_pass"]
+    print(f"wall / force pass = {r:.2f}" if r is not None else "wall / force pass: no force pass")
 EOF
 exit $rc

@@ -15,6 +15,7 @@
 #include <algorithm>
 #include <cctype>
 #include <chrono>
+#include <cmath>
 #include <cstdint>
 #include <cstring>
 #include <filesystem>
@@ -680,6 +681,40 @@ TEST_F(DriverEndToEnd, SmallSampleFullFailureAndOutputs) {
 // Bonds between two grip nodes are prescribed (the grips are the machine's clamps):
 // they must not break. A crack running along a grip edge may damage a strip of grip
 // nodes, never most of them.
+// summary.json "time_split" (harness/solvers/run_phases.hpp): every phase present,
+// finite and non-negative, and together the run's wall time up to the loop's own
+// bookkeeping (a few percent): no phase counted twice, none of the run left out.
+// A consistency check of the accounting, not a timing.
+TEST_F(DriverEndToEnd, TimeSplitAccountsForTheWallTime) {
+  constexpr double kUnattributedShare = 0.05;
+  for (const RunRecord* r : {&base(), &smallRun("stencil_2threads", {"--layout", "stencil"}, 2)}) {
+    ASSERT_EQ(r->proc.exit_code, 0) << r->proc.describe();
+    const json& s = r->summary;
+    ASSERT_TRUE(s.contains("time_split") && s["time_split"].is_object()) << s.dump(2);
+    const json& t = s["time_split"];
+    const double wall = s.at("wall_seconds").get<double>();
+    EXPECT_EQ(t.at("total").get<double>(), wall);
+    const std::set<std::string> phases = {"setup",  "force_pass",   "halo_wait", "integration", "grips_reaction",
+                                          "reductions", "checks", "connectivity", "control", "output", "finish"};
+    double sum = 0.0;
+    std::set<std::string> keys;
+    for (const auto& [name, v] : t.at("seconds").items()) {
+      keys.insert(name);
+      ASSERT_TRUE(v.is_number()) << name;
+      EXPECT_TRUE(std::isfinite(v.get<double>())) << name;
+      EXPECT_GE(v.get<double>(), 0.0) << name;
+      sum += v.get<double>();
+    }
+    EXPECT_EQ(keys, phases);
+    EXPECT_GT(t["seconds"]["force_pass"].get<double>(), 0.0);
+    EXPECT_GT(t["seconds"]["integration"].get<double>(), 0.0);
+    EXPECT_LE(sum, wall);
+    EXPECT_GE(sum, (1.0 - kUnattributedShare) * wall) << t.dump(2);
+    EXPECT_NEAR(t.at("unattributed").get<double>(), wall - sum, 1e-9 * wall);
+    EXPECT_DOUBLE_EQ(t.at("wall_over_force_pass").get<double>(), wall / t["seconds"]["force_pass"].get<double>());
+  }
+}
+
 TEST_F(DriverEndToEnd, GripsStayIntact) {
   const ProcResult check = runPerigrain({"run", "small.toml", "--check"}, work(), *root_ / "capture");
   const int grips = gripRows(check.out);

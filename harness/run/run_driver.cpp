@@ -16,6 +16,7 @@
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
+#include <type_traits>
 #include <variant>
 #include <vector>
 
@@ -31,6 +32,7 @@
 #include "harness/solvers/event/event_memory.hpp"
 #include "harness/solvers/event/event_solver.hpp"
 #include "harness/solvers/run_checkpoint.hpp"
+#include "harness/solvers/run_phases.hpp"
 #include "harness/solvers/snapback/regime_warnings.hpp"
 #include "harness/solvers/snapback/snapback_solver.hpp"
 #include "kernel/checksum.hpp"
@@ -138,14 +140,21 @@ class RunDriver {
   explicit RunDriver(const RunOptions& o) : o_(o), restart_(!o.restart.empty()) {}
 
   int run() {
-    prepareScene();
-    prepareSample();
-    prepareLayout();
-    if (o_.check) return printCheck();
-    announce();
+    {
+      const PhaseScope setup(&clock_, RunPhase::kSetup);
+      prepareScene();
+      prepareSample();
+      prepareLayout();
+      if (o_.check) return printCheck();
+      announce();
+    }
     try {
-      openOutputs();
+      {
+        const PhaseScope setup(&clock_, RunPhase::kSetup);
+        openOutputs();
+      }
       solve();
+      const PhaseScope finishing(&clock_, RunPhase::kFinish);
       return finish();
     } catch (const FileError& e) {
       return outputFailed(e);
@@ -162,7 +171,8 @@ class RunDriver {
   void openOutputs();
   void solve();
   int finish();
-  void writeSummary(const GrainDamage& damage, std::uint64_t checksum) const;
+  void writeSummary(const GrainDamage& damage, std::uint64_t checksum);
+  nlohmann::ordered_json timeSplit(double wall);
   void writeDiagnostic() const;
   void claimOutputDir();
   OutputSize outputSizeOf(const Scene& scene) const {
@@ -175,6 +185,7 @@ class RunDriver {
   const RunOptions& o_;
   const bool restart_;
   const std::chrono::steady_clock::time_point wall_start_ = std::chrono::steady_clock::now();
+  PhaseClock clock_{wall_start_};  // summary.json "time_split" (snap-back runs)
   Scene user_scene_, scene_;  // as written, and in solver units
   UnitScales units_;
   bool event_ = false;
@@ -474,17 +485,23 @@ void RunDriver::solve() {
           }
           return;
         }
-        SnapBackSolver solver(layout, *physics_, scene_, local, dc_, local.nodes, state_, *outputs_, *comm_);
-        solver.enableCheckpoints(scene_hash_);
-        if (resume_) solver.restore(*resume_, resume_name_);
+        std::optional<SnapBackSolver<std::decay_t<decltype(layout)>>> solver;
+        {
+          const PhaseScope setup(&clock_, RunPhase::kSetup);  // its stable time step, the checkpoint read
+          solver.emplace(layout, *physics_, scene_, local, dc_, local.nodes, state_, *outputs_, *comm_);
+          solver->enableCheckpoints(scene_hash_);
+          if (resume_) solver->restore(*resume_, resume_name_);
+        }
+        solver->timePhases(&clock_);
         try {
-          r.out = solver.run();
+          r.out = solver->run();
         } catch (const InstabilityError& e) {
           unstable(e);
-          r.out = solver.outcome();  // how far it got: steps, time, peak, breaks
+          r.out = solver->outcome();  // how far it got: steps, time, peak, breaks
         }
       },
       *layout_);
+  const PhaseScope output(&clock_, RunPhase::kOutput);
   outputs_->endProgress();
 }
 
@@ -525,9 +542,28 @@ int RunDriver::finish() {
   return finish_code;
 }
 
-void RunDriver::writeSummary(const GrainDamage& damage, std::uint64_t checksum) const {
+// Where this rank's wall time went (rank 0 writes it): seconds per phase
+// (harness/solvers/run_phases.hpp), the part no phase holds (the loop's own
+// bookkeeping), and wall over the force passes: how far the run is from a kernel
+// alone. Snap-back runs only (the event solver's loop is not split).
+nlohmann::ordered_json RunDriver::timeSplit(double wall) {
+  if (event_) return nullptr;
+  nlohmann::ordered_json seconds;
+  for (int p = 0; p < kRunPhaseCount; ++p)
+    seconds[std::string(kRunPhaseNames[p])] = clock_.seconds(static_cast<RunPhase>(p));
+  nlohmann::ordered_json j;
+  j["seconds"] = seconds;
+  j["total"] = wall;
+  j["unattributed"] = wall - clock_.attributed();
+  const double force = clock_.seconds(RunPhase::kForcePass);
+  j["wall_over_force_pass"] = force > 0 ? nlohmann::ordered_json(wall / force) : nlohmann::ordered_json(nullptr);
+  return j;
+}
+
+void RunDriver::writeSummary(const GrainDamage& damage, std::uint64_t checksum) {
   const RunOutcome& out = result_.out;
   const UnitScales& units = units_;
+  clock_.settle();  // first: every phase ends before the wall time is read
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start_).count();
   nlohmann::ordered_json j;
   j["version"] = "perigrain 0.1";
@@ -567,6 +603,7 @@ void RunDriver::writeSummary(const GrainDamage& damage, std::uint64_t checksum) 
   j["dt"] = out.dt * units.time;
   j["dt_crit"] = out.dt_crit * units.time;
   j["wall_seconds"] = wall;
+  j["time_split"] = timeSplit(wall);
   j["layout"] = scene_.solver.layout;
   j["ranks"] = comm_->size();
   j["warnings"] = warnings_;

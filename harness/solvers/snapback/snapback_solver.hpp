@@ -59,6 +59,7 @@
 #include "harness/scene/scene.hpp"
 #include "harness/solvers/grips.hpp"
 #include "harness/solvers/run_checkpoint.hpp"
+#include "harness/solvers/run_phases.hpp"
 #include "harness/solvers/run_types.hpp"
 #include "kernel/exact_sum.hpp"
 #include "kernel/force_kernel.hpp"
@@ -133,6 +134,10 @@ class SnapBackSolver {
     restored_ = true;
   }
 
+  // Where the run's time goes (harness/solvers/run_phases.hpp): an observer the
+  // solver never reads and never checkpoints. Off unless called.
+  void timePhases(PhaseClock* clock) { clock_ = clock; }
+
   RunOutcome run() {
     start_ = std::chrono::steady_clock::now();
     last_ckpt_time_ = start_;
@@ -153,6 +158,7 @@ class SnapBackSolver {
       flushRow();
     }
     flushRow();
+    const PhaseScope output(clock_, RunPhase::kOutput);
     out_.strain = s_.strain;
     out_.final_stress = s_.stress;
     out_.released_energy = out_.broken.releasedEnergy(physics_, layout_.horizon());
@@ -282,16 +288,28 @@ class SnapBackSolver {
     CommHalo halo{comm_, nodes_};
     BreakCounts c;
     if (adr_) {
-      relaxation_.advance(nodes_, sd_, s_.adr_damping);
+      {
+        const PhaseScope integration(clock_, RunPhase::kIntegration);
+        relaxation_.advance(nodes_, sd_, s_.adr_damping);
+      }
       c = forcePass(halo);
+      PhaseScope integration(clock_, RunPhase::kIntegration);
       const auto q = relaxation_.quotient(nodes_, sd_);
       ExactSum num = q.num, den = q.den;
-      sumExact(comm_, num);
-      sumExact(comm_, den);
+      {
+        const PhaseScope reductions(clock_, RunPhase::kReductions);
+        sumExact(comm_, num);
+        sumExact(comm_, den);
+      }
       s_.adr_damping = AdaptiveRelaxation::damping(num.value(), den.value());
     } else {
       const VerletParameters p{s_.dt, s_.damping};
-      c = advanceOneStepOverlapped(layout_, physics_, nodes_, state_, p, boxes_, halo, &timers_);
+      const StepTimers before = timers_;
+      {
+        const PhaseScope pass(clock_, RunPhase::kForcePass);
+        c = advanceOneStepOverlapped(layout_, physics_, nodes_, state_, p, boxes_, halo, &timers_);
+      }
+      moveKernelSplit(before, timers_);
     }
     ++out_.steps;
     ++out_.kernel_passes;
@@ -300,7 +318,10 @@ class SnapBackSolver {
     // Work of the grips on the sample (the bound of the energy check).
     s_.work += s_.stress * dc_.sigma_m * sample_.width * (s_.strain - strain_before) * sample_.height;
     // A non-finite force reaches the reaction as soon as it reaches a grip.
-    if (!std::isfinite(s_.stress)) checkStability();
+    if (!std::isfinite(s_.stress)) {
+      const PhaseScope checks(clock_, RunPhase::kChecks);
+      checkStability();
+    }
     notePeak();
   }
 
@@ -313,6 +334,7 @@ class SnapBackSolver {
     const bool again = s_.mode == kRelaxing;
     const double released = again ? s_.energy_since_cut : s_.energy_since_relax;
     if (released < (again ? 0.5 : 1.0) * dc_.kappa) return;
+    const PhaseScope control(clock_, RunPhase::kControl);
     record("snapback");  // the state before the cut: a point of the loading envelope
     ++out_.snapbacks;
     s_.cut = again ? std::min(kMaxCut, 2.0 * s_.cut) : scene_.solver.relax_fraction;
@@ -328,6 +350,7 @@ class SnapBackSolver {
   // decides (the end of a relaxation, an elastic jump, failure at rest), the
   // grips' connectivity after new breaks, and the final state.
   void check() {
+    const PhaseScope checks(clock_, RunPhase::kChecks);
     ++s_.checks;
     checkStability();
     if (out_.crack_crossed_step < 0 && crackHasCrossed()) out_.crack_crossed_step = out_.steps;
@@ -449,7 +472,12 @@ class SnapBackSolver {
     if (s_.total_breaks == s_.last_connect_check_break) return;
     if (s_.mode == kRelaxing && s_.checks % kConnectivityEvery != 0) return;
     s_.last_connect_check_break = s_.total_breaks;
-    if (gripsConnectedGlobal(layout_, nodes_, state_, comm_)) return;
+    bool connected = false;
+    {
+      const PhaseScope connectivity(clock_, RunPhase::kConnectivity);
+      connected = gripsConnectedGlobal(layout_, nodes_, state_, comm_);
+    }
+    if (connected) return;
     record("disconnected");
     if (out_.crack_crossed_step < 0) out_.crack_crossed_step = out_.steps;  // it has, by now
     enterFinal();
@@ -511,6 +539,7 @@ class SnapBackSolver {
   // until the most loaded bond is at kJumpStretchRatio of s0, as one step of the
   // run. False (no step taken) if that bond is there already.
   bool elasticJump() {
+    const PhaseScope control(clock_, RunPhase::kControl);
     s_.jump_pending = 0;
     const double q = comm_.maxDouble(maxStretchRatio(layout_, physics_, nodes_, state_));
     const double factor = q > 0.0 ? std::min(kJumpStretchRatio / q, kMaxJumpFactor) : kMaxJumpFactor;
@@ -554,7 +583,22 @@ class SnapBackSolver {
   // ---------------------------------------------------------------- forces, grips, reductions
 
   BreakCounts forcePass(CommHalo& halo) {
-    return overlappedForcePass(layout_, physics_, nodes_, state_, boxes_, halo);
+    StepTimers split;
+    BreakCounts c;
+    {
+      const PhaseScope pass(clock_, RunPhase::kForcePass);
+      c = overlappedForcePass(layout_, physics_, nodes_, state_, boxes_, halo, &split);
+    }
+    moveKernelSplit(StepTimers{}, split);
+    return c;
+  }
+
+  // What the kernel timed inside a force-pass phase (StepTimers, from `before` to
+  // `after`) that is not the pass: the halo wait and the Verlet halves.
+  void moveKernelSplit(const StepTimers& before, const StepTimers& after) {
+    if (!clock_) return;
+    clock_->move(RunPhase::kForcePass, RunPhase::kHaloWait, after.halo_wait - before.halo_wait);
+    clock_->move(RunPhase::kForcePass, RunPhase::kIntegration, after.integrate - before.integrate);
   }
 
   // Forces at the current displacements (no time step).
@@ -576,6 +620,7 @@ class SnapBackSolver {
   // translation of whole grip layers would over-stretch the bonds that cross the
   // grip's inner edge (by ~ strain·thickness/dx) and break the material there.
   void imposeGrips(double strain) {
+    const PhaseScope grips(clock_, RunPhase::kGripsReaction);
     const double yc = 0.5 * sample_.height;
     for (int ly = 0; ly < sd_.ny; ++ly) {
       if (!isGripRow(ly)) continue;
@@ -607,8 +652,13 @@ class SnapBackSolver {
   // The per-step reduction, one allreduce: this rank's break counts (integers) and
   // the digits of its reaction-force sum. Returns the global counts; sets the stress.
   BreakCounts reduceStep(BreakCounts c) {
-    ExactSum f = localReaction();
+    ExactSum f;
+    {
+      const PhaseScope grips(clock_, RunPhase::kGripsReaction);
+      f = localReaction();
+    }
     if (comm_.size() > 1) {
+      const PhaseScope reductions(clock_, RunPhase::kReductions);
       f.normalize();
       constexpr std::size_t nc = static_cast<std::size_t>(kBondClassCount) * kMaxShells;
       std::array<std::int64_t, nc + ExactSum::kDigits> buf;
@@ -774,6 +824,7 @@ class SnapBackSolver {
   // check: every rank stops, and checkpoints, at the same step, whichever rank the
   // signal reached or whose clock says a checkpoint is due. Returns true to stop.
   bool pollStopAndCheckpoint() {
+    const PhaseScope output(clock_, RunPhase::kOutput);
     const auto now = std::chrono::steady_clock::now();
     const double minutes = scene_.output.checkpoint_minutes;
     const bool due_time = ckpt_hash_ != 0 && minutes > 0 &&
@@ -812,6 +863,7 @@ class SnapBackSolver {
   void maybeSnapshot() {
     const int n = scene_.output.snapshots;
     if (s_.snapshots_taken >= n) return;
+    const PhaseScope output(clock_, RunPhase::kOutput);
     if (crackExtent() >= static_cast<double>(s_.snapshots_taken + 1) / (n + 1)) {
       ++s_.snapshots_taken;
       obs_.onSnapshot(out_.steps, out_.time, s_.strain, nodes_);
@@ -861,6 +913,8 @@ class SnapBackSolver {
   }
 
   void flushRow(bool may_repeat_step = false) {
+    if (!row_) return;
+    const PhaseScope output(clock_, RunPhase::kOutput);
     if (row_ && (may_repeat_step || row_->step != last_flushed_step_)) {
       obs_.onHistory(*row_);
       last_flushed_step_ = row_->step;
@@ -869,6 +923,7 @@ class SnapBackSolver {
   }
 
   void progress() {
+    const PhaseScope output(clock_, RunPhase::kOutput);
     ProgressInfo p;
     p.step = out_.steps;
     p.strain = s_.strain;
@@ -894,6 +949,7 @@ class SnapBackSolver {
   const bool adr_ = scene_.solver.relaxation == "adr";
   AdaptiveRelaxation relaxation_;
   StepTimers timers_;
+  PhaseClock* clock_ = nullptr;  // timePhases()
   State s_;
   RunOutcome out_;
   std::optional<HistoryRow> row_;
