@@ -261,6 +261,31 @@ TEST_F(DriverCli, HelpAndMissingSubcommand) {
   EXPECT_TRUE(listTree(work()).empty());
 }
 
+// --version; a mistyped command named with the nearest one; the internal scale-kernel
+// left out of --help.
+TEST_F(DriverCli, VersionUnknownCommandAndHiddenInternalCommand) {
+  const ProcResult version = run({"--version"});
+  EXPECT_EQ(version.exit_code, 0) << version.describe();
+  EXPECT_TRUE(contains(version.out, "perigrain 0.")) << version.describe();
+  const ProcResult typo = run({"runn", "--quiet"});
+  EXPECT_EQ(typo.exit_code, 2) << typo.describe();
+  EXPECT_TRUE(contains(typo.err, "unknown command 'runn'")) << typo.describe();
+  EXPECT_TRUE(contains(typo.err, "did you mean 'run'?")) << typo.describe();
+  const ProcResult far = run({"frobnicate"});
+  EXPECT_EQ(far.exit_code, 2) << far.describe();
+  EXPECT_TRUE(contains(far.err, "unknown command 'frobnicate'")) << far.describe();
+  EXPECT_FALSE(contains(far.err, "did you mean")) << far.describe();
+  EXPECT_TRUE(contains(far.err, "run, pack, scale, verify, study")) << far.describe();
+  const ProcResult help = run({"--help"});
+  EXPECT_EQ(help.exit_code, 0) << help.describe();
+  for (const char* c : {"run", "pack", "scale", "verify", "study"}) EXPECT_TRUE(contains(help.out, c)) << c;
+  EXPECT_FALSE(contains(help.out, "scale-kernel")) << help.out;
+  // Still there for `perigrain scale`, which starts it.
+  const ProcResult kernel = run({"scale-kernel", "--help"});
+  EXPECT_EQ(kernel.exit_code, 0) << kernel.describe();
+  EXPECT_TRUE(listTree(work()).empty());
+}
+
 // A run stopped by solver.max_steps: exit 4, full_failure false, all outputs written.
 TEST_F(DriverCli, MaxStepsStopsUnfinishedWithOutputs) {
   writeFile(work() / "scene.toml",

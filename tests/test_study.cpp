@@ -181,6 +181,12 @@ TEST(StudyCli, BadInputExitsWithTwoAndWritesNothing) {
   p = runBin({"study", "--preset", "smoke", "--jobs", "0", "--out", (d / "o").string()}, d / "err.txt");
   EXPECT_EQ(p.code, 2) << p.err;
   EXPECT_FALSE(fs::exists(d / "o"));
+  // No study named: an error, not the start of a preset's hours of runs.
+  p = runBin({"study", "--jobs", "2", "--out", (d / "o").string()}, d / "err.txt");
+  EXPECT_EQ(p.code, 2) << p.err;
+  EXPECT_NE(p.err.find("give a study file"), std::string::npos) << p.err;
+  EXPECT_NE(p.err.find("--preset NAME"), std::string::npos) << p.err;
+  EXPECT_FALSE(fs::exists(d / "o"));
   fs::remove_all(d);
 }
 

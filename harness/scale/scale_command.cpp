@@ -248,6 +248,7 @@ int scaleDriver(const ScaleOptions& o) {
 void addScaleCommand(CLI::App& app) {
   auto k = std::make_shared<KernelOptions>();
   CLI::App* kernel = app.add_subcommand("scale-kernel", "One timed kernel run (under mpiexec) for `perigrain scale`");
+  kernel->group("");  // internal: `perigrain scale` starts it; not listed in --help
   kernel->add_option("--nx", k->nx, "Grid nodes along x")->check(CLI::Range(8, 100000))->capture_default_str();
   kernel->add_option("--ny", k->ny, "Grid nodes along y")->check(CLI::Range(8, 100000))->capture_default_str();
   kernel->add_option("--steps", k->steps, "Timed steps")->check(CLI::Range(1, 10000000))->capture_default_str();

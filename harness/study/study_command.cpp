@@ -619,6 +619,10 @@ int runStudy(const StudyOptions& o) {
     return rc == 0 ? 0 : 1;
   }
   if (!o.study_file.empty() && !o.preset.empty()) badCli("give a study file or --preset, not both");
+  // A study is hours of runs: it is never started without being named.
+  if (o.study_file.empty() && o.preset.empty())
+    badCli("give a study file (perigrain study STUDY.toml) or --preset NAME (smoke, quick, medium, paper); "
+           "perigrain study --preset quick --print-preset prints one");
   if (o.jobs < 1 || o.jobs > 1024) badCli(fmt::format("--jobs must be in [1, 1024] (got {})", o.jobs));
   if (o.threads < 0 || o.threads > 1024) badCli(fmt::format("--threads must be in [0, 1024] (got {})", o.threads));
   if (o.mpi < 0 || o.mpi > 100000) badCli(fmt::format("--mpi must be >= 1 ranks (got {})", o.mpi));
@@ -630,7 +634,7 @@ int runStudy(const StudyOptions& o) {
     ss << f.rdbuf();
     s = parseStudy(ss.str(), o.study_file);
   } else {
-    const std::string name = o.preset.empty() ? "quick" : o.preset;
+    const std::string& name = o.preset;
     std::string_view text;
     try {
       text = studyPresetText(name);
@@ -664,7 +668,7 @@ int runStudy(const StudyOptions& o) {
   if (!o.study_file.empty())
     writeFileAtomic((P.root / "study.toml").string(), readText(o.study_file));
   else
-    writeFileAtomic((P.root / "study.toml").string(), std::string(studyPresetText(o.preset.empty() ? "quick" : o.preset)));
+    writeFileAtomic((P.root / "study.toml").string(), std::string(studyPresetText(o.preset)));
   if (o.emit_slurm) {
     emitSlurm(o, s, runs, P);
     return 0;
@@ -811,7 +815,7 @@ void addStudyCommand(CLI::App& app) {
   auto o = std::make_shared<StudyOptions>();
   CLI::App* sub = app.add_subcommand(
       "study", "Run a parametric study (phi x psi x packing seeds), resumable, then aggregate d (Eq. 8) and plot");
-  sub->add_option("study", o->study_file, "Study file (TOML); without one, --preset (default quick)");
+  sub->add_option("study", o->study_file, "Study file (TOML); or --preset NAME");
   sub->add_option("--preset", o->preset, "Embedded study: smoke, quick, medium or paper");
   sub->add_option("--jobs,-j", o->jobs, "Runs at the same time")->capture_default_str();
   sub->add_option("--threads", o->threads, "OpenMP threads per run (default: cores / (jobs x ranks))");
