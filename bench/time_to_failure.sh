@@ -67,7 +67,7 @@ wall = float(s["wall_seconds"])
 print(f"scene: {s['nodes']} nodes, {s['bonds']} bonds, {s['grains']} grains, phi {s['phi_meshed']:.3f}, "
       f"psi {s['psi']}, layout {s['layout']}, ranks {s.get('ranks', 1)}")
 print(f"result: full_failure={s['full_failure']} ({s['stop_reason']}); d = {s['grain_damage_d']:.4f}, "
-      f"peak stress {s['peak_stress']:.6g}, snap-backs {s['snapbacks']}")
+      f"peak stress {s['peak_stress_over_sigma_m']:.6g}, snap-backs {s['snapbacks']}")
 print(f"wall {wall:.1f} s, {steps_total} steps, {s['kernel_passes']} kernel passes, "
       f"{wall / max(1, s['kernel_passes']) * 1e3:.2f} ms per pass, first break at step {first_break}")
 print("| phase | steps | share | wall (apportioned) |")

@@ -27,6 +27,7 @@
 #include <sstream>
 #include <string>
 #include <thread>
+#include <tuple>
 #include <vector>
 
 #include "harness/scene/scene.hpp"
@@ -601,7 +602,7 @@ TEST_F(DriverEndToEnd, SmallSampleFullFailureAndOutputs) {
   EXPECT_EQ(s.value("full_failure", false), true) << s.dump(2);
   EXPECT_EQ(s.value("threads", 0), 1);
   EXPECT_EQ(s.value("layout", ""), "stencil");
-  const double peak = s.at("peak_stress").get<double>();
+  const double peak = s.at("peak_stress_over_sigma_m").get<double>();
   EXPECT_GT(peak, 0.0);
 
   // grain_damage_d = N_g / N_tot recomputed from the last snapshot of fields.h5.
@@ -834,7 +835,14 @@ TEST_F(DriverEndToEnd, SiUnitsGiveTheSamePhysicsAsNondimensional) {
   EXPECT_EQ(si.summary.value("steps", -1), nd.summary.value("steps", -2));
   EXPECT_EQ(si.summary.value("time", -1.0), nd.summary.value("time", -2.0) * 0x1p-20);      // seconds
   EXPECT_EQ(si.summary.value("sigma_m", -1.0), nd.summary.value("sigma_m", -2.0) * 0x1p30);  // pascals
-  EXPECT_EQ(si.summary.value("peak_stress", -1.0), nd.summary.value("peak_stress", -2.0));   // normalised
+  EXPECT_EQ(si.summary.value("peak_stress_over_sigma_m", -1.0), nd.summary.value("peak_stress_over_sigma_m", -2.0));
+  EXPECT_FALSE(si.summary.contains("peak_stress")) << "a name that does not say its normalisation";
+  // Every dimensional value's unit, named beside it.
+  for (const auto& [key, si_unit, nd_unit] : std::vector<std::tuple<std::string, std::string, std::string>>{
+           {"stress_units", "Pa", "E_m"}, {"energy_units", "J/m", "E_m*D^2"}, {"time_units", "s", "D*sqrt(rho_m/E_m)"}}) {
+    EXPECT_EQ(si.summary.value(key, ""), si_unit) << key;
+    EXPECT_EQ(nd.summary.value(key, ""), nd_unit) << key;
+  }
   std::ifstream resolved(si.dir / "scene.resolved.toml");
   std::stringstream text;
   text << resolved.rdbuf();

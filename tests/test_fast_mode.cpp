@@ -305,7 +305,7 @@ TEST_F(FastModeDriver, FullFailureAgainstExactMode) {
   // arithmetic, so over a full run its state differs in the last bits. Equal
   // checksums would mean solver.precision reached no force pass.
   EXPECT_NE(summaryValue(fast.summary, "state_checksum"), summaryValue(exact.summary, "state_checksum"));
-  const double pe = exact.number("peak_stress"), pf = fast.number("peak_stress");
+  const double pe = exact.number("peak_stress_over_sigma_m"), pf = fast.number("peak_stress_over_sigma_m");
   const double de = exact.number("grain_damage_d"), df = fast.number("grain_damage_d");
   std::printf("driver, fast vs exact: peak %.17g vs %.17g (rel %.3g), d %.6f vs %.6f, steps %s vs %s, "
               "broken %s vs %s\n",

@@ -354,7 +354,8 @@ TEST(SnapBackRegression, ResidualLigamentDoesNotKeepTheGripsLoading) {
   EXPECT_LT(e.released_per_ligament, 1.15) << "dissipated " << e.released_per_ligament << " G per unit ligament: "
                                            << e.summary.dump(2);
   EXPECT_GT(e.released_per_ligament, 1.0);
-  EXPECT_LT(std::abs(e.summary.at("final_stress").get<double>()), 0.01 * e.summary.at("peak_stress").get<double>());
+  EXPECT_LT(std::abs(e.summary.at("final_stress_over_sigma_m").get<double>()),
+            0.01 * e.summary.at("peak_stress_over_sigma_m").get<double>());
   // The last applied strain: close to the peak's, not ~10x it.
   EXPECT_LT(e.final_strain_over_peak, 2.0);
 }

@@ -551,11 +551,16 @@ void RunDriver::writeSummary(const GrainDamage& damage, std::uint64_t checksum) 
   j["damage_grain_N_g"] = damage.n_grain;
   j["damage_total_N_tot"] = damage.n_total;
   j["grain_damage_d"] = damage.d();
-  j["peak_stress"] = out.peak_stress;
+  // Stresses over the matrix strength (as history.csv's stress_over_sigma_m); sigma_m,
+  // the energies and the times in the scene's units, named beside them.
+  j["peak_stress_over_sigma_m"] = out.peak_stress;
   j["strain_at_peak"] = out.strain_at_peak;
-  j["final_stress"] = out.final_stress;
+  j["final_stress_over_sigma_m"] = out.final_stress;
   j["units"] = units.name;
   j["sigma_m"] = dc_.sigma_m * units.stress;
+  j["stress_units"] = units.stress_name;
+  j["energy_units"] = units.energy_name;
+  j["time_units"] = units.time_name;
   j["released_energy"] = out.released_energy * units.energy;
   j["kappa"] = dc_.kappa * units.energy;
   j["snapbacks"] = out.snapbacks;

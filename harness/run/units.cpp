@@ -8,10 +8,15 @@ UnitScales unitScales(const Scene& s) {
   UnitScales u;
   if (s.units.system != "SI") return u;
   const double D = s.units.mean_diameter, E0 = s.materials.matrix.E, rho0 = s.materials.matrix.density;
+  u.length = D;
   u.time = D * std::sqrt(rho0 / E0);
   u.energy = E0 * D * D;  // J per metre of thickness
   u.stress = E0;
   u.name = "SI";
+  u.length_name = "m";
+  u.time_name = "s";
+  u.stress_name = "Pa";
+  u.energy_name = "J/m";
   return u;
 }
 

@@ -9,10 +9,12 @@
 
 namespace perigrain {
 
-// One solver unit of time, energy and stress in the scene's units (1 when nondimensional).
+// One solver unit of length, time, energy and stress in the scene's units (1 when
+// nondimensional), and the names the outputs give those units.
 struct UnitScales {
-  double time = 1.0, energy = 1.0, stress = 1.0;
+  double length = 1.0, time = 1.0, energy = 1.0, stress = 1.0;
   std::string name = "nondimensional";
+  std::string length_name = "D", time_name = "D*sqrt(rho_m/E_m)", stress_name = "E_m", energy_name = "E_m*D^2";
 };
 
 UnitScales unitScales(const Scene& s);

@@ -335,7 +335,7 @@ def tables(st, out, measure_rows):
             continue
         lines.append(f"| {a['phi']} | {a['psi']} | {a['samples']} | {fnum(a['d']):.3f} | {fnum(a['d_std']):.3f} | "
                      f"{fnum(a['d_bulk']):.3f} | {a['broken_matrix']} | {a['broken_grain']} | {a['broken_interface']} | "
-                     f"{a['broken_inter_grain']} | {fnum(a['peak_stress_mean']):.3f} ± {fnum(a['peak_stress_std']):.3f} |")
+                     f"{a['broken_inter_grain']} | {fnum(a['peak_stress_over_sigma_m_mean']):.3f} ± {fnum(a['peak_stress_over_sigma_m_std']):.3f} |")
     lines += ["", "| phi | psi | grains reached (crossed) | paths | convergence c (mean ± s.e.) | mean abs y'_mid |",
               "|---|---|---|---|---|---|"]
     for m in measure_rows:

@@ -439,7 +439,8 @@ int aggregate(const fs::path& root, bool quiet) {
   std::map<std::pair<double, double>, Acc> acc;
   std::string runs_csv =
       "id,phi,psi,seed,status,full_failure,d,broken_matrix,broken_grain,broken_interface,broken_inter_grain,N_g,N_tot,"
-      "peak_stress,strain_at_peak,snapbacks,steps,nodes,bonds,grains,phi_meshed,wall_seconds,threads,ranks\n";
+      "peak_stress_over_sigma_m,strain_at_peak,snapbacks,steps,nodes,bonds,grains,phi_meshed,wall_seconds,threads,"
+      "ranks\n";
   Paths P{root};
   int missing = 0, post_errors = 0;
   for (const auto& r : rows) {
@@ -465,7 +466,7 @@ int aggregate(const fs::path& root, bool quiet) {
     const double d = nt > 0 ? static_cast<double>(ng) / nt : 0.0;
     runs_csv += fmt::format("{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n", r.id,
                             gShort(r.phi), gShort(r.psi), r.seed, full ? "ok" : "not_full_failure", full ? 1 : 0,
-                            g17(d), b[0], b[1], b[2], b[3], ng, nt, g17(j.value("peak_stress", 0.0)),
+                            g17(d), b[0], b[1], b[2], b[3], ng, nt, g17(j.value("peak_stress_over_sigma_m", 0.0)),
                             g17(j.value("strain_at_peak", 0.0)), j.value("snapbacks", 0), j.value("steps", 0),
                             j.value("nodes", 0), j.value("bonds", 0), j.value("grains", 0),
                             g17(j.value("phi_meshed", 0.0)), g17(j.value("wall_seconds", 0.0)), j.value("threads", 0),
@@ -478,7 +479,7 @@ int aggregate(const fs::path& root, bool quiet) {
     a.ng += ng;
     a.ntot += nt;
     a.d.push_back(d);
-    a.peak.push_back(j.value("peak_stress", 0.0));
+    a.peak.push_back(j.value("peak_stress_over_sigma_m", 0.0));
     try {
       postProcessRun(P, r.id);
     } catch (const std::exception& e) {
@@ -497,7 +498,7 @@ int aggregate(const fs::path& root, bool quiet) {
   };
   std::string csv =
       "phi,psi,d,d_std,broken_matrix,broken_grain,broken_interface,broken_inter_grain,samples,N_g,N_tot,d_mean,"
-      "peak_stress_mean,peak_stress_std,excluded,missing,d_bulk\n";
+      "peak_stress_over_sigma_m_mean,peak_stress_over_sigma_m_std,excluded,missing,d_bulk\n";
   for (const auto& [k, a] : acc) {
     const auto [dm, ds] = meanStd(a.d);
     const auto [pm, ps] = meanStd(a.peak);

@@ -151,7 +151,7 @@ ordered_json zooEntry(const ZooScene& z, const DriverRun& r) {
       f.energy_per_relaxation.empty() ? std::nan("")
                                       : *std::max_element(f.energy_per_relaxation.begin(), f.energy_per_relaxation.end());
   j["fraction_within_kappa_band"] = fractionWithin(f.energy_per_relaxation, kKappaLow, kKappaHigh);
-  j["peak_stress_over_sigma_m"] = s.value("peak_stress", 0.0);
+  j["peak_stress_over_sigma_m"] = s.value("peak_stress_over_sigma_m", 0.0);
   j["grain_damage_d"] = s.value("grain_damage_d", 0.0);
   j["wall_seconds"] = s.value("wall_seconds", 0.0);
   // Every run that ends in full failure has crossed (the solver sets the step at
@@ -185,13 +185,13 @@ ordered_json runZoo(const QuasiStaticOptions& o, const std::string& exe, const f
 ordered_json validationEntry(const ordered_json& ref, const std::string& preset, const DriverRun& r,
                              const fs::path& reference_dir) {
   const fs::path ref_dir = reference_dir / ref.at("dir").get<std::string>();
-  const double ref_peak = ref.value("peak_stress", 0.0), ref_d = ref.value("grain_damage_d", 0.0);
+  const double ref_peak = ref.value("peak_stress_over_sigma_m", 0.0), ref_d = ref.value("grain_damage_d", 0.0);
   const auto& s = r.summary;
   ordered_json j;
   j["scene"] = ref.at("name");
   j["preset"] = preset;
   j["full_failure"] = s.value("full_failure", false);
-  j["peak_rel_error"] = ref_peak > 0 ? s.value("peak_stress", 0.0) / ref_peak - 1 : std::nan("");
+  j["peak_rel_error"] = ref_peak > 0 ? s.value("peak_stress_over_sigma_m", 0.0) / ref_peak - 1 : std::nan("");
   j["d_error"] = s.value("grain_damage_d", 0.0) - ref_d;
   j["jaccard"] = jaccard(readBrokenBonds(r.dir / "broken_bonds.csv"), readBrokenBonds(ref_dir / "broken_bonds.csv"));
   j["kernel_passes"] = s.value("kernel_passes", 0LL);

@@ -48,7 +48,7 @@ RunRecord runCase(const ReferenceCase& c, const fs::path& out, const std::string
   r.summary = run.summary;
   std::fprintf(stderr, "  %-40s exit %d%s  events %6lld  peak %.4f  d %.4f  %7.1f s\n", c.name.c_str(),
                r.exit_code, r.reused ? " (reused)" : "", static_cast<long long>(r.summary.value("steps", 0LL)),
-               r.summary.value("peak_stress", 0.0), r.summary.value("grain_damage_d", 0.0),
+               r.summary.value("peak_stress_over_sigma_m", 0.0), r.summary.value("grain_damage_d", 0.0),
                r.summary.value("wall_seconds", 0.0));
   return r;
 }
@@ -68,7 +68,7 @@ ordered_json recordJson(const RunRecord& r, const fs::path& out) {
   j["full_failure"] = s.value("full_failure", false);
   j["events"] = s.value("steps", 0LL);
   j["nodes"] = s.value("nodes", 0LL);
-  j["peak_stress"] = s.value("peak_stress", 0.0);
+  j["peak_stress_over_sigma_m"] = s.value("peak_stress_over_sigma_m", 0.0);
   j["strain_at_peak"] = s.value("strain_at_peak", 0.0);
   j["grain_damage_d"] = s.value("grain_damage_d", 0.0);
   j["snapbacks"] = s.value("snapbacks", 0LL);

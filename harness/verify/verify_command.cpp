@@ -159,7 +159,7 @@ RunResult runDriver(Ctx& ctx, const std::string& name, const std::vector<std::st
     const auto j = nlohmann::json::parse(in, nullptr, false);
     if (!j.is_discarded()) {
       r.full_failure = j.value("full_failure", false);
-      r.peak = j.value("peak_stress", 0.0);
+      r.peak = j.value("peak_stress_over_sigma_m", 0.0);
       r.d = j.value("grain_damage_d", 0.0);
       r.released = j.value("released_energy", 0.0);
       r.strain_at_peak = j.value("strain_at_peak", 0.0);
@@ -179,7 +179,7 @@ RunResult runDriver(Ctx& ctx, const std::string& name, const std::vector<std::st
   jr["layout"] = layout.empty() ? "stencil" : layout;
   jr["exit_code"] = r.exit_code;
   jr["reused"] = reused;
-  jr["peak_stress"] = r.peak;
+  jr["peak_stress_over_sigma_m"] = r.peak;
   jr["grain_damage_d"] = r.d;
   jr["released_energy"] = r.released;
   jr["steps"] = r.steps;
