@@ -62,6 +62,9 @@ endif()
 add_subdirectory(kernel)
 add_subdirectory(layouts)
 add_subdirectory(harness)
+add_subdirectory(python)
+# The example scenes and studies, beside the scripts.
+install(DIRECTORY examples/ DESTINATION share/perigrain/examples)
 
 if(PERIGRAIN_BUILD_TESTS)
   enable_testing()

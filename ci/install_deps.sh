@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # The one place PeriGrain's dependencies are installed (Debian 12 packages only).
 # Called by .ci/run and by the README's Quick start. Idempotent; needs root (or sudo).
+# PERIGRAIN_WITH_PARAVIEW=1 also installs ParaView (pvbatch, ~450 MB) and a virtual X
+# server for it: the slow-tier test that opens fields.xmf in ParaView's XDMF readers.
 set -euo pipefail
 
 PACKAGES=(
@@ -11,8 +13,11 @@ PACKAGES=(
   libhdf5-dev libhdf5-openmpi-dev hdf5-tools
   libbenchmark-dev googletest libgtest-dev libgmock-dev
   libtomlplusplus-dev libcli11-dev nlohmann-json3-dev libfmt-dev libspdlog-dev libstb-dev
-  python3 python3-matplotlib python3-numpy
+  python3 python3-matplotlib python3-numpy python3-h5py python3-pandas python3-meshio
 )
+if [ "${PERIGRAIN_WITH_PARAVIEW:-0}" = "1" ]; then
+  PACKAGES+=(paraview python3-paraview xvfb xauth)
+fi
 
 missing=()
 for p in "${PACKAGES[@]}"; do

@@ -120,3 +120,26 @@ add_test(NAME verify_quasi_static
 set_tests_properties(verify_quasi_static PROPERTIES TIMEOUT 7200 LABELS slow ENVIRONMENT "OMP_NUM_THREADS=1")
 perigrain_kernel_test(test_halo_pack test_halo_pack.cpp)
 perigrain_kernel_test(test_layout_registry test_layout_registry.cpp)
+# --- outputs as the field's tools read them (Python: /usr/bin/python3 with meshio,
+# h5py, pandas, matplotlib from ci/install_deps.sh) ---
+# Without that interpreter each test reports itself skipped (exit 77) with the reason.
+set(PERIGRAIN_TEST_PYTHON /usr/bin/python3)
+foreach(t fields_readers package)
+  if(EXISTS ${PERIGRAIN_TEST_PYTHON})
+    add_test(NAME python_${t}
+             COMMAND ${PERIGRAIN_TEST_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/python/test_${t}.py
+                     $<TARGET_FILE:perigrain> ${CMAKE_CURRENT_BINARY_DIR}/python_${t})
+  else()
+    add_test(NAME python_${t} COMMAND sh -c "echo 'SKIPPED: no ${PERIGRAIN_TEST_PYTHON}'; exit 77")
+  endif()
+  set_tests_properties(python_${t} PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77
+                       ENVIRONMENT "OMP_NUM_THREADS=1;OMP_WAIT_POLICY=passive")
+endforeach()
+# ParaView's three XDMF readers through headless pvbatch, every step, the damage
+# rendered (slow: ParaView is installed by PERIGRAIN_WITH_PARAVIEW=1 ci/install_deps.sh;
+# without pvbatch the test reports itself skipped).
+add_test(NAME paraview_fields
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/paraview/run_pvbatch.sh $<TARGET_FILE:perigrain>
+                 ${CMAKE_CURRENT_BINARY_DIR}/paraview_fields)
+set_tests_properties(paraview_fields PROPERTIES TIMEOUT 600 LABELS slow SKIP_RETURN_CODE 77
+                     ENVIRONMENT "OMP_NUM_THREADS=1;OMP_WAIT_POLICY=passive")

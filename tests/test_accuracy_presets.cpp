@@ -279,6 +279,7 @@ TEST(CrackPath, ReadsTheLastSnapshotOfFieldsH5) {
   sf.nx = nx, sf.ny = ny, sf.dx = 0.1;
   sf.phase.assign(nx * ny, 0);
   sf.grain.assign(nx * ny, -1);
+  sf.initial_bonds.assign(nx * ny, 28);
   const std::vector<double> zero(nx * ny, 0.0);
   const auto first = straightCrack(nx, ny, 6, nx), last = straightCrack(nx, ny, 9, nx);
   {

@@ -287,6 +287,29 @@ TEST_F(DriverCli, VersionUnknownCommandAndHiddenInternalCommand) {
   EXPECT_TRUE(listTree(work()).empty());
 }
 
+// Without a Python that draws (here: none at all), the built-in plotter draws the
+// two PNGs and says why; --no-figures draws none.
+TEST_F(DriverCli, FiguresFallBackToTheBuiltInPlotter) {
+  writeFile(work() / "scene.toml",
+            "[sample]\nwidth = 4.0\nheight = 4.0\nnodes_per_diameter = 8\nnotch_length = 0.8\n"
+            "[solver]\nmax_steps = 10\n");
+  const fs::path out = work() / "builtin";
+  const ProcResult r = runPerigrain({"run", "scene.toml", "--quiet", "--out", out.string()}, work(), capture(),
+                                    {{"PERIGRAIN_PYTHON", (work() / "no-such-python").string()}});
+  ASSERT_EQ(r.exit_code, 4) << r.describe();
+  EXPECT_TRUE(contains(r.err, "cannot be run")) << r.describe();
+  EXPECT_TRUE(contains(r.err, "built-in plotter")) << r.describe();
+  for (const char* png : {"crack.png", "stress_strain.png"})
+    EXPECT_EQ(readFile(out / png).substr(0, 8), std::string("\x89PNG\r\n\x1a\n", 8)) << png;
+  EXPECT_FALSE(fs::exists(out / "crack.svg"));
+  const fs::path none = work() / "none";
+  const ProcResult q = run({"run", "scene.toml", "--quiet", "--no-figures", "--out", none.string()});
+  ASSERT_EQ(q.exit_code, 4) << q.describe();
+  EXPECT_TRUE(fs::is_regular_file(none / "fields.h5"));
+  for (const char* f : {"crack.png", "stress_strain.png", "crack.svg", "stress_strain.svg"})
+    EXPECT_FALSE(fs::exists(none / f)) << f;
+}
+
 // A run stopped by solver.max_steps: exit 4, full_failure false, all outputs written.
 TEST_F(DriverCli, MaxStepsStopsUnfinishedWithOutputs) {
   writeFile(work() / "scene.toml",
@@ -573,6 +596,12 @@ std::string checkValues(const std::string& out) {
   return nl == std::string::npos ? std::string{} : out.substr(nl + 1);
 }
 
+// Secant stiffness of an elastic jump's row against the row before it: equal but for
+// the bonds' geometric nonlinearity and the equilibrium tolerance (up to 2% measured on
+// late, lightly loaded jumps). A row pairing the strain of one state with the stress of
+// the other would be off by the jump's whole factor: the test allows a quarter of it.
+constexpr double kJumpSecantFloor = 2e-3, kJumpSecantShareOfJump = 0.25;
+
 TEST_F(DriverEndToEnd, SmallSampleFullFailureAndOutputs) {
   const RunRecord& r = base();
   ASSERT_EQ(r.proc.exit_code, 0) << r.proc.describe();
@@ -683,6 +712,23 @@ TEST_F(DriverEndToEnd, SmallSampleFullFailureAndOutputs) {
   }
   EXPECT_GT(equilibria, 0);
   EXPECT_EQ(equilibria, s.at("equilibria").get<std::int64_t>());
+  // An elastic jump scales the state at rest before it: its row pairs the scaled strain
+  // with the reaction of the scaled state, so its secant stiffness is the one of the
+  // row before.
+  int jumps = 0;
+  for (std::size_t i = 1; i < h.rows.size(); ++i) {
+    if (h.rows[i][10] != "elastic_jump") continue;
+    ++jumps;
+    const auto& before = h.rows[i - 1];
+    const double e0 = std::stod(before[2]), s0 = std::stod(before[3]);
+    const double e1 = std::stod(h.rows[i][2]), s1 = std::stod(h.rows[i][3]);
+    EXPECT_GT(e1, e0) << "elastic jump at step " << h.rows[i][0];
+    ASSERT_GT(e0, 0.0);
+    EXPECT_NEAR((s1 / e1) / (s0 / e0), 1.0, std::max(kJumpSecantFloor, kJumpSecantShareOfJump * (e1 / e0 - 1.0)))
+        << "elastic jump at step " << h.rows[i][0] << ": (" << e1 << ", " << s1 << ") after " << before[10] << " ("
+        << e0 << ", " << s0 << ")";
+  }
+  EXPECT_GT(jumps, 0);
   EXPECT_LE(s.at("max_equilibrium_residual").get<double>(), tolerance);
   EXPECT_GE(peak, history_max);
   EXPECT_GT(history_max, 0.5 * peak);  // the history samples the peak region too

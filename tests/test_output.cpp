@@ -1,4 +1,5 @@
-// Output layer: atomic small files, the HDF5/XDMF field writer, crack maps and line plots.
+// Output layer: atomic small files, the HDF5/XDMF field writer and reader, the built-in
+// crack maps and line plots.
 #include <gtest/gtest.h>
 #include <hdf5.h>
 #include <stb/stb_image.h>
@@ -11,6 +12,7 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <optional>
 #include <set>
 #include <sstream>
 #include <string>
@@ -19,6 +21,8 @@
 #include "harness/io/atomic_file.hpp"
 #include "harness/io/fields_file.hpp"
 #include "harness/io/plot.hpp"
+#include "harness/run/progress_eta.hpp"
+#include "harness/run/run_figures.hpp"
 
 // In perigrain so that gtest finds them by argument-dependent lookup.
 namespace perigrain {
@@ -164,8 +168,24 @@ StaticFields smallFields() {
   for (int i = 0; i < kN; ++i) {
     f.phase.push_back(i % 5 == 0 ? kPhaseGrain : i == 17 ? kPhaseVoid : kPhaseMatrix);
     f.grain.push_back(f.phase.back() == kPhaseGrain ? i / 5 : -1);
+    f.initial_bonds.push_back(f.phase.back() == kPhaseVoid ? 0 : static_cast<std::uint16_t>(8 + i % 21));
   }
   return f;
+}
+
+std::string readStringAttribute(hid_t file, const std::string& object, const char* name) {
+  hid_t attr = H5Aopen_by_name(file, object.c_str(), name, H5P_DEFAULT, H5P_DEFAULT);
+  EXPECT_GE(attr, 0) << object << "@" << name;
+  if (attr < 0) return {};
+  hid_t type = H5Aget_type(attr);
+  EXPECT_GT(H5Tis_variable_str(type), 0) << object << "@" << name << ": h5py reads variable-length strings as str";
+  char* text = nullptr;
+  EXPECT_GE(H5Aread(attr, type, &text), 0);
+  std::string value = text ? text : "";
+  H5free_memory(text);
+  H5Tclose(type);
+  H5Aclose(attr);
+  return value;
 }
 
 struct SnapshotData {
@@ -210,6 +230,20 @@ void expectFileMatches(const std::string& h5_path, int count) {
     }
   EXPECT_EQ(readDataset<std::uint8_t>(file, "/phase", H5T_NATIVE_UINT8, H5T_STD_U8LE, {kN}), f.phase);
   EXPECT_EQ(readDataset<std::int32_t>(file, "/grain_id", H5T_NATIVE_INT32, H5T_STD_I32LE, {kN}), f.grain);
+  EXPECT_EQ(readDataset<std::uint16_t>(file, "/initial_bonds", H5T_NATIVE_UINT16, H5T_STD_U16LE, {kN}),
+            f.initial_bonds);
+  const auto index = readDataset<std::int64_t>(file, "/node_index", H5T_NATIVE_INT64, H5T_STD_I64LE, {kN, 1});
+  for (int i = 0; i < static_cast<int>(index.size()); ++i) EXPECT_EQ(index[i], i);
+  // Units and legend: what a reader needs to interpret the numbers.
+  EXPECT_EQ(readStringAttribute(file, "/", "format"), "perigrain-fields 2");
+  EXPECT_EQ(readStringAttribute(file, "/", "unit_system"), "nondimensional");
+  EXPECT_EQ(readStringAttribute(file, "/", "length_units"), "D");
+  EXPECT_EQ(readStringAttribute(file, "/", "phase_legend"), "0 = matrix, 1 = grain, 255 = void");
+  EXPECT_EQ(readStringAttribute(file, "/phase", "legend"), "0 = matrix, 1 = grain, 255 = void");
+  EXPECT_EQ(readAttribute<std::uint8_t>(file, "/phase", "void", H5T_NATIVE_UINT8), kPhaseVoid);
+  EXPECT_EQ(readStringAttribute(file, "/coordinates", "units"), "D");
+  for (const char* d : {"/coordinates", "/node_index", "/phase", "/grain_id", "/initial_bonds"})
+    EXPECT_FALSE(readStringAttribute(file, d, "description").empty()) << d;
 
   for (int k = 0; k < count; ++k) {
     const SnapshotData s = makeSnapshot(k);
@@ -219,7 +253,17 @@ void expectFileMatches(const std::string& h5_path, int count) {
     EXPECT_EQ(readAttribute<std::int64_t>(file, g, "step", H5T_NATIVE_INT64), s.step);
     EXPECT_EQ(readAttribute<double>(file, g, "time", H5T_NATIVE_DOUBLE), s.time);
     EXPECT_EQ(readAttribute<double>(file, g, "strain", H5T_NATIVE_DOUBLE), s.strain);
+    EXPECT_EQ(readStringAttribute(file, g, "time_units"), f.units.time);
     EXPECT_EQ(readDataset<std::uint16_t>(file, g + "/damage", H5T_NATIVE_UINT16, H5T_STD_U16LE, {kN}), s.damage);
+    EXPECT_EQ(readStringAttribute(file, g + "/damage", "units"), "bonds");
+    // The 0-1 fraction of the node's initial bonds that are broken (0 where it has none).
+    const auto fraction = readDataset<float>(file, g + "/damage_fraction", H5T_NATIVE_FLOAT, H5T_IEEE_F32LE, {kN});
+    ASSERT_EQ(fraction.size(), static_cast<std::size_t>(kN));
+    for (int i = 0; i < kN; ++i) {
+      const float expect = f.initial_bonds[i] > 0 ? static_cast<float>(double(s.damage[i]) / f.initial_bonds[i]) : 0.0f;
+      EXPECT_EQ(fraction[i], expect) << g << " node " << i;
+    }
+    EXPECT_EQ(readStringAttribute(file, g + "/damage_fraction", "units"), "1");
     auto disp = readDataset<double>(file, g + "/displacement", H5T_NATIVE_DOUBLE, H5T_IEEE_F64LE, {kN, 3});
     ASSERT_EQ(disp.size(), 3u * kN);
     for (int i = 0; i < kN; ++i) {
@@ -283,7 +327,7 @@ void expectXmfMatches(const std::string& xmf_path, const std::string& h5_path, c
     ++items;
   }
   H5Fclose(file);
-  EXPECT_EQ(items, count * 5);  // geometry + 4 attributes per grid
+  EXPECT_EQ(items, count * 8);  // topology, geometry + 6 attributes per grid
 
   const std::string prefix = h5_name + ":/snapshot_";
   for (std::size_t pos = xml.find(prefix); pos != std::string::npos; pos = xml.find(prefix, pos + 1))
@@ -317,7 +361,9 @@ void expectXmfMatches(const std::string& xmf_path, const std::string& h5_path, c
     EXPECT_EQ(std::strtod(strains[k].c_str(), nullptr), s.strain);
   }
   if (count > 0) {
-    EXPECT_NE(xml.find("TopologyType=\"2DSMesh\" Dimensions=\"5 7\""), std::string::npos) << "ny nx";
+    // One vertex cell per node: what ParaView's three XDMF readers and meshio all read.
+    EXPECT_NE(xml.find("TopologyType=\"Polyvertex\" NumberOfElements=\"35\""), std::string::npos) << xml;
+    EXPECT_EQ(xml.find("SMesh"), std::string::npos) << "a structured topology over N-long datasets";
   }
 }
 
@@ -443,6 +489,48 @@ TEST_F(OutputTest, FieldsWriterRejectsWrongSizes) {
   expectFileMatches(path("fields.h5"), 1);
 }
 
+TEST_F(OutputTest, FieldsWriterRejectsMissingInitialBonds) {
+  StaticFields bad = smallFields();
+  bad.initial_bonds.pop_back();
+  EXPECT_THROW(FieldsWriter(dir_.string(), bad), std::invalid_argument);
+}
+
+// The one reader (restart, study, verify): what the writer wrote, units included.
+TEST_F(OutputTest, FieldsReaderReadsBackStaticFieldsUnitsAndSnapshots) {
+  StaticFields f = smallFields();
+  f.units = FieldUnits{"SI", "m", "s"};
+  {
+    FieldsWriter w(dir_.string(), f);
+    writeSnapshot(w, makeSnapshot(0));
+    writeSnapshot(w, makeSnapshot(1));
+    w.finish();
+  }
+  const std::optional<FieldsReader> r = FieldsReader::open(path("fields.h5"));
+  ASSERT_TRUE(r.has_value());
+  EXPECT_EQ(r->snapshotCount(), 2);
+  StaticFields back;
+  ASSERT_TRUE(r->staticFields(back));
+  EXPECT_EQ(back.phase, f.phase);
+  EXPECT_EQ(back.grain, f.grain);
+  EXPECT_EQ(back.initial_bonds, f.initial_bonds);
+  EXPECT_EQ(back.units.system, "SI");
+  EXPECT_EQ(back.units.length, "m");
+  EXPECT_EQ(back.units.time, "s");
+  FieldsSnapshot snap;
+  ASSERT_TRUE(r->snapshot(1, snap));
+  const SnapshotData s = makeSnapshot(1);
+  EXPECT_EQ(snap.step, s.step);
+  EXPECT_EQ(snap.time, s.time);
+  EXPECT_EQ(snap.damage, s.damage);
+  EXPECT_EQ(snap.ux, s.ux);
+  EXPECT_EQ(snap.uy, s.uy);
+  EXPECT_FALSE(r->snapshot(2, snap));
+  const std::string xml = readText(path("fields.xmf"));
+  EXPECT_NE(xml.find("<Information Name=\"time_units\" Value=\"s\"/>"), std::string::npos) << xml;
+  EXPECT_NE(xml.find("<Information Name=\"phase_legend\" Value=\"0 = matrix, 1 = grain, 255 = void\"/>"),
+            std::string::npos);
+}
+
 // ---- crack map ----------------------------------------------------------------------------
 
 TEST(CrackMapFrame, PixelsAndNodesAgreeAndEveryNodeIsShown) {
@@ -499,7 +587,7 @@ TEST_F(OutputTest, CrackMapColours) {
       f.grain.push_back(in_grain ? 0 : -1);
     }
   f.phase[3 * f.nx + 35] = kPhaseVoid;
-  damage[17 * f.nx + 30] = 20;  // near the top
+  damage[17 * f.nx + 30] = 5;   // near the top, mid-scale
   damage[10 * f.nx + 22] = 28;  // in the grain
   const std::string png = path("crack.png");
   renderCrackMap(png, f, damage, 28, /*notch_length=*/8.0, /*notch_y=*/5.0, "phi = 0.5, psi = 4");
@@ -517,17 +605,18 @@ TEST_F(OutputTest, CrackMapColours) {
   EXPECT_EQ(node(5, 3), kMatrixTone);
   EXPECT_EQ(node(22, 12), kGrainTone);
   EXPECT_EQ(node(35, 3), kVoidTone);
-  EXPECT_EQ(node(30, 17), sequentialColor(20.0 / 28));
+  EXPECT_EQ(node(30, 17), damageColor(5, 28));
+  EXPECT_EQ(node(30, 17), sequentialColor(1.0 - 5.0 / 14));
   EXPECT_NE(node(30, 17), kMatrixTone);
-  EXPECT_EQ(node(22, 10), sequentialColor(1.0));
+  EXPECT_EQ(node(22, 10), damageColor(14, 28)) << "beyond the top of the scale: its colour";
   EXPECT_EQ(node(30, 2), kMatrixTone) << "mirror image of the damaged node: y is not flipped";
   EXPECT_LT(fr.pixelOfNode(30, 17).second, fr.map_y0 + fr.map_height / 2);
 
-  // Notch at y = 5 (mid-height) from x = 0 to 8 (of 20): dark there, not beyond.
+  // Notch at y = 5 (mid-height) from x = 0 to 8 (of 20): there, not beyond.
   const int notch_row = fr.map_y0 + fr.map_height / 2;
   for (double x : {0.1, 2.0, 7.5}) {
     const int px = fr.map_x0 + static_cast<int>(x / 20.0 * fr.map_width);
-    EXPECT_LT(brightness(img.at(px, notch_row)), 200) << "notch at x = " << x;
+    EXPECT_EQ(img.at(px, notch_row), kNotchTone) << "notch at x = " << x;
   }
   EXPECT_EQ(img.at(fr.map_x0 + static_cast<int>(17.0 / 20.0 * fr.map_width), notch_row), kMatrixTone);
   // Title: dark text pixels above the map.
@@ -535,10 +624,26 @@ TEST_F(OutputTest, CrackMapColours) {
   for (int y = 0; y < fr.map_y0; ++y)
     for (int x = 0; x < img.width; ++x) dark += brightness(img.at(x, y)) < 200;
   EXPECT_GT(dark, 50);
-  // Colour bar right of the map, top = full damage.
+  // Colour bar right of the map, top = the top of the scale.
   bool bar_top = false;
-  for (int x = fr.map_x0 + fr.map_width; x < img.width; ++x) bar_top |= img.at(x, fr.map_y0) == sequentialColor(1.0);
+  for (int x = fr.map_x0 + fr.map_width; x < img.width; ++x) bar_top |= img.at(x, fr.map_y0) == damageColor(14, 28);
   EXPECT_TRUE(bar_top);
+}
+
+// The scale every crack map shares (perigrain.figures.DAMAGE_CMAP = inferno_r over
+// 0 .. neighbours / 2): darker with more broken bonds, one colour from the top on, the
+// notch's tone apart from all of it.
+TEST(CrackMapScale, DarkensToItsTopAtHalfTheNeighbours) {
+  EXPECT_EQ(damageScaleTop(28), 14);
+  EXPECT_EQ(damageScaleTop(1), 1);
+  int previous = brightness(damageColor(0, 28));
+  for (int n = 1; n <= 14; ++n) {
+    EXPECT_LT(brightness(damageColor(n, 28)), previous) << n;
+    previous = brightness(damageColor(n, 28));
+    EXPECT_NE(damageColor(n, 28), kNotchTone);
+  }
+  for (int n : {15, 20, 28, 60}) EXPECT_EQ(damageColor(n, 28), damageColor(14, 28)) << n;
+  EXPECT_EQ(damageColor(14, 28), sequentialColor(0.0));
 }
 
 TEST_F(OutputTest, CrackMapDownscaleKeepsIsolatedDamage) {
@@ -557,7 +662,7 @@ TEST_F(OutputTest, CrackMapDownscaleKeepsIsolatedDamage) {
   const CrackMapFrame fr = crackMapFrame(f.nx, f.ny);
   EXPECT_LE(fr.map_width, 800);
   auto [x, y] = fr.pixelOfNode(1234, 7);
-  EXPECT_EQ(img.at(x, y), sequentialColor(1.0));
+  EXPECT_EQ(img.at(x, y), damageColor(28, 28));
   auto [x2, y2] = fr.pixelOfNode(100, 7);
   EXPECT_EQ(img.at(x2, y2), kMatrixTone);
 }
@@ -668,4 +773,71 @@ TEST_F(OutputTest, LinePlotDegenerateInputsDoNotCrash) {
   for (int y = 0; y < single.height; ++y)
     for (int x = 0; x < single.width; ++x) red_pixels += single.at(x, y) == red;
   EXPECT_GT(red_pixels, 4);
+}
+
+// ---- the stress-strain envelope (paper, Fig. 2) and the built-in figure ------------------
+
+// The envelope's rows from a snap-back history's events: the first snap-back trigger
+// after each start of loading, the equilibria, the ramp through the equilibria before
+// the first peak.
+TEST(StressStrainEnvelope, PeaksAreTheFirstTriggerAfterEachStartOfLoading) {
+  const std::vector<std::string> ev{"start", "equilibrium", "elastic_jump", "", "snapback", "", "snapback", "",
+                                    "equilibrium", "elastic_jump", "snapback", "snapback", "equilibrium", "final"};
+  const StressStrainEnvelope env = stressStrainEnvelope(ev);
+  EXPECT_EQ(env.peaks, (std::vector<std::size_t>{4, 10}));
+  EXPECT_EQ(env.equilibria, (std::vector<std::size_t>{1, 8, 12}));
+  EXPECT_EQ(env.ramp, (std::vector<std::size_t>{1, 4}));
+  EXPECT_TRUE(stressStrainEnvelope({"start", "", "final"}).peaks.empty());
+  EXPECT_TRUE(stressStrainEnvelope({"start", "", "final"}).ramp.empty());
+}
+
+TEST_F(OutputTest, BuiltInStressStrainFigureDrawsTheEnvelope) {
+  HistorySeries h;
+  const std::vector<std::string> ev{"start", "equilibrium", "elastic_jump", "", "snapback", "", "equilibrium", "final"};
+  const std::vector<double> e{1e-5, 1e-5, 1e-4, 1.5e-4, 2e-4, 1.8e-4, 1.8e-4, 3e-4};
+  const std::vector<double> s{0.02, 0.02, 0.2, 0.3, 0.4, 0.25, 0.2, 0.0};
+  for (std::size_t i = 0; i < ev.size(); ++i) h.add(e[i], s[i], ev[i]);
+  for (bool event_solver : {false, true}) {
+    const std::string png = path(event_solver ? "event.png" : "snapback.png");
+    drawStressStrainPng(png, h, event_solver, "t");
+    ASSERT_TRUE(hasPngSignature(png));
+    const Png img = loadPng(png);
+    int red = 0;  // the envelope's colour, matplotlib's tab:red
+    for (int y = 0; y < img.height; ++y)
+      for (int x = 0; x < img.width; ++x) red += img.at(x, y) == Rgb{214, 39, 40};
+    EXPECT_GT(red, 100) << png;
+  }
+}
+
+// ---- the ETA's steps left -----------------------------------------------------------------
+
+// A synthetic snap-back history: loading to a peak at step 1000, then equilibria whose
+// load falls by a constant factor per step to 1% of the peak at step 3000. Halfway
+// down, the steps left are about those to the end (within the calibration).
+TEST(RemainingSteps, ExtrapolatesTheFallOfTheLoadAtRest) {
+  RemainingSteps left(/*event_solver=*/false);
+  EXPECT_FALSE(left.at(0).has_value());
+  auto row = [&](std::int64_t step, double strain, double stress, const char* event) {
+    HistoryRow r;
+    r.step = step;
+    r.strain = strain;
+    r.stress = stress;
+    r.event = event;
+    left.onRow(r);
+  };
+  row(0, 1e-5, 0.01, "start");
+  row(500, 1e-4, 0.1, "equilibrium");
+  row(1000, 4e-4, 0.4, "snapback");
+  EXPECT_FALSE(left.at(1000).has_value()) << "at the peak the end cannot be told yet";
+  const double fall = std::log(0.01) / 2000.0;  // ln(stress / peak) per step
+  for (std::int64_t step = 1100; step <= 2000; step += 100)
+    row(step, 4e-4, 0.4 * std::exp(fall * static_cast<double>(step - 1000)), "equilibrium");
+  const std::optional<double> at_2000 = left.at(2000);
+  ASSERT_TRUE(at_2000.has_value());
+  EXPECT_GT(*at_2000, 0.5 * 1000);
+  EXPECT_LT(*at_2000, 1.5 * 1000);
+  // No "0 s" while the run goes on: at least the steps since the last state at rest.
+  const std::optional<double> much_later = left.at(9000);
+  ASSERT_TRUE(much_later.has_value());
+  EXPECT_GE(*much_later, 7000);
 }

@@ -34,15 +34,20 @@ void addRunCommand(CLI::App& app) {
                 "Replace another run's outputs in --out (only the files a run writes; without it such a directory is "
                 "refused)");
   run->add_flag("--quiet", o->quiet, "No progress on stderr");
+  auto no_figures = std::make_shared<bool>(false);
+  run->add_flag("--no-figures", *no_figures,
+                "Do not draw crack.png/.svg and stress_strain.png/.svg (drawn by share/perigrain/run/figures.py "
+                "with matplotlib, else by the built-in plotter)");
   run->add_flag("--check", o->check, "Validate the scene, print sizes and derived constants, run nothing");
   auto keys = std::make_shared<bool>(false);
   run->add_flag("--keys", *keys, "Print every scene key (default, allowed values, meaning) as a Markdown table");
-  run->callback([o, out_opt, keys] {
+  run->callback([o, out_opt, keys, no_figures] {
     if (*keys) {
       fmt::print("{}", sceneKeysMarkdown());
       return;
     }
     o->out_given = out_opt->count() > 0;
+    o->figures = !*no_figures;
     int code;
     try {
       code = runScene(*o);

@@ -127,9 +127,33 @@ void writeScalarAttribute(hid_t loc, const char* name, hid_t file_type, hid_t me
   check(H5Awrite(attr, mem_type, &value), std::string("H5Awrite ") + name);
 }
 
+// A variable-length UTF-8 string attribute: what h5py reads as str (a fixed-length
+// one comes back as bytes) and h5dump / ParaView show as text.
+void writeStringAttribute(hid_t loc, const char* name, const std::string& value) {
+  H5Id type(H5Tcopy(H5T_C_S1), H5Tclose, "H5Tcopy");
+  check(H5Tset_size(type, H5T_VARIABLE), "H5Tset_size");
+  check(H5Tset_cset(type, H5T_CSET_UTF8), "H5Tset_cset");
+  H5Id space(H5Screate(H5S_SCALAR), H5Sclose, "H5Screate");
+  H5Id attr(H5Acreate2(loc, name, type, space, H5P_DEFAULT, H5P_DEFAULT), H5Aclose, std::string("H5Acreate2 ") + name);
+  const char* text = value.c_str();
+  check(H5Awrite(attr, type, &text), std::string("H5Awrite ") + name);
+}
+
+// What a dataset holds and in which units, as attributes of it.
+void describe(hid_t dset, const std::string& units, const std::string& description) {
+  writeStringAttribute(dset, "units", units);
+  writeStringAttribute(dset, "description", description);
+}
+
 std::string snapshotName(std::size_t index) { return fmt::format("snapshot_{:04d}", index); }
 
+constexpr const char* kFormat = "perigrain-fields 2";
+
 }  // namespace
+
+std::string phaseLegend() {
+  return fmt::format("{} = matrix, {} = grain, {} = void", kPhaseMatrix, kPhaseGrain, kPhaseVoid);
+}
 
 // ---- FieldsWriter ----------------------------------------------------------------------
 
@@ -148,7 +172,8 @@ MPI_Comm commOf(const void* c) { return *static_cast<const MPI_Comm*>(c); }
 }  // namespace
 
 FieldsWriter::FieldsWriter(const std::string& out_dir, const StaticFields& fields, const FieldsBlock& b) try
-    : out_dir_(out_dir), nx_(fields.nx), ny_(fields.ny), dx_(fields.dx), comm_(b.mpi_comm) {
+    : out_dir_(out_dir), nx_(fields.nx), ny_(fields.ny), dx_(fields.dx), units_(fields.units),
+      initial_bonds_(fields.initial_bonds), comm_(b.mpi_comm) {
   H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);  // failures are reported as FileError, once
   last_hdf5_errno = 0;
   if (fields.nx <= 0 || fields.ny <= 0) throw std::invalid_argument("FieldsWriter: grid must be at least 1 x 1");
@@ -160,9 +185,10 @@ FieldsWriter::FieldsWriter(const std::string& out_dir, const StaticFields& field
   if (bx0_ < 0 || by0_ < 0 || bnx_ < 0 || bny_ < 0 || bx0_ + bnx_ > nx_ || by0_ + bny_ > ny_)
     throw std::invalid_argument("FieldsWriter: block outside the grid");
   const std::size_t mine = static_cast<std::size_t>(bnx_) * static_cast<std::size_t>(bny_);
-  if (fields.phase.size() != mine || fields.grain.size() != mine)
-    throw std::invalid_argument(fmt::format("FieldsWriter: phase ({}) and grain ({}) must hold nx*ny = {} values",
-                                            fields.phase.size(), fields.grain.size(), mine));
+  if (fields.phase.size() != mine || fields.grain.size() != mine || fields.initial_bonds.size() != mine)
+    throw std::invalid_argument(
+        fmt::format("FieldsWriter: phase ({}), grain ({}) and initial_bonds ({}) must hold nx*ny = {} values",
+                    fields.phase.size(), fields.grain.size(), fields.initial_bonds.size(), mine));
   first_row_ = static_cast<std::int64_t>(by0_) * nx_ + bx0_;
   row_count_ = static_cast<std::int64_t>(mine);
 #ifdef H5_HAVE_PARALLEL
@@ -217,25 +243,45 @@ FieldsWriter::FieldsWriter(const std::string& out_dir, const StaticFields& field
     RowBlock block{static_cast<hsize_t>(first_row_), static_cast<hsize_t>(row_count_)};
     if (comm_) block = RowBlock{static_cast<hsize_t>(first_row_), static_cast<hsize_t>(bny_),
                                 static_cast<hsize_t>(bnx_), static_cast<hsize_t>(nx_)};
+    writeStringAttribute(file, "format", kFormat);
     writeScalarAttribute<std::int32_t>(file, "nx", H5T_STD_I32LE, H5T_NATIVE_INT32, nx_);
     writeScalarAttribute<std::int32_t>(file, "ny", H5T_STD_I32LE, H5T_NATIVE_INT32, ny_);
     writeScalarAttribute<double>(file, "dx", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, dx_);
+    writeStringAttribute(file, "unit_system", units_.system);
+    writeStringAttribute(file, "length_units", units_.length);
+    writeStringAttribute(file, "time_units", units_.time);
+    writeStringAttribute(file, "phase_legend", phaseLegend());
 
     // This process's nodes of each static field, in block row-major order.
     std::vector<double> coordinates(mine * 3);
+    std::vector<std::int64_t> node_index(mine);
     std::size_t r = 0;
     for (int ly = 0; ly < bny_; ++ly)
       for (int lx = 0; lx < bnx_; ++lx, ++r) {
         coordinates[3 * r] = (static_cast<double>(bx0_ + lx) + 0.5) * dx_;
         coordinates[3 * r + 1] = (static_cast<double>(by0_ + ly) + 0.5) * dx_;
         coordinates[3 * r + 2] = 0.0;
+        node_index[r] = static_cast<std::int64_t>(by0_ + ly) * nx_ + bx0_ + lx;
       }
     H5Id coords(createRows(file, "coordinates", H5T_IEEE_F64LE, n, 3), H5Dclose, "coordinates");
     writeRows(coords, H5T_NATIVE_DOUBLE, 3, block, coordinates.data(), xfer, "coordinates");
+    describe(coords, units_.length, "node positions (x, y, 0): node (ix, iy) = index iy*nx + ix at ((ix+0.5) dx, (iy+0.5) dx)");
+    H5Id index(createRows(file, "node_index", H5T_STD_I64LE, n, 1), H5Dclose, "node_index");
+    writeRows(index, H5T_NATIVE_INT64, 1, block, node_index.data(), xfer, "node_index");
+    describe(index, "1", "0 .. N-1: one vertex cell per node (the XDMF Polyvertex topology)");
     H5Id phase(createRows(file, "phase", H5T_STD_U8LE, n, 0), H5Dclose, "phase");
     writeRows(phase, H5T_NATIVE_UINT8, 0, block, fields.phase.data(), xfer, "phase");
+    describe(phase, "1", "material of the node: " + phaseLegend());
+    writeStringAttribute(phase, "legend", phaseLegend());
+    writeScalarAttribute<std::uint8_t>(phase, "matrix", H5T_STD_U8LE, H5T_NATIVE_UINT8, kPhaseMatrix);
+    writeScalarAttribute<std::uint8_t>(phase, "grain", H5T_STD_U8LE, H5T_NATIVE_UINT8, kPhaseGrain);
+    writeScalarAttribute<std::uint8_t>(phase, "void", H5T_STD_U8LE, H5T_NATIVE_UINT8, kPhaseVoid);
     H5Id grain(createRows(file, "grain_id", H5T_STD_I32LE, n, 0), H5Dclose, "grain_id");
     writeRows(grain, H5T_NATIVE_INT32, 0, block, fields.grain.data(), xfer, "grain_id");
+    describe(grain, "1", "grain of the node (0, 1, ...); -1 for matrix and void nodes");
+    H5Id bonds(createRows(file, "initial_bonds", H5T_STD_U16LE, n, 0), H5Dclose, "initial_bonds");
+    writeRows(bonds, H5T_NATIVE_UINT16, 0, block, fields.initial_bonds.data(), xfer, "initial_bonds");
+    describe(bonds, "bonds", "intact bonds of the node at the start (after the notch cut); the denominator of damage_fraction");
     check(H5Fflush(file, H5F_SCOPE_GLOBAL), "H5Fflush");
     if (root_) writeXmf(kPartialName);
   } catch (...) {
@@ -272,10 +318,13 @@ void FieldsWriter::writeSnapshot(std::int64_t step, double time, double strain,
 #endif
 
   std::vector<double> displacement(rows * 3);
+  std::vector<float> fraction(rows);
   for (std::size_t r = 0; r < rows; ++r) {
     displacement[3 * r] = ux[r];
     displacement[3 * r + 1] = uy[r];
     displacement[3 * r + 2] = 0.0;
+    const std::uint16_t bonds = initial_bonds_[r];
+    fraction[r] = bonds > 0 ? static_cast<float>(static_cast<double>(damage[r]) / bonds) : 0.0f;
   }
   {
     H5Id gcpl(H5Pcreate(H5P_GROUP_CREATE), H5Pclose, "H5Pcreate gcpl");
@@ -284,10 +333,16 @@ void FieldsWriter::writeSnapshot(std::int64_t step, double time, double strain,
     writeScalarAttribute<std::int64_t>(group, "step", H5T_STD_I64LE, H5T_NATIVE_INT64, step);
     writeScalarAttribute<double>(group, "time", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, time);
     writeScalarAttribute<double>(group, "strain", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, strain);
+    writeStringAttribute(group, "time_units", units_.time);
     H5Id dmg(createRows(group, "damage", H5T_STD_U16LE, n, 0), H5Dclose, name + "/damage");
     writeRows(dmg, H5T_NATIVE_UINT16, 0, block, damage.data(), xfer, name + "/damage");
+    describe(dmg, "bonds", "n(x): bonds of the node broken since the start (paper, Sec. 4)");
+    H5Id frac(createRows(group, "damage_fraction", H5T_IEEE_F32LE, n, 0), H5Dclose, name + "/damage_fraction");
+    writeRows(frac, H5T_NATIVE_FLOAT, 0, block, fraction.data(), xfer, name + "/damage_fraction");
+    describe(frac, "1", "broken / initial bonds of the node, 0..1 (0 where initial_bonds = 0)");
     H5Id disp(createRows(group, "displacement", H5T_IEEE_F64LE, n, 3), H5Dclose, name + "/displacement");
     writeRows(disp, H5T_NATIVE_DOUBLE, 3, block, displacement.data(), xfer, name + "/displacement");
+    describe(disp, units_.length, "node displacement (ux, uy, 0)");
   }
   // H5Fflush hands everything (data and metadata) to the OS, which is what makes the file
   // readable after a killed process; the fsync also survives a power loss. Only then may
@@ -346,10 +401,16 @@ void FieldsWriter::finish() try {
   throwAsFileError(e, (std::filesystem::path(out_dir_) / kPartialName).string());
 }
 
-// XDMF 3 written by hand. One uniform 2DSMesh grid per snapshot (explicit XYZ geometry
-// from /coordinates, node-centred attributes), gathered in a temporal collection with the
-// physical time as <Time>; step and strain go into <Information> elements. Paths in the
-// DataItems are relative to the .xmf, which sits next to the .h5.
+// XDMF 3 written by hand, in the XDMF 2 vocabulary (TopologyType, GeometryType,
+// NumberType + Precision) so that ParaView's classic "XDMF Reader", its Xdmf3Reader S/T
+// and meshio's TimeSeriesReader all read it: one uniform grid per snapshot, a
+// Polyvertex topology over /node_index (meshio needs a connectivity DataItem; a
+// structured 2DSMesh over N-long datasets made the classic reader take one row), the
+// XYZ geometry from /coordinates, node-centred attributes shaped as stored (N, or N x 3
+// for the displacement), gathered in a temporal collection with the time as <Time>;
+// step and strain go into <Information> elements, the units and the phase legend into
+// <Information> of the domain. Paths in the DataItems are relative to the .xmf, which
+// sits next to the .h5.
 void FieldsWriter::writeXmf(const std::string& h5_name) const {
   const long long n = static_cast<long long>(nx_) * ny_;
   std::string xml;
@@ -359,7 +420,12 @@ void FieldsWriter::writeXmf(const std::string& h5_name) const {
                  "<!DOCTYPE Xdmf SYSTEM \"Xdmf.dtd\" []>\n"
                  "<Xdmf Version=\"3.0\">\n"
                  "  <Domain>\n"
-                 "    <Grid Name=\"fields\" GridType=\"Collection\" CollectionType=\"Temporal\">\n");
+                 "    <Information Name=\"unit_system\" Value=\"{}\"/>\n"
+                 "    <Information Name=\"length_units\" Value=\"{}\"/>\n"
+                 "    <Information Name=\"time_units\" Value=\"{}\"/>\n"
+                 "    <Information Name=\"phase_legend\" Value=\"{}\"/>\n"
+                 "    <Grid Name=\"fields\" GridType=\"Collection\" CollectionType=\"Temporal\">\n",
+                 units_.system, units_.length, units_.time, phaseLegend());
   auto item = [&](const std::string& dims, const char* type, int precision, const std::string& path) {
     fmt::format_to(out,
                    "          <DataItem Dimensions=\"{}\" NumberType=\"{}\" Precision=\"{}\" Format=\"HDF\">{}:{}</DataItem>\n",
@@ -371,7 +437,8 @@ void FieldsWriter::writeXmf(const std::string& h5_name) const {
     item(dims, type, precision, path);
     fmt::format_to(out, "        </Attribute>\n");
   };
-  const std::string scalar_dims = fmt::format("{}", n), vector_dims = fmt::format("{} 3", n);
+  const std::string scalar_dims = fmt::format("{}", n), vector_dims = fmt::format("{} 3", n),
+                    index_dims = fmt::format("{} 1", n);
   for (std::size_t i = 0; i < snapshots_.size(); ++i) {
     const SnapshotInfo& s = snapshots_[i];
     const std::string name = snapshotName(i);
@@ -380,14 +447,17 @@ void FieldsWriter::writeXmf(const std::string& h5_name) const {
     fmt::format_to(out, "        <Time Value=\"{}\"/>\n", s.time);
     fmt::format_to(out, "        <Information Name=\"step\" Value=\"{}\"/>\n", s.step);
     fmt::format_to(out, "        <Information Name=\"strain\" Value=\"{}\"/>\n", s.strain);
-    // 2DSMesh dimensions are slowest-varying first: ny rows of nx nodes.
-    fmt::format_to(out, "        <Topology TopologyType=\"2DSMesh\" Dimensions=\"{} {}\"/>\n", ny_, nx_);
+    fmt::format_to(out, "        <Topology TopologyType=\"Polyvertex\" NumberOfElements=\"{}\" NodesPerElement=\"1\">\n", n);
+    item(index_dims, "Int", 8, "/node_index");
+    fmt::format_to(out, "        </Topology>\n");
     fmt::format_to(out, "        <Geometry GeometryType=\"XYZ\">\n");
     item(vector_dims, "Float", 8, "/coordinates");
     fmt::format_to(out, "        </Geometry>\n");
     attribute("phase", "Scalar", scalar_dims, "UChar", 1, "/phase");
     attribute("grain_id", "Scalar", scalar_dims, "Int", 4, "/grain_id");
-    attribute("damage", "Scalar", scalar_dims, "UShort", 2, "/" + name + "/damage");
+    attribute("initial_bonds", "Scalar", scalar_dims, "UInt", 2, "/initial_bonds");
+    attribute("damage", "Scalar", scalar_dims, "UInt", 2, "/" + name + "/damage");
+    attribute("damage_fraction", "Scalar", scalar_dims, "Float", 4, "/" + name + "/damage_fraction");
     attribute("displacement", "Vector", vector_dims, "Float", 8, "/" + name + "/displacement");
     fmt::format_to(out, "      </Grid>\n");
   }
@@ -418,6 +488,18 @@ template <class T>
 void readAttribute(hid_t loc, const char* key, hid_t type, T& value) {
   H5Id attr(H5Aopen(loc, key, H5P_DEFAULT), H5Aclose, std::string("H5Aopen ") + key);
   check(H5Aread(attr, type, &value), std::string("H5Aread ") + key);
+}
+
+std::string readStringAttribute(hid_t loc, const char* key) {
+  H5Id attr(H5Aopen(loc, key, H5P_DEFAULT), H5Aclose, std::string("H5Aopen ") + key);
+  H5Id type(H5Aget_type(attr), H5Tclose, "H5Aget_type");
+  if (H5Tget_class(type) != H5T_STRING || H5Tis_variable_str(type) <= 0)
+    throw std::runtime_error(std::string("HDF5: ") + key + " is not a variable-length string");
+  char* text = nullptr;
+  check(H5Aread(attr, type, &text), std::string("H5Aread ") + key);
+  std::string value = text ? text : "";
+  H5free_memory(text);
+  return value;
 }
 
 // Reads dataset `key` of `loc`, which must hold n rows (of `cols` values, 0 = a vector).
@@ -470,8 +552,13 @@ bool FieldsReader::staticFields(StaticFields& out) const {
     out.dx = dx_;
     out.phase.assign(n, 0);
     out.grain.assign(n, 0);
+    out.initial_bonds.assign(n, 0);
     readRows(file_id_, "phase", H5T_NATIVE_UINT8, n, 0, out.phase.data());
     readRows(file_id_, "grain_id", H5T_NATIVE_INT32, n, 0, out.grain.data());
+    readRows(file_id_, "initial_bonds", H5T_NATIVE_UINT16, n, 0, out.initial_bonds.data());
+    out.units.system = readStringAttribute(file_id_, "unit_system");
+    out.units.length = readStringAttribute(file_id_, "length_units");
+    out.units.time = readStringAttribute(file_id_, "time_units");
     return true;
   } catch (const std::exception&) {
     return false;

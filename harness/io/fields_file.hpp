@@ -18,15 +18,28 @@
 
 namespace perigrain {
 
+// The units the fields are written in: lengths (coordinates, dx, displacement) and
+// times in the scene's units, as HDF5 attributes and XDMF <Information> (the values
+// themselves are converted by the caller; a reader gets them as written).
+struct FieldUnits {
+  std::string system = "nondimensional";          // "nondimensional" | "SI"
+  std::string length = "D";                       // mean grain diameters, or "m"
+  std::string time = "D*sqrt(rho_m/E_m)";         // the solver's time unit, or "s"
+};
+
 // Global node arrays are row-major, index = iy * nx + ix, node (ix, iy) at
 // ((ix + 0.5) dx, (iy + 0.5) dx); y grows upward.
 struct StaticFields {
   int nx = 0, ny = 0;
-  double dx = 0;
-  std::vector<std::uint8_t> phase;  // 0 matrix, 1 grain, 255 void
-  std::vector<std::int32_t> grain;  // grain index, -1 matrix (and void)
+  double dx = 0;                              // in units.length
+  std::vector<std::uint8_t> phase;            // kPhaseMatrix 0, kPhaseGrain 1, kPhaseVoid 255
+  std::vector<std::int32_t> grain;            // grain index, -1 matrix (and void)
+  std::vector<std::uint16_t> initial_bonds;   // intact bonds of the node at the start (notch cut)
+  FieldUnits units;
 };
 
+// "0 = matrix, 1 = grain, 255 = void": the phase codes, as fields.h5 and fields.xmf state them.
+std::string phaseLegend();
 
 // This process's block of the global grid for a parallel (MPI) writer: owned nodes
 // [x0, x0 + nx) x [y0, y0 + ny); `mpi_comm` points at the MPI_Comm of the ranks that
@@ -37,22 +50,30 @@ struct FieldsBlock {
   const void* mpi_comm = nullptr;
 };
 
-// Layout of out_dir/fields.h5 (all datasets contiguous, first dimension = node index):
-//   /                attributes nx, ny (int32), dx (double)
+// Layout of out_dir/fields.h5 (all datasets contiguous, first dimension = node index;
+// every dataset has string attributes `units` and `description`):
+//   /                attributes format ("perigrain-fields 2"), nx, ny (int32), dx (double),
+//                    unit_system, length_units, time_units, phase_legend
 //   /coordinates     N x 3 float64, (x, y, 0)
-//   /phase           N uint8
+//   /node_index      N x 1 int64, 0 .. N-1: the XDMF Polyvertex connectivity
+//   /phase           N uint8 (attributes legend, matrix, grain, void: the codes)
 //   /grain_id        N int32
+//   /initial_bonds   N uint16
 //   /snapshot_NNNN   (NNNN = 0000, 0001, ... in writing order) attributes step (int64),
-//                    time, strain (double); datasets damage (N uint16) and
-//                    displacement (N x 3 float64, z = 0)
-// out_dir/fields.xmf (XDMF 3): a temporal collection with one 2DSMesh grid per snapshot.
+//                    time, strain (double), time_units; datasets damage (N uint16: n(x),
+//                    broken bonds), damage_fraction (N float32: n(x) / initial_bonds, 0
+//                    where a node has none) and displacement (N x 3 float64, z = 0)
+// out_dir/fields.xmf (XDMF 3, in the XDMF 2 vocabulary that ParaView's three XDMF
+// readers and meshio share): a temporal collection with one grid per snapshot, a
+// Polyvertex topology (one vertex cell per node) over the XYZ coordinates.
 //
 // Every dataset is created with its global shape and then written as a hyperslab of
 // rows (this process's block, today all rows), so that an MPI version only has to give
 // each rank its block of rows and make the transfers collective.
 // One snapshot read back from a fields.h5 (or fields.h5.partial) file: what
-// writeSnapshot wrote. Used by `perigrain run --restart` to carry the snapshots of the
-// interrupted run into the new file.
+// writeSnapshot wrote (damage_fraction is derived, and not read back). Used by
+// `perigrain run --restart` to carry the snapshots of the interrupted run into
+// the new file.
 struct FieldsSnapshot {
   std::int64_t step = 0;
   double time = 0, strain = 0;
@@ -76,7 +97,7 @@ class FieldsReader {
   int ny() const { return ny_; }
   double dx() const { return dx_; }
   int snapshotCount() const { return snapshots_; }  // snapshot_0000, _0001, ... present in a row
-  // Phase and grain id of the whole grid (row-major).
+  // Phase, grain id and initial bonds of the whole grid (row-major), and the units.
   bool staticFields(StaticFields& out) const;
   // Snapshot `index` (0-based, < snapshotCount()).
   bool snapshot(int index, FieldsSnapshot& out) const;
@@ -95,8 +116,8 @@ bool readFieldsSnapshot(const std::string& path, int index, int nx, int ny, Fiel
 
 class FieldsWriter {
  public:
-  // Creates out_dir (if needed) and out_dir/fields.h5.partial with /coordinates, /phase
-  // and /grain_id, and writes an .xmf with no snapshots yet. A fields.h5 left in out_dir
+  // Creates out_dir (if needed) and out_dir/fields.h5.partial with the static datasets,
+  // and writes an .xmf with no snapshots yet. A fields.h5 left in out_dir
   // by an earlier run is deleted, so the directory never pairs a complete-looking file
   // with another run's index. Throws std::invalid_argument on inconsistent sizes and
   // std::runtime_error on I/O errors.
@@ -115,7 +136,8 @@ class FieldsWriter {
 
   // Appends group /snapshot_NNNN, flushes (H5Fflush + fsync), then atomically rewrites
   // fields.xmf to list the snapshots written so far (pointing at fields.h5.partial).
-  // All spans hold N = nx * ny global node values.
+  // All spans hold N = nx * ny global node values (MPI: the block's), in the units of
+  // StaticFields::units; damage_fraction is computed here from damage and initial_bonds.
   void writeSnapshot(std::int64_t step, double time, double strain, std::span<const std::uint16_t> damage,
                      std::span<const double> ux, std::span<const double> uy);
 
@@ -141,6 +163,8 @@ class FieldsWriter {
   std::string out_dir_;
   int nx_ = 0, ny_ = 0;
   double dx_ = 0;
+  FieldUnits units_;
+  std::vector<std::uint16_t> initial_bonds_;  // this process's rows
   std::int64_t file_id_ = -1;  // hid_t (a 64-bit integer since HDF5 1.10); -1 = closed
   // Rows of every dataset this process writes: [first_row_, first_row_ + row_count_).
   // Serial: all N rows. The spans passed to writeSnapshot hold exactly these rows.

@@ -85,15 +85,18 @@ CrackMapFrame crackMapFrame(int nx, int ny) {
   return f;
 }
 
+Rgb damageColor(int n, int neighbours) {
+  return sequentialColor(1.0 - std::min(1.0, static_cast<double>(n) / damageScaleTop(neighbours)));
+}
+
 void renderCrackMap(const std::string& png_path, const StaticFields& fields, std::span<const std::uint16_t> damage,
-                    int max_damage, double notch_length, double notch_y, const std::string& title) {
+                    int neighbours, double notch_length, double notch_y, const std::string& title) {
   const CrackMapFrame f = crackMapFrame(fields.nx, fields.ny);
   const std::size_t n = static_cast<std::size_t>(fields.nx) * static_cast<std::size_t>(fields.ny);
   if (fields.phase.size() != n || damage.size() != n)
     throw std::invalid_argument(fmt::format("renderCrackMap: phase ({}) and damage ({}) must hold nx*ny = {} values",
                                             fields.phase.size(), damage.size(), n));
   if (notch_length > 0 && !(fields.dx > 0)) throw std::invalid_argument("renderCrackMap: a notch needs dx > 0");
-  const double inv_max = 1.0 / std::max(1, max_damage);
 
   Image img(f.image_width, f.image_height, kWhite);
   for (int py = 0; py < f.map_height; ++py) {
@@ -106,7 +109,7 @@ void renderCrackMap(const std::string& png_path, const StaticFields& fields, std
           worst = std::max<int>(worst, damage[static_cast<std::size_t>(iy) * fields.nx + ix]);
       Rgb c;
       if (worst > 0) {
-        c = sequentialColor(worst * inv_max);
+        c = damageColor(worst, neighbours);
       } else {
         // Undamaged: the phase of the block's central node (nearest-neighbour sampling).
         const std::size_t centre = static_cast<std::size_t>((iy0 + iy1 - 1) / 2) * fields.nx + (ix0 + ix1 - 1) / 2;
@@ -126,20 +129,20 @@ void renderCrackMap(const std::string& png_path, const StaticFields& fields, std
     img.fillRect(f.map_x0, y0, x1, y1, kNotchTone);
   }
 
-  // Colour bar for n in [0, max_damage], top = max_damage (y up as in the map).
+  // Colour bar for n in [0, top], top = damageScaleTop (y up as in the map).
   const int bar_x0 = f.map_x0 + f.map_width + 16, bar_x1 = bar_x0 + 18;
   const int bar_y0 = f.map_y0, bar_h = std::max(f.map_height, kMinBarHeight), bar_y1 = bar_y0 + bar_h;
+  const int top = damageScaleTop(neighbours);
   for (int y = bar_y0; y < bar_y1; ++y) {
     const double t = bar_h > 1 ? 1.0 - static_cast<double>(y - bar_y0) / (bar_h - 1) : 1.0;
-    img.fillRect(bar_x0, y, bar_x1, y + 1, sequentialColor(t));
+    img.fillRect(bar_x0, y, bar_x1, y + 1, damageColor(static_cast<int>(std::lround(t * top)), neighbours));
   }
   drawRectOutline(img, bar_x0 - 1, bar_y0 - 1, bar_x1, bar_y1, kBlack);
-  const int md = std::max(1, max_damage);
   for (int k = 0; k <= 2; ++k) {
-    const int value = k == 0 ? 0 : k == 1 ? md / 2 : md;
-    const int y = bar_y1 - 1 - static_cast<int>(std::lround(static_cast<double>(value) / md * (bar_h - 1)));
+    const int value = k == 0 ? 0 : k == 1 ? top / 2 : top;
+    const int y = bar_y1 - 1 - static_cast<int>(std::lround(static_cast<double>(value) / top * (bar_h - 1)));
     img.fillRect(bar_x1 + 1, y, bar_x1 + 5, y + 1, kBlack);
-    img.drawText(bar_x1 + 8, y - 3, fmt::format("{}", value), kText);
+    img.drawText(bar_x1 + 8, y - 3, k == 2 ? fmt::format(">={}", value) : fmt::format("{}", value), kText);
   }
   img.drawText(bar_x0 - 4, bar_y0 - 14, "n(x)", kText);
 

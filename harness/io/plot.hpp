@@ -17,8 +17,15 @@ namespace perigrain {
 inline constexpr Rgb kMatrixTone{205, 205, 205};  // light grey
 inline constexpr Rgb kGrainTone{230, 205, 160};   // light tan
 inline constexpr Rgb kVoidTone{255, 255, 255};
-inline constexpr Rgb kNotchTone{20, 20, 90};      // dark blue-black: stands out from the
-                                                  // (also dark) low end of the colour scale
+inline constexpr Rgb kNotchTone{31, 119, 180};    // matplotlib's tab:blue: apart from the
+                                                  // damage scale's pale-to-black colours
+
+// The damage scale of every crack map (this renderer, share/perigrain/run/figures.py and
+// the study's figures): matplotlib's "inferno" reversed, pale for a bond or two broken,
+// black at n = neighbours / 2 and beyond (a node on a straight crack line loses up to 11
+// of its 28 bonds at m = 3; more only in fragments).
+inline int damageScaleTop(int neighbours) { return neighbours / 2 > 1 ? neighbours / 2 : 1; }
+Rgb damageColor(int n, int neighbours);
 
 // Where renderCrackMap puts the grid in the picture. The map is scaled so that its longer
 // side is ~800 px; when the grid is smaller each node covers >= 1 px, when it is larger
@@ -36,13 +43,13 @@ struct CrackMapFrame {
 CrackMapFrame crackMapFrame(int nx, int ny);
 
 // Crack map: phases in two tones (matrix light grey, grains light tan), nodes with damage
-// n > 0 coloured on top by sequentialColor(n / max_damage) (max_damage = number of bonds
-// of a full interior node, e.g. 28), voids white, the notch as a dark line from the left
+// n > 0 coloured on top by damageColor(n, neighbours) (neighbours = bonds of a full
+// interior node, e.g. 28), voids white, the notch as a blue line from the left
 // edge to x = notch_length at y = notch_y (length units; notch_length <= 0: none), a
 // colour bar and a title. Throws std::invalid_argument if the arrays do not hold nx*ny
 // values, std::runtime_error if the PNG cannot be written.
 void renderCrackMap(const std::string& png_path, const StaticFields& fields, std::span<const std::uint16_t> damage,
-                    int max_damage, double notch_length, double notch_y, const std::string& title);
+                    int neighbours, double notch_length, double notch_y, const std::string& title);
 
 // Nice axis: ticks at multiples of step = {1, 2, 5} x 10^k, [lo, hi] = the data range
 // widened to whole steps. Degenerate input (empty/NaN/equal bounds) gives a sane range.

@@ -1,8 +1,9 @@
-// The running binary, the scripts installed beside it, and command lines for the
-// subprocesses that `study` and `verify` start.
+// The running binary, the scripts installed beside it, the Python that runs them,
+// and command lines for the subprocesses that `study` and `verify` start.
 #pragma once
 #include <filesystem>
 #include <string>
+#include <vector>
 
 namespace perigrain {
 
@@ -17,5 +18,25 @@ std::filesystem::path installedScript(const std::string& relative);
 
 // `s` as one word for a POSIX shell.
 std::string shellQuote(const std::string& s);
+
+// The Python that runs the figure scripts: $PERIGRAIN_PYTHON, else /usr/bin/python3
+// (Debian's, where python3-matplotlib, -h5py and -pandas install).
+std::string pythonInterpreter();
+
+// Exit code of a figure script whose Python lacks matplotlib, numpy, pandas or h5py.
+inline constexpr int kScriptMissingModules = 3;
+
+// Runs `python script args...` and waits for it: its stdout goes to this process's
+// stderr, and it is killed if this process dies first (a SIGKILLed run leaves no
+// figure script behind). Returns its exit code, 128 + signal if a signal ended it,
+// or -1 if the interpreter could not be started.
+int runScript(const std::filesystem::path& script, const std::vector<std::string>& args);
+
+// Runs the figure script share/perigrain/<relative> on `args`. Where it cannot draw
+// (no script, no Python, no matplotlib, an error) prints one line to stderr, prefixed
+// by `who`: why, `otherwise` (what the caller does instead), and the command that draws
+// the figures later. Returns true if the script drew them.
+bool drawFigures(const std::string& who, const std::string& relative, const std::vector<std::string>& args,
+                 const std::string& otherwise);
 
 }  // namespace perigrain

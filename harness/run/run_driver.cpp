@@ -20,6 +20,7 @@
 #include <vector>
 
 #include "harness/io/atomic_file.hpp"
+#include "harness/io/process.hpp"
 #include "harness/io/stop_signal.hpp"
 #include "harness/parallel/gather.hpp"
 #include "harness/parallel/mpi_comm.hpp"
@@ -167,6 +168,7 @@ class RunDriver {
   void solve();
   int finish();
   void writeSummary(const GrainDamage& damage, std::uint64_t checksum) const;
+  std::string figureTitle(const GrainDamage& damage) const;  // phi, psi and d of the run
   void writeDiagnostic() const;
   void claimOutputDir();
   OutputSize outputSizeOf(const Scene& scene) const {
@@ -442,7 +444,7 @@ void RunDriver::openOutputs() {
       resume_ ? static_cast<int>(SolverBlobReader(*resume_, resume_name_).integer("observer.snapshots")) : 0;
   const std::string snapshot_source =
       resume_ ? takeSnapshotSource(dir_, snapshot_count, whole_->sd.nx, whole_->sd.ny, comm) : std::string();
-  outputs_.emplace(dir_, *whole_, o_.quiet, units_, comm);
+  outputs_.emplace(dir_, *whole_, o_.quiet, units_, event_, comm);
   if (!resume_) return;
   restarted_from_ = SolverBlobReader(*resume_, resume_name_).integer("o.steps");
   const int missing = outputs_->restore(*resume_, resume_name_, snapshot_source);
@@ -502,10 +504,7 @@ int RunDriver::finish() {
   const std::uint64_t checksum =
       std::visit([&](const auto& l) { return globalStateChecksum(l, local.nodes, state_, comm); }, *layout_);
   const GrainDamage damage = grainDamage(local, comm);
-  const std::string title = fmt::format("phi = {}, psi = {}, d = {:.3f}", scene_.sample.grains.phi,
-                                        scene_.materials.psi ? fmt::format("{}", *scene_.materials.psi) : "-",
-                                        damage.d());
-  outputs_->finish(local.nodes, out.steps, out.time, out.strain, title);
+  outputs_->finish(local.nodes, out.steps, out.time, out.strain);
   std::visit([&](const auto& l) { writeBrokenBonds(dir_, l, local, state_, comm); }, *layout_);
   const int finish_code = out.stop_signal ? 128 + out.stop_signal : (out.full_failure ? kExitOk : kExitNotFinished);
   if (comm.rank() != 0) return result_.code == kExitUnstable ? result_.code : finish_code;
@@ -516,10 +515,13 @@ int RunDriver::finish() {
     for (const char* name : {kCheckpointName, kCheckpointPrevName, "fields.h5.restart"}) fs::remove(dir_ / name, ec);
   }
   writeSummary(damage, checksum);
-  if (result_.code == kExitUnstable) {
-    writeDiagnostic();
-    return result_.code;
-  }
+  if (result_.code == kExitUnstable) writeDiagnostic();
+  // crack.png/.svg and stress_strain.png/.svg from the files just written; without
+  // Python and matplotlib the built-in plotter's PNGs of the same figures.
+  if (o_.figures && !drawFigures("perigrain run", "run/figures.py", {dir_.string()},
+                                 "the built-in plotter draws crack.png and stress_strain.png"))
+    outputs_->drawBuiltInFigures(figureTitle(damage));
+  if (result_.code == kExitUnstable) return result_.code;
   if (!o_.quiet)
     fmt::print(stderr, "perigrain run: {} after {} steps, {} snap-backs, peak stress/sigma_m = {:.4f}, d = {:.4f}, "
                        "{:.1f} s; outputs in {}\n",
@@ -527,6 +529,11 @@ int RunDriver::finish() {
                damage.d(), std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start_).count(),
                dir_.string());
   return finish_code;
+}
+
+std::string RunDriver::figureTitle(const GrainDamage& damage) const {
+  return fmt::format("phi = {}, psi = {}, d = {:.3f}", scene_.sample.grains.phi,
+                     scene_.materials.psi ? fmt::format("{}", *scene_.materials.psi) : "-", damage.d());
 }
 
 void RunDriver::writeSummary(const GrainDamage& damage, std::uint64_t checksum) const {

@@ -20,6 +20,7 @@ struct RunOptions {
   std::string out_dir = "out";
   std::vector<std::string> sets;  // --set section.key=value
   bool quiet = false;
+  bool figures = true;  // --no-figures: no crack.png / stress_strain.png (the data files are complete)
   bool check = false;   // --check: print sizes and derived constants, run nothing
   std::string restart;  // --restart DIR: continue the run in DIR from its last checkpoint
   bool out_given = false;

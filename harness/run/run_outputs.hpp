@@ -1,6 +1,8 @@
 // The outputs of a run as the solver produces them (a RunObserver): history.csv,
 // fields.h5 + fields.xmf snapshots, the progress line, the observer's part of a
-// checkpoint, and at the end the figures; broken_bonds.csv. Under MPI every rank
+// checkpoint; broken_bonds.csv. The figures are drawn from these files by
+// share/perigrain/run/figures.py (RunDriver::finish), or where it cannot run by the
+// built-in plotter from what this observer kept (drawBuiltInFigures). Under MPI every rank
 // runs it (snapshots are collective); only rank 0 writes files and prints.
 #pragma once
 #include <fmt/format.h>
@@ -9,6 +11,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <optional>
 #include <string>
@@ -21,6 +24,8 @@
 #include "harness/io/plot.hpp"
 #include "harness/parallel/gather.hpp"
 #include "harness/parallel/mpi_comm.hpp"
+#include "harness/run/progress_eta.hpp"
+#include "harness/run/run_figures.hpp"
 #include "harness/run/units.hpp"
 #include "harness/sample/sample.hpp"
 #include "harness/solvers/run_checkpoint.hpp"
@@ -39,48 +44,58 @@ std::vector<T> globalField(const Subdomain& sd, const std::vector<T>& padded) {
   return out;
 }
 
+// Intact bonds of every node of the whole sample at the start (the notch cut, no
+// bond to a void node, none between two grip nodes), in global row-major order:
+// the denominator of fields.h5's damage_fraction.
+std::vector<std::uint16_t> initialBondCounts(const Sample& whole);
+
 // Under MPI every rank runs the observer (the calls are collective: snapshots
 // gather the owned blocks); only rank 0 writes files and prints.
 class RunOutputs final : public RunObserver {
  public:
-  RunOutputs(const std::filesystem::path& dir, const Sample& sample, bool quiet, const UnitScales& units, DomainComm& comm)
-      : dir_(dir), sample_(sample), quiet_(quiet || comm.rank() != 0), units_(units), comm_(comm),
-        root_(comm.rank() == 0), parallel_(comm.size() > 1 && FieldsWriter::parallelSupported()), tty_(isatty(2)), last_write_(std::chrono::steady_clock::now()),
-        last_progress_(last_write_) {
-    history_ =
-        "step,time,strain,stress_over_sigma_m,broken_matrix,broken_grain,broken_interface,broken_inter_grain,"
-        "released_energy,snapbacks,event,residual\n";
+  // event_solver: every history row is a quasi-static state.
+  RunOutputs(const std::filesystem::path& dir, const Sample& sample, bool quiet, const UnitScales& units,
+             bool event_solver, DomainComm& comm)
+      : dir_(dir), sample_(sample), quiet_(quiet || comm.rank() != 0), units_(units), comm_(comm), root_(comm.rank() == 0),
+        parallel_(comm.size() > 1 && FieldsWriter::parallelSupported()), tty_(isatty(2)),
+        progress_every_(progressInterval()), event_solver_(event_solver), remaining_(event_solver),
+        last_write_(std::chrono::steady_clock::now()), last_progress_(last_write_) {
+    history_ = std::string(kHistoryHeader) + "\n";
     // `sample` is the whole grid (every rank builds it): the static fields need no gather.
-    StaticFields f{sample.sd.nx, sample.sd.ny, sample.sd.dx, globalField(sample.sd, sample.nodes.phase),
-                   globalField(sample.sd, sample.nodes.grain)};
+    const FieldUnits field_units{units.name, units.length_name, units.time_name};
+    StaticFields f{sample.sd.nx, sample.sd.ny, sample.sd.dx * units.length, globalField(sample.sd, sample.nodes.phase),
+                   globalField(sample.sd, sample.nodes.grain), initialBondCounts(sample), field_units};
     if (parallel_) {
       // Parallel HDF5: every rank writes its own block of fields.h5 collectively.
       const Subdomain sd = comm.subdomain();
-      StaticFields mine{sample.sd.nx, sample.sd.ny, sample.sd.dx, {}, {}};
+      StaticFields mine{f.nx, f.ny, f.dx, {}, {}, {}, field_units};
       for (int ly = 0; ly < sd.ny; ++ly)
         for (int lx = 0; lx < sd.nx; ++lx) {
           const std::size_t g = sample.sd.index(sd.x0 + lx, sd.y0 + ly);
+          const std::size_t r = static_cast<std::size_t>(sd.y0 + ly) * f.nx + sd.x0 + lx;
           mine.phase.push_back(sample.nodes.phase[g]);
           mine.grain.push_back(sample.nodes.grain[g]);
+          mine.initial_bonds.push_back(f.initial_bonds[r]);
         }
       fields_.emplace(dir.string(), mine, FieldsBlock{sd.x0, sd.y0, sd.nx, sd.ny, comm.nativeComm()});
     } else if (root_) {
       fields_.emplace(dir.string(), f);
     }
-    static_fields_ = std::move(f);
+    if (root_) static_fields_ = std::move(f);
   }
+
+  // history.csv's columns (README, "Outputs and units").
+  static constexpr const char* kHistoryHeader =
+      "step,time,strain,stress_over_sigma_m,broken_matrix,broken_grain,broken_interface,broken_inter_grain,"
+      "released_energy,snapbacks,event,residual";
 
   void onHistory(const HistoryRow& r) override {
     history_ += fmt::format("{},{},{},{},{},{},{},{},{},{},{},{}\n", r.step, g17(r.time * units_.time),
                             g17(r.strain), g17(r.stress), r.broken[0], r.broken[1], r.broken[2], r.broken[3],
                             g17(r.released_energy * units_.energy), r.snapbacks, r.event,
                             std::isnan(r.residual) ? std::string() : g17(r.residual));
-    strain_.push_back(r.strain);
-    stress_.push_back(r.stress);
-    if (r.event == "snapback") {
-      snap_strain_.push_back(r.strain);
-      snap_stress_.push_back(r.stress);
-    }
+    remaining_.onRow(r);
+    series_.add(r.strain, r.stress, r.event);
     const auto now = std::chrono::steady_clock::now();
     if (now - last_write_ > std::chrono::seconds(10)) {
       writeHistory();
@@ -88,28 +103,41 @@ class RunOutputs final : public RunObserver {
     }
   }
 
+  // Snapshots in the scene's units (SI: seconds and metres); what restore() copies
+  // from an interrupted run's file is already in them and is written unchanged.
   void onSnapshot(std::int64_t step, double time, double strain, const NodeFields& n) override {
+    const double t = time * units_.time;
     if (parallel_) {
       const Subdomain sd = comm_.subdomain();
-      fields_->writeSnapshot(step, time, strain, globalField(sd, n.damage), globalField(sd, n.ux), globalField(sd, n.uy));
+      fields_->writeSnapshot(step, t, strain, globalField(sd, n.damage), scaled(globalField(sd, n.ux)),
+                             scaled(globalField(sd, n.uy)));
       return;
     }
     const auto damage = gatherOwned(comm_, n.damage);
     const auto ux = gatherOwned(comm_, n.ux), uy = gatherOwned(comm_, n.uy);
-    if (root_) fields_->writeSnapshot(step, time, strain, damage, ux, uy);
+    if (root_) fields_->writeSnapshot(step, t, strain, damage, scaled(ux), scaled(uy));
   }
 
+  // The progress line: every call on a terminal (rewritten in place), else every
+  // progress_every_ seconds ($PERIGRAIN_PROGRESS_SECONDS, default 5). The ETA is the
+  // remaining steps (RemainingSteps) at the mean step rate of this process so far.
   void onProgress(const ProgressInfo& p) override {
     if (quiet_) return;
     const auto now = std::chrono::steady_clock::now();
-    if (!tty_ && now - last_progress_ < std::chrono::seconds(5)) return;
+    if (!first_progress_) first_progress_ = std::pair{p.step, p.elapsed};
+    if (!tty_ && now - last_progress_ < progress_every_) return;
     last_progress_ = now;
-    const double eta = p.crack_extent > 0.05 ? p.elapsed * (1.0 - p.crack_extent) / p.crack_extent : -1.0;
+    const std::optional<double> left = remaining_.at(p.step);
+    const auto [step0, elapsed0] = *first_progress_;
+    const double per_step = p.step > step0 ? (p.elapsed - elapsed0) / static_cast<double>(p.step - step0)
+                                           : (p.step > 0 ? p.elapsed / static_cast<double>(p.step) : 0.0);
+    const std::string eta = left && per_step > 0
+                                ? fmt::format("ETA {:.0f} s (~{:.0f} steps)", *left * per_step, *left)
+                                : std::string("ETA ?");
     const std::string line =
         fmt::format("step {:>8}  strain {:.4e}  stress/sigma_m {:+.4f}  broken {:>7}  snap-backs {:>4}  crack {:3.0f}%  "
-                    "elapsed {:6.1f} s  ETA {}",
-                    p.step, p.strain, p.stress, p.broken, p.snapbacks, 100 * p.crack_extent, p.elapsed,
-                    eta < 0 ? std::string("?") : fmt::format("{:.0f} s", eta));
+                    "elapsed {:6.1f} s  {}",
+                    p.step, p.strain, p.stress, p.broken, p.snapbacks, 100 * p.crack_extent, p.elapsed, eta);
     if (tty_)
       std::fprintf(stderr, "\r%s\033[K", line.c_str());
     else
@@ -130,36 +158,14 @@ class RunOutputs final : public RunObserver {
     writeHistory();
   }
 
-  // --restart: the history and the plot series up to the checkpoint, and its
-  // snapshots copied from the interrupted run's file `source` into the new
-  // fields.h5 in the same order (so the file is written exactly as an
-  // uninterrupted run writes it). Returns how many snapshots could not be read.
+  // --restart: the history up to the checkpoint, and its snapshots copied from the
+  // interrupted run's file `source` into the new fields.h5 in the same order (so the
+  // file is written exactly as an uninterrupted run writes it). Returns how many
+  // snapshots could not be read.
   int restore(const CheckpointData& d, const std::string& name, const std::string& source) {
     const SolverBlobReader r(d, name);
     history_ = r.bytes("observer.history");
-    // Rebuild the plot series from the history (strain and stress are columns 2 and
-    // 3, unscaled; %.17g text reads back to the same doubles).
-    std::size_t pos = history_.find('\n');
-    while (pos != std::string::npos && pos + 1 < history_.size()) {
-      const std::size_t end = history_.find('\n', pos + 1);
-      const std::string row = history_.substr(pos + 1, end - pos - 1);
-      std::vector<std::string> cols;
-      for (std::size_t a = 0, b; a <= row.size(); a = b + 1) {
-        b = row.find(',', a);
-        if (b == std::string::npos) b = row.size();
-        cols.push_back(row.substr(a, b - a));
-      }
-      if (cols.size() >= 11) {
-        const double strain = std::strtod(cols[2].c_str(), nullptr), stress = std::strtod(cols[3].c_str(), nullptr);
-        strain_.push_back(strain);
-        stress_.push_back(stress);
-        if (cols[10] == "snapback") {
-          snap_strain_.push_back(strain);
-          snap_stress_.push_back(stress);
-        }
-      }
-      pos = end;
-    }
+    feedRestored(history_);
     const int k = static_cast<int>(r.integer("observer.snapshots"));
     const int nx = sample_.sd.nx, ny = sample_.sd.ny;
     for (int i = 0; i < k; ++i) {
@@ -191,21 +197,64 @@ class RunOutputs final : public RunObserver {
     if (root_) writeFileAtomic((dir_ / "history.csv").string(), history_);
   }
 
-  void finish(const NodeFields& n, std::int64_t step, double time, double strain, const std::string& title) {
+  // The final snapshot, fields.h5 renamed into place, history.csv. Collective.
+  void finish(const NodeFields& n, std::int64_t step, double time, double strain) {
     onSnapshot(step, time, strain, n);
-    const auto damage = gatherOwned(comm_, n.damage);
+    final_damage_ = gatherOwned(comm_, n.damage);
     if (parallel_) fields_->finish();  // collective
     if (!root_) return;
     if (!parallel_) fields_->finish();
     writeHistory();
-    renderCrackMap((dir_ / "crack.png").string(), static_fields_, damage, sample_.horizon.size(),
-                   sample_.notch.length, sample_.notch.y, title);
-    std::vector<Series> series{{strain_, stress_, Rgb{30, 90, 180}, "stress / sigma_m", false}};
-    if (!snap_strain_.empty()) series.push_back({snap_strain_, snap_stress_, Rgb{200, 40, 40}, "snap-back (strain relaxed)", true, false});
-    renderLinePlot((dir_ / "stress_strain.png").string(), series, title, "applied strain", "stress / sigma_m");
+  }
+
+  // crack.png and stress_strain.png by the built-in plotter, from the final damage
+  // and the history (after finish; rank 0).
+  void drawBuiltInFigures(const std::string& title) const {
+    if (!root_) return;
+    renderCrackMap((dir_ / "crack.png").string(), static_fields_, final_damage_, sample_.horizon.size(),
+                   sample_.notch.length * units_.length, sample_.notch.y * units_.length, title);
+    drawStressStrainPng((dir_ / "stress_strain.png").string(), series_, event_solver_, title);
   }
 
  private:
+  static std::chrono::duration<double> progressInterval() {
+    const char* e = std::getenv("PERIGRAIN_PROGRESS_SECONDS");
+    return std::chrono::duration<double>(e && *e ? std::max(0.0, std::strtod(e, nullptr)) : 5.0);
+  }
+
+  // The ETA's and the figures' view of a restored history: step, strain, stress
+  // (columns 0, 2, 3; %.17g reads back to the same doubles) and the event (column 10).
+  void feedRestored(const std::string& csv) {
+    std::size_t pos = csv.find('\n');
+    while (pos != std::string::npos && pos + 1 < csv.size()) {
+      const std::size_t end = csv.find('\n', pos + 1);
+      const std::string row = csv.substr(pos + 1, end - pos - 1);
+      std::vector<std::string> cols;
+      for (std::size_t a = 0, b; a <= row.size(); a = b + 1) {
+        b = row.find(',', a);
+        if (b == std::string::npos) b = row.size();
+        cols.push_back(row.substr(a, b - a));
+      }
+      if (cols.size() >= 11) {
+        HistoryRow h;
+        h.step = std::strtoll(cols[0].c_str(), nullptr, 10);
+        h.strain = std::strtod(cols[2].c_str(), nullptr);
+        h.stress = std::strtod(cols[3].c_str(), nullptr);
+        h.event = cols[10];
+        remaining_.onRow(h);
+        series_.add(h.strain, h.stress, h.event);
+      }
+      pos = end;
+    }
+  }
+
+  // Lengths in the scene's units (a no-op when nondimensional: x 1.0 keeps the bits).
+  std::vector<double> scaled(std::vector<double> v) const {
+    if (units_.length != 1.0)
+      for (double& x : v) x *= units_.length;
+    return v;
+  }
+
   std::filesystem::path dir_;
   const Sample& sample_;
   bool quiet_;
@@ -214,10 +263,15 @@ class RunOutputs final : public RunObserver {
   bool root_;
   bool parallel_;  // fields.h5 by parallel HDF5 (else gathered to rank 0, which writes it)
   bool tty_;
+  std::chrono::duration<double> progress_every_;
+  bool event_solver_;
+  RemainingSteps remaining_;
+  std::optional<std::pair<std::int64_t, double>> first_progress_;  // (step, elapsed) of the first progress call
   std::string history_;
   std::optional<FieldsWriter> fields_;
-  StaticFields static_fields_;
-  std::vector<double> strain_, stress_, snap_strain_, snap_stress_;
+  StaticFields static_fields_;               // rank 0: the whole grid, for the built-in crack map
+  std::vector<std::uint16_t> final_damage_;  // rank 0, after finish()
+  HistorySeries series_;
   std::chrono::steady_clock::time_point last_write_, last_progress_;
 };
 

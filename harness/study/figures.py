@@ -48,7 +48,17 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
 from matplotlib.patches import Circle  # noqa: E402
+
+# The perigrain package (the crack maps' colour scale, the Fig. 2 form): installed in
+# share/perigrain/python beside share/perigrain/study/, in the repository in python/.
+HERE = os.path.dirname(os.path.abspath(__file__))
+for candidate in (os.path.join(HERE, "..", "python"), os.path.join(HERE, "..", "..", "python")):
+    if os.path.isdir(os.path.join(candidate, "perigrain")):
+        sys.path.insert(0, os.path.abspath(candidate))
+        break
+from perigrain import figures as pgfig  # noqa: E402
 
 COLOURS = {0.3: "tab:blue", 0.4: "tab:purple", 0.5: "tab:green", 0.7: "tab:red"}
 
@@ -114,33 +124,19 @@ def fig2(st, out, seed):
         print("figures: no finished run at phi 0.7, psi 3: Fig. 2 skipped", file=sys.stderr)
         return
     h = read_csv(os.path.join(st.root, "runs", r["id"], "history.csv"))
-    e = np.array([fnum(x["strain"]) for x in h])
-    s = np.array([fnum(x["stress_over_sigma_m"]) for x in h])
     ev = [x["event"] for x in h]
-    # Envelope: the loading peaks, i.e. the first snap-back trigger (kappa released, the
-    # strain is cut) after each resumption of loading (the elastic jump or an equilibrium);
-    # later triggers during the same relaxation are not peaks of the quasi-static response.
-    env, loading = [], True
-    for i, x in enumerate(ev):
-        if x in ("elastic_jump", "equilibrium"):
-            loading = True
-        elif x == "snapback" and loading:
-            env.append(i)
-            loading = False
+    env = pgfig.loading_peaks(ev)
     eq = [i for i, x in enumerate(ev) if x == "equilibrium"]
     env_set, eq_set = set(env), set(eq)
     write_csv(os.path.join(out, "repro_fig2.csv"), ["strain", "stress_over_sigma_m", "event", "envelope", "rest"],
               [[h[i]["strain"], h[i]["stress_over_sigma_m"], ev[i], int(i in env_set), int(i in eq_set)]
                for i in range(len(h))])
+    # The form of every run's stress_strain.png (perigrain.figures.draw_stress_strain).
     fig, ax = plt.subplots(figsize=(6, 4))
-    ax.plot(e, s, lw=0.6, color="tab:blue", alpha=0.8, label="stress / $\\sigma_m$ (snap-back loading)")
-    ax.plot(e[env], s[env], "o-", ms=3, lw=1.2, color="tab:red", label="envelope (loading peaks)")
-    ax.plot(e[eq], s[eq], "s", ms=3, color="k", label="equilibria after relaxation")
-    ax.set_xlabel("applied strain $\\epsilon$")
-    ax.set_ylabel("$\\sigma / \\sigma_m$")
+    history = pd.read_csv(os.path.join(st.root, "runs", r["id"], "history.csv"))
+    method = st.scene(r["id"]).get("solver", {}).get("method", "snapback")
+    pgfig.draw_stress_strain(ax, history, method=method)
     ax.set_title(f"phi = 0.7, psi = 3 ({r['id']}, {r['nodes']} nodes)")
-    ax.legend(fontsize=8)
-    ax.set_ylim(bottom=min(0, s.min()))
     fig.tight_layout()
     fig.savefig(os.path.join(out, "repro_fig2.png"), dpi=130)
     plt.close(fig)
@@ -161,18 +157,21 @@ def fig3(st, out, seed):
         for g in p["grains"]:
             ax.add_patch(Circle((fnum(g["xc"]), fnum(g["yc"])), fnum(g["r"]), fc="#e8d3a9", ec="#b59a66", lw=0.4))
         o = np.argsort(p["n"])
-        sca = ax.scatter(p["x"][o], p["y"][o], c=p["n"][o], s=2.5, cmap="inferno_r", vmin=0, vmax=m["neighbours"] // 2,
-                         marker="s", lw=0)
-        notch = sc["sample"]["notch_length"]
+        # The colour scale of every crack map (perigrain.figures, crack.png).
+        sca = ax.scatter(p["x"][o], p["y"][o], c=p["n"][o], s=2.5, cmap=pgfig.DAMAGE_CMAP,
+                         norm=pgfig.damage_norm(m["neighbours"]), marker="s", lw=0)
+        notch = sc["sample"]["notch_length"]  # in D; fields.h5's lengths are in metres in SI
+        if sc.get("units", {}).get("system") == "SI":
+            notch *= sc["units"]["mean_diameter"]
         ymid = 0.5 * (m["ymin"] + m["ymax"])
-        ax.plot([m["xmin"], m["xmin"] + notch], [ymid, ymid], "k-", lw=2)
+        ax.plot([m["xmin"], m["xmin"] + notch], [ymid, ymid], "-", color=pgfig.NOTCH_TONE, lw=2)
         ax.set_xlim(m["xmin"], m["xmax"])
         ax.set_ylim(m["ymin"], m["ymax"])
         ax.set_aspect("equal")
         ax.set_title(f"{label}: phi = {phi}, psi = {psi:g}, d = {fnum(r['d']):.3f} ({r['id']})", fontsize=9)
         for i in range(len(p["x"])):
             rows.append([psi, r["id"], p["x"][i], p["y"][i], p["n"][i], p["phase"][i], p["grain"][i]])
-    fig.colorbar(sca, ax=axes, shrink=0.7, label="node damage n(x) (broken bonds)")
+    fig.colorbar(sca, ax=axes, shrink=0.7, extend="max", label=pgfig.DAMAGE_LABEL)
     fig.savefig(os.path.join(out, "repro_fig3.png"), dpi=130)
     plt.close(fig)
     write_csv(os.path.join(out, "repro_fig3.csv"), ["psi", "run", "x", "y", "n", "phase", "grain"], rows)

@@ -112,6 +112,7 @@ struct Paths {
   fs::path post(const std::string& id) const { return root / "post" / id; }
 };
 
+// `perigrain run` of one sample, quiet and without figures (the study draws its own).
 std::vector<std::string> runArgs(const Study& s, const StudyRun& r, const std::string& out) {
   std::vector<std::string> a{"run"};
   if (!s.scene.empty()) a.push_back(s.scene);
@@ -120,9 +121,10 @@ std::vector<std::string> runArgs(const Study& s, const StudyRun& r, const std::s
     a.push_back(x);
   }
   a.push_back("--overwrite");  // a run the study starts again replaces its own earlier attempt
+  a.push_back("--no-figures");
   a.push_back("--out");
   a.push_back(out);
-  a.push_back("--quiet");
+  a.push_back("--quiet");  // last, after the --out directory: the Slurm script reads ARGS[-2]
   return a;
 }
 
@@ -257,7 +259,7 @@ int executeRuns(const StudyOptions& o, const Study& s, const std::vector<StudyRu
       // same result as an uninterrupted run); without one it is started afresh.
       std::vector<std::string> args;
       if (fs::exists(P.runDir(r.id) / "ckpt.bin") || fs::exists(P.runDir(r.id) / "ckpt.prev.bin")) {
-        args = {"run", "--restart", P.runDir(r.id).string(), "--quiet"};
+        args = {"run", "--restart", P.runDir(r.id).string(), "--quiet", "--no-figures"};
       } else {
         std::error_code ec;
         fs::remove_all(P.runDir(r.id), ec);
