@@ -792,14 +792,20 @@ TEST(StressStrainEnvelope, PeaksAreTheFirstTriggerAfterEachStartOfLoading) {
 }
 
 TEST_F(OutputTest, BuiltInStressStrainFigureDrawsTheEnvelope) {
-  HistorySeries h;
-  const std::vector<std::string> ev{"start", "equilibrium", "elastic_jump", "", "snapback", "", "equilibrium", "final"};
-  const std::vector<double> e{1e-5, 1e-5, 1e-4, 1.5e-4, 2e-4, 1.8e-4, 1.8e-4, 3e-4};
-  const std::vector<double> s{0.02, 0.02, 0.2, 0.3, 0.4, 0.25, 0.2, 0.0};
-  for (std::size_t i = 0; i < ev.size(); ++i) h.add(e[i], s[i], ev[i]);
+  auto history = [](const std::vector<std::string>& ev) {
+    const std::vector<double> e{1e-5, 1e-5, 1e-4, 1.5e-4, 2e-4, 1.8e-4, 1.8e-4, 3e-4};
+    const std::vector<double> s{0.02, 0.02, 0.2, 0.3, 0.4, 0.25, 0.2, 0.0};
+    HistorySeries h;
+    for (std::size_t i = 0; i < ev.size(); ++i) h.add(e[i], s[i], ev[i]);
+    return h;
+  };
+  // A snap-back run, and an event-solver run (breaks under rising load, avalanches).
+  const HistorySeries snapback =
+      history({"start", "equilibrium", "elastic_jump", "", "snapback", "", "equilibrium", "final"});
+  const HistorySeries event = history({"start", "break", "break", "break", "break", "snapback", "snapback", "final"});
   for (bool event_solver : {false, true}) {
     const std::string png = path(event_solver ? "event.png" : "snapback.png");
-    drawStressStrainPng(png, h, event_solver, "t");
+    drawStressStrainPng(png, event_solver ? event : snapback, event_solver, "t");
     ASSERT_TRUE(hasPngSignature(png));
     const Png img = loadPng(png);
     int red = 0;  // the envelope's colour, matplotlib's tab:red

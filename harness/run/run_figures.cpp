@@ -47,13 +47,13 @@ void drawStressStrainPng(const std::string& png_path, const HistorySeries& h, bo
                          const std::string& title) {
   std::vector<Series> series;
   if (event_solver) {
-    std::vector<std::size_t> all(h.strain.size()), snaps;
-    for (std::size_t i = 0; i < all.size(); ++i) {
-      all[i] = i;
-      if (h.event[i] == "snapback") snaps.push_back(i);
-    }
-    series.push_back(pick(h, all, kEnvelopeTone, "quasi-static envelope (event solver)", false, true, true));
-    if (!snaps.empty()) series.push_back(pick(h, snaps, kRestTone, "breaks at fixed load (snap-back)", true, false));
+    // One row per broken bond: "break" rows are critical states reached by loading (the
+    // quasi-static envelope), "snapback" rows the breaks of an avalanche at fixed load.
+    std::vector<std::size_t> breaks;
+    for (std::size_t i = 0; i < h.event.size(); ++i)
+      if (h.event[i] == "break") breaks.push_back(i);
+    series.push_back(Series{h.strain, h.stress, kRawTone, "every state (avalanches included)", false, true});
+    series.push_back(pick(h, breaks, kEnvelopeTone, "envelope: breaks under rising load", true, true, true));
   } else {
     const StressStrainEnvelope env = stressStrainEnvelope(h.event);
     series.push_back(Series{h.strain, h.stress, kRawTone, "grip reaction (dynamic)", false, true});

@@ -33,8 +33,9 @@ struct StressStrainEnvelope {
 };
 StressStrainEnvelope stressStrainEnvelope(const std::vector<std::string>& events);
 
-// stress_strain.png: the envelope form above (event solver: every row is a
-// quasi-static state, drawn from the origin), the raw grip reaction faint behind it.
+// stress_strain.png: the envelope form above (event solver: the line from the origin
+// through its "break" rows, the critical states under rising load), every row faint
+// behind it.
 void drawStressStrainPng(const std::string& png_path, const HistorySeries& h, bool event_solver,
                          const std::string& title);
 

@@ -137,10 +137,13 @@ def draw_stress_strain(ax, history, method="snapback", sigma_m=None, units="nond
     ev = history["event"].fillna("").astype(str).to_list()
     shown = list(range(len(s)))  # the rows that set the y range (not the raw reaction's swings)
     if method == "event":
-        # One row per broken bond at its critical point: the rows are the envelope.
-        ax.plot(np.r_[0.0, e], np.r_[0.0, s], "-", color="tab:red", lw=1.2, label="quasi-static envelope (event solver)")
-        sb = [i for i, x in enumerate(ev) if x == "snapback"]
-        ax.plot(e[sb], s[sb], "v", ms=3, color="k", label="breaks at fixed load (snap-back)")
+        # One row per broken bond: "break" rows are critical states reached by loading (the
+        # quasi-static envelope), "snapback" rows the breaks of an avalanche at fixed load.
+        ax.plot(np.r_[0.0, e], np.r_[0.0, s], "-", color="tab:blue", lw=0.5, alpha=0.3,
+                label="every state (avalanches included)")
+        br = [i for i, x in enumerate(ev) if x == "break"]
+        ax.plot(np.r_[0.0, e[br]], np.r_[0.0, s[br]], "o-", ms=2.5, lw=1.2, color="tab:red",
+                label="envelope: breaks under rising load")
     else:
         if raw:
             ax.plot(e, s, "-", color="tab:blue", lw=0.5, alpha=0.3, label="grip reaction (dynamic)")
