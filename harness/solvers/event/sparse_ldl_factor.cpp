@@ -4,6 +4,8 @@
 #include "harness/solvers/event/sparse_ldl_factor.hpp"
 
 #include <cholmod.h>
+#include <pthread.h>
+#include <signal.h>
 
 
 #include <algorithm>
@@ -16,6 +18,31 @@
 #include <vector>
 
 namespace perigrain {
+
+namespace {
+// METIS, which cholmod_analyze calls to order the unknowns, traps SIGINT and SIGTERM
+// with handlers of its own while it runs: a stop requested then was lost and the run
+// went on to the end. Held pending on this thread meanwhile, the signal reaches the
+// run's handler (harness/io/stop_signal.hpp) once METIS has put it back. (A signal
+// taken by another thread of the process is not held; the event loop runs on one.)
+class StopSignalsHeld {
+ public:
+  StopSignalsHeld() {
+    sigset_t stop;
+    sigemptyset(&stop);
+    sigaddset(&stop, SIGINT);
+    sigaddset(&stop, SIGTERM);
+    pthread_sigmask(SIG_BLOCK, &stop, &previous_);
+  }
+  ~StopSignalsHeld() { pthread_sigmask(SIG_SETMASK, &previous_, nullptr); }
+  StopSignalsHeld(const StopSignalsHeld&) = delete;
+  StopSignalsHeld& operator=(const StopSignalsHeld&) = delete;
+
+ private:
+  sigset_t previous_;
+};
+}  // namespace
+
 
 namespace {
 // Workspace CHOLMOD keeps per unknown (Common: Flag, Head, Iwork as ints, Xwork
@@ -116,7 +143,10 @@ SparseLdlFactor::SparseLdlFactor(int n, const int* outer, const int* inner, Spar
   m.a.dtype = CHOLMOD_DOUBLE;
   m.a.sorted = 1;
   m.a.packed = 1;
-  m.symbolic = cholmod_analyze(&m.a, &m.cm);
+  {
+    const StopSignalsHeld held;
+    m.symbolic = cholmod_analyze(&m.a, &m.cm);
+  }
   m.require(m.symbolic != nullptr, "symbolic analysis");
   const int* perm = static_cast<const int*>(m.symbolic->Perm);
   const int* counts = static_cast<const int*>(m.symbolic->ColCount);
