@@ -131,10 +131,15 @@ TEST_F(Faults, ReusedOutputDirectoryIsRefusedUnlessOverwrite) {
   EXPECT_EQ(readFile(dir / "summary.json"), summary) << "a refused run changed the first run's summary";
   EXPECT_EQ(listTree(dir), before);
 
-  const ProcResult over =
-      run({"run", "scene.toml", "--quiet", "--overwrite", "--out", dir.string(), "--set", "sample.grains.phi=0.3"});
+  // Without a Python that draws, the second run's figures are the built-in PNGs only:
+  // the first run's SVGs must not stay beside them.
+  const ProcResult over = runPerigrain(
+      {"run", "scene.toml", "--quiet", "--overwrite", "--out", dir.string(), "--set", "sample.grains.phi=0.3"},
+      work(), root_ / "capture", {{"PERIGRAIN_PYTHON", (work() / "no-such-python").string()}});
   EXPECT_EQ(over.exit_code, 0) << over.describe();
   EXPECT_EQ(readFile(dir / "notes.txt"), "the user's own file\n") << "--overwrite removed a file no run wrote";
+  for (const char* svg : {"crack.svg", "stress_strain.svg"})
+    EXPECT_FALSE(fs::exists(dir / svg)) << svg << " of the first run";
   EXPECT_NE(readFile(dir / "summary.json"), summary);
   EXPECT_DOUBLE_EQ(readJson(dir / "summary.json").at("phi_target").get<double>(), 0.3);
 }
@@ -170,8 +175,13 @@ TEST_F(Faults, FullFileSystemEndsWithItsOwnCodeAndRestartContinues) {
   const fs::path ref = work() / "reference";
   ASSERT_EQ(run({"run", "scene.toml", "--quiet", "--out", ref.string()}).exit_code, 0);
   const std::string ref_checksum = readJson(ref / "summary.json").at("state_checksum");
+  // The figures are drawn last, after the checkpoints are gone: the sizes below are
+  // fractions of the other outputs.
   std::uintmax_t ref_bytes = 0;
-  for (const auto& e : fs::directory_iterator(ref)) ref_bytes += e.file_size();
+  for (const auto& e : fs::directory_iterator(ref)) {
+    const std::string name = e.path().filename().string();
+    if (!name.starts_with("crack.") && !name.starts_with("stress_strain.")) ref_bytes += e.file_size();
+  }
   // File systems that fill up in fields.h5 at its start, in a later snapshot or a
   // checkpoint, and in the final outputs while the checkpoints are still there
   // (fractions of what the run leaves at its end).

@@ -20,8 +20,8 @@ const std::vector<std::string>& runOutputNames() {
   static const std::vector<std::string> names = [] {
     std::vector<std::string> n;
     for (const char* f : {"scene.resolved.toml", "history.csv", "summary.json", "broken_bonds.csv", "fields.h5",
-                          "fields.h5.partial", "fields.h5.restart", "fields.xmf", "crack.png", "stress_strain.png",
-                          "ckpt.bin", "ckpt.prev.bin", "diagnostic.json"}) {
+                          "fields.h5.partial", "fields.h5.restart", "fields.xmf", "crack.png", "crack.svg",
+                          "stress_strain.png", "stress_strain.svg", "ckpt.bin", "ckpt.prev.bin", "diagnostic.json"}) {
       n.emplace_back(f);
       n.emplace_back(std::string(f) + ".tmp");
     }
@@ -87,14 +87,17 @@ OutputDirLock::~OutputDirLock() {
 }
 
 OutputSize estimateOutputSize(std::int64_t nodes, std::int64_t snapshots, int forward_bonds, bool checkpoints) {
-  // Per node: coordinates (3 doubles), phase, grain id; per snapshot n(x) (uint16) and
-  // the displacement (3 doubles); a checkpoint holds u, v, f (x, y), n(x) and the
-  // bond bits; broken_bonds.csv ~8 bytes per node of a cracked sample; HDF5's
-  // headers ~3 kB per snapshot. Fixed: the two figures (~25 kB each), fields.xmf,
-  // the history (a few hundred rows), the small files.
-  constexpr std::int64_t kStaticPerNode = 3 * 8 + 1 + 4, kSnapshotPerNode = 2 + 3 * 8, kBrokenListPerNode = 8;
+  // Per node: coordinates (3 doubles), node index (int64), phase, grain id, initial
+  // bonds (uint16); per snapshot n(x) (uint16), damage_fraction (float) and the
+  // displacement (3 doubles); a checkpoint holds u, v, f (x, y), n(x) and the bond
+  // bits; broken_bonds.csv ~8 bytes per node of a cracked sample; HDF5's headers ~3 kB
+  // per snapshot. Fixed: the four figures (PNG and SVG of the crack map and of the
+  // stress-strain curve, ~55 kB each; the built-in plotter's two PNGs are less),
+  // fields.xmf, the history (a few hundred rows), the small files.
+  constexpr std::int64_t kStaticPerNode = 3 * 8 + 8 + 1 + 4 + 2, kSnapshotPerNode = 2 + 4 + 3 * 8,
+                         kBrokenListPerNode = 8;
   constexpr std::int64_t kStatePerNode = 6 * 8 + 2, kSnapshotHeaders = 3'000;
-  constexpr std::int64_t kFixed = 2 * 25'000 + 15'000 + 60'000 + 5'000;
+  constexpr std::int64_t kFixed = 4 * 55'000 + 15'000 + 60'000 + 5'000;
   OutputSize s;
   s.final_bytes = nodes * (kStaticPerNode + snapshots * kSnapshotPerNode + kBrokenListPerNode) +
                   snapshots * kSnapshotHeaders + kFixed;
