@@ -28,6 +28,7 @@
 #include <sstream>
 #include <string>
 #include <thread>
+#include <tuple>
 #include <vector>
 
 #include "harness/scene/scene.hpp"
@@ -260,6 +261,54 @@ TEST_F(DriverCli, HelpAndMissingSubcommand) {
   EXPECT_EQ(none.term_signal, 0) << none.describe();
   EXPECT_TRUE(contains(none.err, "subcommand")) << none.describe();
   EXPECT_TRUE(listTree(work()).empty());
+}
+
+// --version; a mistyped command named with the nearest one; the internal scale-kernel
+// left out of --help.
+TEST_F(DriverCli, VersionUnknownCommandAndHiddenInternalCommand) {
+  const ProcResult version = run({"--version"});
+  EXPECT_EQ(version.exit_code, 0) << version.describe();
+  EXPECT_TRUE(contains(version.out, "perigrain 0.")) << version.describe();
+  const ProcResult typo = run({"runn", "--quiet"});
+  EXPECT_EQ(typo.exit_code, 2) << typo.describe();
+  EXPECT_TRUE(contains(typo.err, "unknown command 'runn'")) << typo.describe();
+  EXPECT_TRUE(contains(typo.err, "did you mean 'run'?")) << typo.describe();
+  const ProcResult far = run({"frobnicate"});
+  EXPECT_EQ(far.exit_code, 2) << far.describe();
+  EXPECT_TRUE(contains(far.err, "unknown command 'frobnicate'")) << far.describe();
+  EXPECT_FALSE(contains(far.err, "did you mean")) << far.describe();
+  EXPECT_TRUE(contains(far.err, "run, pack, scale, verify, study")) << far.describe();
+  const ProcResult help = run({"--help"});
+  EXPECT_EQ(help.exit_code, 0) << help.describe();
+  for (const char* c : {"run", "pack", "scale", "verify", "study"}) EXPECT_TRUE(contains(help.out, c)) << c;
+  EXPECT_FALSE(contains(help.out, "scale-kernel")) << help.out;
+  // Still there for `perigrain scale`, which starts it.
+  const ProcResult kernel = run({"scale-kernel", "--help"});
+  EXPECT_EQ(kernel.exit_code, 0) << kernel.describe();
+  EXPECT_TRUE(listTree(work()).empty());
+}
+
+// Without a Python that draws (here: none at all), the built-in plotter draws the
+// two PNGs and says why; --no-figures draws none.
+TEST_F(DriverCli, FiguresFallBackToTheBuiltInPlotter) {
+  writeFile(work() / "scene.toml",
+            "[sample]\nwidth = 4.0\nheight = 4.0\nnodes_per_diameter = 8\nnotch_length = 0.8\n"
+            "[solver]\nmax_steps = 10\n");
+  const fs::path out = work() / "builtin";
+  const ProcResult r = runPerigrain({"run", "scene.toml", "--quiet", "--out", out.string()}, work(), capture(),
+                                    {{"PERIGRAIN_PYTHON", (work() / "no-such-python").string()}});
+  ASSERT_EQ(r.exit_code, 4) << r.describe();
+  EXPECT_TRUE(contains(r.err, "cannot be run")) << r.describe();
+  EXPECT_TRUE(contains(r.err, "built-in plotter")) << r.describe();
+  for (const char* png : {"crack.png", "stress_strain.png"})
+    EXPECT_EQ(readFile(out / png).substr(0, 8), std::string("\x89PNG\r\n\x1a\n", 8)) << png;
+  EXPECT_FALSE(fs::exists(out / "crack.svg"));
+  const fs::path none = work() / "none";
+  const ProcResult q = run({"run", "scene.toml", "--quiet", "--no-figures", "--out", none.string()});
+  ASSERT_EQ(q.exit_code, 4) << q.describe();
+  EXPECT_TRUE(fs::is_regular_file(none / "fields.h5"));
+  for (const char* f : {"crack.png", "stress_strain.png", "crack.svg", "stress_strain.svg"})
+    EXPECT_FALSE(fs::exists(none / f)) << f;
 }
 
 // A run stopped by solver.max_steps: exit 4, full_failure false, all outputs written.
@@ -548,6 +597,12 @@ std::string checkValues(const std::string& out) {
   return nl == std::string::npos ? std::string{} : out.substr(nl + 1);
 }
 
+// Secant stiffness of an elastic jump's row against the row before it: equal but for
+// the bonds' geometric nonlinearity and the equilibrium tolerance (up to 2% measured on
+// late, lightly loaded jumps). A row pairing the strain of one state with the stress of
+// the other would be off by the jump's whole factor: the test allows a quarter of it.
+constexpr double kJumpSecantFloor = 2e-3, kJumpSecantShareOfJump = 0.25;
+
 TEST_F(DriverEndToEnd, SmallSampleFullFailureAndOutputs) {
   const RunRecord& r = base();
   ASSERT_EQ(r.proc.exit_code, 0) << r.proc.describe();
@@ -577,7 +632,7 @@ TEST_F(DriverEndToEnd, SmallSampleFullFailureAndOutputs) {
   EXPECT_EQ(s.value("full_failure", false), true) << s.dump(2);
   EXPECT_EQ(s.value("threads", 0), 1);
   EXPECT_EQ(s.value("layout", ""), "stencil");
-  const double peak = s.at("peak_stress").get<double>();
+  const double peak = s.at("peak_stress_over_sigma_m").get<double>();
   EXPECT_GT(peak, 0.0);
 
   // grain_damage_d = N_g / N_tot recomputed from the last snapshot of fields.h5.
@@ -658,6 +713,23 @@ TEST_F(DriverEndToEnd, SmallSampleFullFailureAndOutputs) {
   }
   EXPECT_GT(equilibria, 0);
   EXPECT_EQ(equilibria, s.at("equilibria").get<std::int64_t>());
+  // An elastic jump scales the state at rest before it: its row pairs the scaled strain
+  // with the reaction of the scaled state, so its secant stiffness is the one of the
+  // row before.
+  int jumps = 0;
+  for (std::size_t i = 1; i < h.rows.size(); ++i) {
+    if (h.rows[i][10] != "elastic_jump") continue;
+    ++jumps;
+    const auto& before = h.rows[i - 1];
+    const double e0 = std::stod(before[2]), s0 = std::stod(before[3]);
+    const double e1 = std::stod(h.rows[i][2]), s1 = std::stod(h.rows[i][3]);
+    EXPECT_GT(e1, e0) << "elastic jump at step " << h.rows[i][0];
+    ASSERT_GT(e0, 0.0);
+    EXPECT_NEAR((s1 / e1) / (s0 / e0), 1.0, std::max(kJumpSecantFloor, kJumpSecantShareOfJump * (e1 / e0 - 1.0)))
+        << "elastic jump at step " << h.rows[i][0] << ": (" << e1 << ", " << s1 << ") after " << before[10] << " ("
+        << e0 << ", " << s0 << ")";
+  }
+  EXPECT_GT(jumps, 0);
   EXPECT_LE(s.at("max_equilibrium_residual").get<double>(), tolerance);
   EXPECT_GE(peak, history_max);
   EXPECT_GT(history_max, 0.5 * peak);  // the history samples the peak region too
@@ -844,7 +916,14 @@ TEST_F(DriverEndToEnd, SiUnitsGiveTheSamePhysicsAsNondimensional) {
   EXPECT_EQ(si.summary.value("steps", -1), nd.summary.value("steps", -2));
   EXPECT_EQ(si.summary.value("time", -1.0), nd.summary.value("time", -2.0) * 0x1p-20);      // seconds
   EXPECT_EQ(si.summary.value("sigma_m", -1.0), nd.summary.value("sigma_m", -2.0) * 0x1p30);  // pascals
-  EXPECT_EQ(si.summary.value("peak_stress", -1.0), nd.summary.value("peak_stress", -2.0));   // normalised
+  EXPECT_EQ(si.summary.value("peak_stress_over_sigma_m", -1.0), nd.summary.value("peak_stress_over_sigma_m", -2.0));
+  EXPECT_FALSE(si.summary.contains("peak_stress")) << "a name that does not say its normalisation";
+  // Every dimensional value's unit, named beside it.
+  for (const auto& [key, si_unit, nd_unit] : std::vector<std::tuple<std::string, std::string, std::string>>{
+           {"stress_units", "Pa", "E_m"}, {"energy_units", "J/m", "E_m*D^2"}, {"time_units", "s", "D*sqrt(rho_m/E_m)"}}) {
+    EXPECT_EQ(si.summary.value(key, ""), si_unit) << key;
+    EXPECT_EQ(nd.summary.value(key, ""), nd_unit) << key;
+  }
   std::ifstream resolved(si.dir / "scene.resolved.toml");
   std::stringstream text;
   text << resolved.rdbuf();

@@ -112,6 +112,7 @@ struct Paths {
   fs::path post(const std::string& id) const { return root / "post" / id; }
 };
 
+// `perigrain run` of one sample, quiet and without figures (the study draws its own).
 std::vector<std::string> runArgs(const Study& s, const StudyRun& r, const std::string& out) {
   std::vector<std::string> a{"run"};
   if (!s.scene.empty()) a.push_back(s.scene);
@@ -120,9 +121,10 @@ std::vector<std::string> runArgs(const Study& s, const StudyRun& r, const std::s
     a.push_back(x);
   }
   a.push_back("--overwrite");  // a run the study starts again replaces its own earlier attempt
+  a.push_back("--no-figures");
   a.push_back("--out");
   a.push_back(out);
-  a.push_back("--quiet");
+  a.push_back("--quiet");  // last, after the --out directory: the Slurm script reads ARGS[-2]
   return a;
 }
 
@@ -257,7 +259,7 @@ int executeRuns(const StudyOptions& o, const Study& s, const std::vector<StudyRu
       // same result as an uninterrupted run); without one it is started afresh.
       std::vector<std::string> args;
       if (fs::exists(P.runDir(r.id) / "ckpt.bin") || fs::exists(P.runDir(r.id) / "ckpt.prev.bin")) {
-        args = {"run", "--restart", P.runDir(r.id).string(), "--quiet"};
+        args = {"run", "--restart", P.runDir(r.id).string(), "--quiet", "--no-figures"};
       } else {
         std::error_code ec;
         fs::remove_all(P.runDir(r.id), ec);
@@ -439,7 +441,8 @@ int aggregate(const fs::path& root, bool quiet) {
   std::map<std::pair<double, double>, Acc> acc;
   std::string runs_csv =
       "id,phi,psi,seed,status,full_failure,d,broken_matrix,broken_grain,broken_interface,broken_inter_grain,N_g,N_tot,"
-      "peak_stress,strain_at_peak,snapbacks,steps,nodes,bonds,grains,phi_meshed,wall_seconds,threads,ranks\n";
+      "peak_stress_over_sigma_m,strain_at_peak,snapbacks,steps,nodes,bonds,grains,phi_meshed,wall_seconds,threads,"
+      "ranks\n";
   Paths P{root};
   int missing = 0, post_errors = 0;
   for (const auto& r : rows) {
@@ -465,7 +468,7 @@ int aggregate(const fs::path& root, bool quiet) {
     const double d = nt > 0 ? static_cast<double>(ng) / nt : 0.0;
     runs_csv += fmt::format("{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n", r.id,
                             gShort(r.phi), gShort(r.psi), r.seed, full ? "ok" : "not_full_failure", full ? 1 : 0,
-                            g17(d), b[0], b[1], b[2], b[3], ng, nt, g17(j.value("peak_stress", 0.0)),
+                            g17(d), b[0], b[1], b[2], b[3], ng, nt, g17(j.value("peak_stress_over_sigma_m", 0.0)),
                             g17(j.value("strain_at_peak", 0.0)), j.value("snapbacks", 0), j.value("steps", 0),
                             j.value("nodes", 0), j.value("bonds", 0), j.value("grains", 0),
                             g17(j.value("phi_meshed", 0.0)), g17(j.value("wall_seconds", 0.0)), j.value("threads", 0),
@@ -478,7 +481,7 @@ int aggregate(const fs::path& root, bool quiet) {
     a.ng += ng;
     a.ntot += nt;
     a.d.push_back(d);
-    a.peak.push_back(j.value("peak_stress", 0.0));
+    a.peak.push_back(j.value("peak_stress_over_sigma_m", 0.0));
     try {
       postProcessRun(P, r.id);
     } catch (const std::exception& e) {
@@ -497,7 +500,7 @@ int aggregate(const fs::path& root, bool quiet) {
   };
   std::string csv =
       "phi,psi,d,d_std,broken_matrix,broken_grain,broken_interface,broken_inter_grain,samples,N_g,N_tot,d_mean,"
-      "peak_stress_mean,peak_stress_std,excluded,missing,d_bulk\n";
+      "peak_stress_over_sigma_m_mean,peak_stress_over_sigma_m_std,excluded,missing,d_bulk\n";
   for (const auto& [k, a] : acc) {
     const auto [dm, ds] = meanStd(a.d);
     const auto [pm, ps] = meanStd(a.peak);
@@ -619,6 +622,10 @@ int runStudy(const StudyOptions& o) {
     return rc == 0 ? 0 : 1;
   }
   if (!o.study_file.empty() && !o.preset.empty()) badCli("give a study file or --preset, not both");
+  // A study is hours of runs: it is never started without being named.
+  if (o.study_file.empty() && o.preset.empty())
+    badCli("give a study file (perigrain study STUDY.toml) or --preset NAME (smoke, quick, medium, paper); "
+           "perigrain study --preset quick --print-preset prints one");
   if (o.jobs < 1 || o.jobs > 1024) badCli(fmt::format("--jobs must be in [1, 1024] (got {})", o.jobs));
   if (o.threads < 0 || o.threads > 1024) badCli(fmt::format("--threads must be in [0, 1024] (got {})", o.threads));
   if (o.mpi < 0 || o.mpi > 100000) badCli(fmt::format("--mpi must be >= 1 ranks (got {})", o.mpi));
@@ -630,7 +637,7 @@ int runStudy(const StudyOptions& o) {
     ss << f.rdbuf();
     s = parseStudy(ss.str(), o.study_file);
   } else {
-    const std::string name = o.preset.empty() ? "quick" : o.preset;
+    const std::string& name = o.preset;
     std::string_view text;
     try {
       text = studyPresetText(name);
@@ -664,7 +671,7 @@ int runStudy(const StudyOptions& o) {
   if (!o.study_file.empty())
     writeFileAtomic((P.root / "study.toml").string(), readText(o.study_file));
   else
-    writeFileAtomic((P.root / "study.toml").string(), std::string(studyPresetText(o.preset.empty() ? "quick" : o.preset)));
+    writeFileAtomic((P.root / "study.toml").string(), std::string(studyPresetText(o.preset)));
   if (o.emit_slurm) {
     emitSlurm(o, s, runs, P);
     return 0;
@@ -811,7 +818,7 @@ void addStudyCommand(CLI::App& app) {
   auto o = std::make_shared<StudyOptions>();
   CLI::App* sub = app.add_subcommand(
       "study", "Run a parametric study (phi x psi x packing seeds), resumable, then aggregate d (Eq. 8) and plot");
-  sub->add_option("study", o->study_file, "Study file (TOML); without one, --preset (default quick)");
+  sub->add_option("study", o->study_file, "Study file (TOML); or --preset NAME");
   sub->add_option("--preset", o->preset, "Embedded study: smoke, quick, medium or paper");
   sub->add_option("--jobs,-j", o->jobs, "Runs at the same time")->capture_default_str();
   sub->add_option("--threads", o->threads, "OpenMP threads per run (default: cores / (jobs x ranks))");
