@@ -186,9 +186,10 @@ TEST_F(Restart, KilledBeforeTheFirstCheckpointStartsFromTheBeginning) {
   const ProcResult killed =
       run({"run", "scene.toml", "--quiet", "--out", dir.string(), "--set", "output.checkpoint_every=0", "--set",
            "output.checkpoint_minutes=0"},
-          {}, SignalPlan{SIGKILL, dir / "fields.h5.partial", 0.3});
+          {}, SignalPlan{SIGKILL, dir / "fields.h5.partial", 0.05});  // the run takes ~0.3 s on an idle core
   ASSERT_EQ(killed.term_signal, SIGKILL) << killed.describe();
   ASSERT_FALSE(fs::exists(dir / "ckpt.bin"));
+  ASSERT_FALSE(fs::exists(dir / "summary.json")) << "killed after the run had ended: the test proves nothing";
   const ProcResult r = run({"run", "--restart", dir.string()});
   ASSERT_EQ(r.exit_code, 0) << r.describe();
   EXPECT_TRUE(contains(r.err, "holds no checkpoint")) << r.err;
