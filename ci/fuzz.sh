@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Fuzzing (issue 10): builds the libFuzzer targets of tests/fuzz with clang-14
+# Fuzzing: builds the libFuzzer targets of tests/fuzz with clang-14
 # (-fsanitize=fuzzer,address,undefined; the `fuzz` preset) and runs each for
 # FUZZ_SECONDS (default 60) seconds from its seed corpus:
 #   fuzz_scene       examples/*.toml + tests/fuzz/corpus/fuzz_scene   (parseScene + validation)

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Sanitizer builds (issue 10), each configured, built and run, with its time printed:
+# Sanitizer builds, each configured, built and run, with its time printed:
 #   asan  gcc, -fsanitize=address,undefined at -O0 -g1 (the `asan` preset; no benches,
 #         no libFuzzer targets, not the test binaries whose tests are all labelled
 #         slow): every test not labelled slow (unit tests, the driver's CLI and
@@ -67,6 +67,10 @@ asan_heavy_re+='|^SnapBackRegression\.|^verify_quick$'
 # mpiexec gives the ranks 1 s after a SIGTERM to checkpoint and write their outputs:
 # too tight at -O0 with ASan (the Release tier runs it).
 asan_heavy_re+='|^Restart\.TwoRankCheckpointContinuesSerially$'
+# More whole runs: the scene zoo, the output-size estimate (the default scene among
+# them), a lost rank of a 3-rank job, the Python readers of whole runs' files.
+asan_heavy_re+='|^verify_quasi_static_quick$|^Faults\.CheckEstimatesTheOutputSize$'
+asan_heavy_re+='|^Restart\.LostRankEndsTheJobAndTheCheckpointContinues$|^python_fields_readers$|^python_package$|^paraview_fields$'
 
 run_asan() {
   # Called as `run_asan || status=1`, where set -e is off: every step checks its status.

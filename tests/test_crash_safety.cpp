@@ -10,6 +10,7 @@
 //   fields.xmf            every HDF5 file it names exists and opens, every dataset
 //                         it names reads back with the size it states
 //   *.png                 signature and a final IEND chunk
+//   *.svg                 an <svg> element closed at the end of the file
 //   *.tmp                 allowed (a write in progress; never named by the XDMF)
 //   .perigrain.lock       allowed (the lock of the output directory)
 // Any other file is a failure. Label slow (about a minute).
@@ -191,6 +192,11 @@ KillReport inspect(const fs::path& dir, const Reference& ref) {
       // Checked through the XDMF that names it (the snapshots it lists must read).
     } else if (name == "fields.xmf") {
       if (const std::string why = checkXmf(dir, b, xmf_named); !why.empty()) bad(why);
+    } else if (name.ends_with(".svg")) {
+      const std::size_t end = b.rfind("</svg>");
+      if (b.find("<svg") == std::string::npos || end == std::string::npos ||
+          b.find_first_not_of(" \n", end + 6) != std::string::npos)
+        bad("incomplete SVG (" + std::to_string(b.size()) + " bytes)");
     } else if (name.ends_with(".png")) {
       if (!pngComplete(b)) bad("incomplete PNG (" + std::to_string(b.size()) + " bytes)");
     } else {
