@@ -378,6 +378,16 @@ TEST(StudyEndToEnd, EmitSlurmWritesOneTaskPerRun) {
   EXPECT_NE(sb.find("#SBATCH --cpus-per-task=2"), std::string::npos) << sb;
   EXPECT_NE(sb.find("srun "), std::string::npos) << sb;
   EXPECT_NE(sb.find("study --aggregate"), std::string::npos) << sb;
+  EXPECT_NE(sb.find("#SBATCH --time=04:00:00"), std::string::npos) << sb;
+  EXPECT_NE(sb.find("#SBATCH --mem=4G"), std::string::npos) << sb;
+  EXPECT_NE(sb.find("#SBATCH --signal=TERM@"), std::string::npos) << sb;
+  EXPECT_NE(sb.find("##SBATCH --partition="), std::string::npos) << sb;
+  EXPECT_NE(sb.find("##SBATCH --account="), std::string::npos) << sb;
+  const std::string agg = readFile(d / "s" / "slurm" / "aggregate.sbatch");
+  EXPECT_NE(agg.find("study --aggregate"), std::string::npos) << agg;
+  const std::string submit = readFile(d / "s" / "slurm" / "submit.sh");
+  EXPECT_NE(submit.find("sbatch --dependency=afterok:"), std::string::npos) << submit;
+  EXPECT_NE(submit.find("aggregate.sbatch"), std::string::npos) << submit;
   const auto manifest = split(readFile(d / "s" / "slurm" / "manifest.tsv"), '\n');
   EXPECT_EQ(manifest.size(), 1u + 4u + 1u);  // header, 4 tasks, trailing empty
   for (int i = 0; i < 4; ++i) {

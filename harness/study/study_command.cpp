@@ -92,6 +92,7 @@ std::vector<double> numberList(const toml::node& n, const std::string& source, c
 struct StudyOptions {
   std::string study_file, preset, out_dir, aggregate_dir, mpi_launcher = "mpiexec";
   int jobs = 1, threads = 0, mpi = 0, slurm_parallel = 0;
+  std::string slurm_time = "04:00:00", slurm_mem = "4G";  // per array task
   bool emit_slurm = false, no_figures = false, retry_failed = false, print_preset = false, quiet = false;
 };
 
@@ -552,6 +553,10 @@ void makeFigures(const fs::path& root, bool quiet) {
 // ---------------------------------------------------------------------------------------
 // Slurm: a job array, one task per run (an MPI job under srun), and a manifest.
 
+// A run gets SIGTERM this long before its task's time limit: enough for a checkpoint
+// and the outputs of a paper-size run.
+constexpr int kSlurmStopGraceSeconds = 300;
+
 void emitSlurm(const StudyOptions& o, const Study& s, const std::vector<StudyRun>& runs, const Paths& P) {
   const fs::path dir = P.root / "slurm";
   fs::create_directories(dir / "tasks");
@@ -580,6 +585,14 @@ void emitSlurm(const StudyOptions& o, const Study& s, const std::vector<StudyRun
       "#SBATCH --ntasks={ranks}\n"
       "#SBATCH --cpus-per-task={threads}\n"
       "#SBATCH --output={root}/logs/slurm-%A_%a.log\n"
+      "#SBATCH --time={time}\n"
+      "#SBATCH --mem={mem}\n"
+      "# SIGTERM to the run {grace} s before the time limit: it checkpoints and stops (exit 143);\n"
+      "# resubmitting the array continues it from there.\n"
+      "#SBATCH --signal=TERM@{grace}\n"
+      "# Site settings (remove one '#' to use):\n"
+      "##SBATCH --partition=PARTITION\n"
+      "##SBATCH --account=ACCOUNT\n"
       "set -euo pipefail\n"
       "mapfile -t ARGS < {dir}/tasks/${{SLURM_ARRAY_TASK_ID}}.args\n"
       "OUT=\"${{ARGS[-2]}}\"\n"
@@ -596,11 +609,36 @@ void emitSlurm(const StudyOptions& o, const Study& s, const std::vector<StudyRun
       "fi\n",
       fmt::arg("name", s.name), fmt::arg("n", runs.size()), fmt::arg("ranks", ranks), fmt::arg("threads", threads),
       fmt::arg("dir", fs::absolute(dir).string()), fmt::arg("exe", exe), fmt::arg("root", root),
-      fmt::arg("last", runs.size() - 1),
+      fmt::arg("last", runs.size() - 1), fmt::arg("time", o.slurm_time), fmt::arg("mem", o.slurm_mem),
+      fmt::arg("grace", kSlurmStopGraceSeconds),
       fmt::arg("par", o.slurm_parallel > 0 ? fmt::format("%{}", o.slurm_parallel) : std::string()));
   writeFileAtomic((dir / "study.sbatch").string(), script);
-  fs::permissions(dir / "study.sbatch", fs::perms::owner_exec | fs::perms::group_exec | fs::perms::others_exec,
-                  fs::perm_options::add);
+  // The aggregation as a job of its own, after every array task has ended well.
+  const std::string aggregate = fmt::format(
+      "#!/bin/bash\n"
+      "# After the array of study.sbatch (submit both with {dir}/submit.sh).\n"
+      "#SBATCH --job-name=perigrain-{name}-aggregate\n"
+      "#SBATCH --ntasks=1\n"
+      "#SBATCH --time=00:30:00\n"
+      "#SBATCH --output={root}/logs/slurm-aggregate-%j.log\n"
+      "##SBATCH --partition=PARTITION\n"
+      "##SBATCH --account=ACCOUNT\n"
+      "set -euo pipefail\n"
+      "{exe} study --aggregate {root}\n",
+      fmt::arg("name", s.name), fmt::arg("dir", fs::absolute(dir).string()), fmt::arg("root", root),
+      fmt::arg("exe", exe));
+  writeFileAtomic((dir / "aggregate.sbatch").string(), aggregate);
+  const std::string submit = fmt::format(
+      "#!/bin/bash\n"
+      "# Submits the run array, then the aggregation once every task has ended well (afterok).\n"
+      "set -euo pipefail\n"
+      "array=$(sbatch --parsable {dir}/study.sbatch)\n"
+      "sbatch --dependency=afterok:${{array%%;*}} {dir}/aggregate.sbatch\n",
+      fmt::arg("dir", fs::absolute(dir).string()));
+  writeFileAtomic((dir / "submit.sh").string(), submit);
+  for (const char* f : {"study.sbatch", "aggregate.sbatch", "submit.sh"})
+    fs::permissions(dir / f, fs::perms::owner_exec | fs::perms::group_exec | fs::perms::others_exec,
+                    fs::perm_options::add);
   if (!o.quiet)
     fmt::print(stderr, "study: wrote {} ({} array tasks) and {}; after the jobs: {} study --aggregate {}\n",
                (dir / "study.sbatch").string(), runs.size(), (dir / "manifest.tsv").string(), exe, root);
@@ -827,6 +865,8 @@ void addStudyCommand(CLI::App& app) {
   sub->add_option("--mpi-launcher", o->mpi_launcher, "MPI launcher for --mpi")->capture_default_str();
   sub->add_flag("--emit-slurm", o->emit_slurm, "Write a Slurm job-array script and manifest instead of running");
   sub->add_option("--slurm-max-parallel", o->slurm_parallel, "Array tasks at once in the Slurm script (%N)");
+  sub->add_option("--slurm-time", o->slurm_time, "Time limit of each array task (#SBATCH --time)")->capture_default_str();
+  sub->add_option("--slurm-mem", o->slurm_mem, "Memory of each array task (#SBATCH --mem)")->capture_default_str();
   sub->add_option("--aggregate", o->aggregate_dir, "Only aggregate (and plot) the finished runs of study DIR");
   sub->add_flag("--no-figures", o->no_figures, "Do not run harness/study/figures.py after aggregating");
   sub->add_flag("--retry-failed", o->retry_failed, "Rerun runs that failed before (default: reported, skipped)");
