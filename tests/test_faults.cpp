@@ -25,6 +25,7 @@
 #include <thread>
 #include <vector>
 
+#include "support/checkpointed_scene.hpp"
 #include "support/run_process.hpp"
 
 namespace fs = std::filesystem;
@@ -33,21 +34,7 @@ using namespace perigrain_test;
 
 namespace {
 
-// 32 x 32 nodes to full failure in a few thousand steps (about 2 s on one
-// thread), a checkpoint every 300 steps and 4 intermediate snapshots.
-const std::string kScene = R"toml([sample]
-width = 4.0
-height = 4.0
-nodes_per_diameter = 8
-notch_length = 0.8
-[sample.grains]
-phi = 0.5
-[materials]
-psi = 0.25
-[output]
-snapshots = 4
-checkpoint_every = 300
-)toml";
+const std::string& kScene = kCheckpointedScene;
 
 class Faults : public ::testing::Test {
  protected:

@@ -16,6 +16,7 @@
 #include <string>
 #include <vector>
 
+#include "support/checkpointed_scene.hpp"
 #include "support/run_process.hpp"
 
 namespace fs = std::filesystem;
@@ -24,21 +25,7 @@ using namespace perigrain_test;
 
 namespace {
 
-// 32 x 32 nodes to full failure in ~5,400 steps (about 2 s on one thread), with
-// a checkpoint every 300 steps and 4 intermediate snapshots.
-const std::string kScene = R"toml([sample]
-width = 4.0
-height = 4.0
-nodes_per_diameter = 8
-notch_length = 0.8
-[sample.grains]
-phi = 0.5
-[materials]
-psi = 0.25
-[output]
-snapshots = 4
-checkpoint_every = 300
-)toml";
+const std::string& kScene = kCheckpointedScene;
 
 json readJson(const fs::path& p) { return json::parse(readFile(p), nullptr, false); }
 

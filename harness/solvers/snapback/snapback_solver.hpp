@@ -873,6 +873,9 @@ class SnapBackSolver {
   // See crackSpansWidth: decided on rank 0 from the gathered damage, once the
   // crack's front is at the right edge. Collective.
   bool crackHasCrossed() {
+    // n(x) changes only with breaks: between two breaks the answer cannot change.
+    if (s_.total_breaks == last_crossing_check_break_) return false;
+    last_crossing_check_break_ = s_.total_breaks;
     if (!crackReachesRightEdge(crackExtent(), sd_.nx_global, sd_.ghost)) return false;
     const std::vector<std::uint16_t> damage = gatherOwned(comm_, nodes_.damage);
     std::uint8_t crossed = 0;
@@ -945,6 +948,8 @@ class SnapBackSolver {
   RunObserver& obs_;
   const Subdomain& sd_;
   DomainComm& comm_;
+  // Breaks at the last crackHasCrossed() test (not checkpointed: a restart tests again).
+  std::int64_t last_crossing_check_break_ = -1;
   OverlapBoxes boxes_;
   const bool adr_ = scene_.solver.relaxation == "adr";
   AdaptiveRelaxation relaxation_;
