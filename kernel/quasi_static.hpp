@@ -53,19 +53,30 @@ inline OutOfBalance outOfBalance(const NodeFields& n, const Subdomain& sd) {
 }
 
 // Intact bonds within `margin` of their critical stretch (s >= (1 - margin)·s0)
-// that are still stretching (ds/dt > 0, from the relative velocity of the ends:
-// the sign of y·(v_j - v_i)). Counted per directed visit (each bond twice).
+// that are still stretching towards it: ds/dt > 0 (from the relative velocity of
+// the ends, ds/dt = y·(v_j - v_i) / (|y|·|xi|)) and s + ds/dt·reach >= s0, where
+// `reach` is how much longer the state is expected to keep moving (infinite: any
+// stretching counts). Counted per directed visit (each bond twice).
 template <BondLayout L>
 std::int64_t stretchingNearCritical(const L& layout, const BondPhysics& physics, NodeFields& nodes,
-                                    const BondState& state, double margin) {
+                                    const BondState& state, double margin,
+                                    double reach = std::numeric_limits<double>::infinity()) {
   const double threshold = 1.0 - margin;
   const double* vx = nodes.vx.data();
   const double* vy = nodes.vy.data();
+  const bool bounded = std::isfinite(reach);
   std::int64_t count = 0;
   forEachIntactBond(layout, physics, nodes, state, [&](const KernelView& v, std::size_t i, std::size_t j, int k) {
     const KernelView::Bond b = v.bondOf(i, j, k);
-    if (v.responseOf(b, k).s < threshold * v.s0_of_class[b.cls]) return;
-    if (b.yx * (vx[j] - vx[i]) + b.yy * (vy[j] - vy[i]) > 0.0) ++count;
+    const double s = v.responseOf(b, k).s, s0 = v.s0_of_class[b.cls];
+    if (s < threshold * s0) return;
+    const double approach = b.yx * (vx[j] - vx[i]) + b.yy * (vy[j] - vy[i]);  // |y|·|xi|·ds/dt
+    if (!(approach > 0.0)) return;
+    if (bounded) {
+      const double rate = approach / (std::hypot(b.yx, b.yy) * v.len[k]);
+      if (s + rate * reach < s0) return;
+    }
+    ++count;
   });
   return count;
 }

@@ -875,6 +875,30 @@ TEST_F(DriverEndToEnd, LayoutsAndThreadsGiveIdenticalResults) {
   }
 }
 
+// Adaptive relaxation for the states held at a fixed strain: the run ends in full
+// failure, each of its equilibria has both halves in force balance, and the run is
+// the same on another layout and thread count. Regression: with the relaxation
+// also integrating the loading, this sample was pulled to ~60 times the strain at
+// its peak before it counted as failed (damped dynamics throughout: ~11 times).
+TEST_F(DriverEndToEnd, AdaptiveRelaxationEndsInBalancedEquilibria) {
+  const RunRecord& adr = smallRun("adr", {"--set", "solver.relaxation=adr", "--set", "solver.max_steps=200000"});
+  ASSERT_EQ(adr.proc.exit_code, 0) << adr.proc.describe();
+  EXPECT_TRUE(adr.summary.value("full_failure", false)) << adr.summary.dump(2);
+  EXPECT_GT(adr.summary.value("equilibria", 0), 2);
+  EXPECT_LE(adr.summary.at("max_equilibrium_imbalance").get<double>(), 0.01);
+  const History h = readHistory(adr.dir / "history.csv");
+  ASSERT_FALSE(h.rows.empty());
+  EXPECT_LE(std::stod(h.rows.back()[2]), 20.0 * adr.summary.at("strain_at_peak").get<double>());
+  const RunRecord& other = smallRun("adr_csr_2threads", {"--set", "solver.relaxation=adr", "--set",
+                                                         "solver.max_steps=200000", "--layout", "csr"},
+                                    2);
+  ASSERT_EQ(other.proc.exit_code, 0) << other.proc.describe();
+  EXPECT_EQ(other.summary.at("state_checksum"), adr.summary.at("state_checksum"));
+  EXPECT_TRUE(readFile(other.dir / "history.csv") == readFile(adr.dir / "history.csv"));
+  // The default relaxation reports the imbalance of its equilibria too.
+  EXPECT_TRUE(base().summary.at("max_equilibrium_imbalance").is_number());
+}
+
 TEST_F(DriverEndToEnd, SoftGrainsBreakHardGrainsDoNot) {
   const RunRecord& soft = base();  // psi = 0.25
   const RunRecord& hard = smallRun("psi4", {"--set", "materials.psi=4"});

@@ -608,6 +608,7 @@ void RunDriver::writeSummary(const GrainDamage& damage, std::uint64_t checksum) 
   // edge, away from the grips); -1 if it never got there.
   j["crack_crossed_step"] = out.crack_crossed_step;
   j["max_equilibrium_residual"] = out.max_equilibrium_residual;  // over sigma_m dx
+  j["max_equilibrium_imbalance"] = out.max_equilibrium_imbalance;  // over the stress
   j["relaxation"] = scene_.solver.relaxation;
   j["steps"] = out.steps;
   j["kernel_passes"] = out.kernel_passes;

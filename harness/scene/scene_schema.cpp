@@ -183,7 +183,8 @@ const SceneKey kKeys[] = {
      },
      presetTolerance},
     {"solver.relaxation", kString,
-     "dynamics to each equilibrium: \"viscous\" (damped velocity-Verlet) or \"adr\" (adaptive dynamic relaxation)",
+     "the states held at a fixed strain: \"viscous\" (damped velocity-Verlet, as the loading) or \"adr\" "
+     "(adaptive dynamic relaxation)",
      "", PG_FIELD(solver.relaxation), nullptr, "viscous|adr"},
     {"solver.force_dt", kBoolean, "allow dt_factor > 1 (up to 2)", "true or false", PG_FIELD(solver.force_dt)},
     {"solver.dt_factor", kNumber, "dt = factor x the Silling-Askari dt_crit", "", PG_FIELD(solver.dt_factor),

@@ -142,6 +142,7 @@ struct RunOutcome {
   std::int64_t equilibria = 0;          // static equilibria reached (history rows "equilibrium")
   std::int64_t crack_crossed_step = -1;  // first step with the crack across the sample (crackHasCrossed)
   double max_equilibrium_residual = 0;  // the largest residual among them
+  double max_equilibrium_imbalance = 0;  // the largest force imbalance of a half among them, over the stress
   BreakCounts broken;
   double released_energy = 0;
   double dt = 0, dt_crit = 0;

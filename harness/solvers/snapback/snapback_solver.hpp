@@ -1,6 +1,7 @@
 // Quasi-static tensile failure with the paper's snap-back control (Sec. 3), by
-// damped explicit dynamics (velocity-Verlet with global viscous damping) or by
-// adaptive dynamic relaxation (solver.relaxation = "adr", kernel/quasi_static.hpp).
+// damped explicit dynamics (velocity-Verlet with global viscous damping); with
+// solver.relaxation = "adr" the states held at a fixed strain are found by
+// adaptive dynamic relaxation instead (kernel/quasi_static.hpp).
 //
 // The grips (the top and bottom ceil(m) rows) follow u_y = strain·(y - H/2) and
 // are free in x. The run is a sequence of true static equilibria joined by
@@ -23,8 +24,10 @@
 //  - equilibrium (atEquilibrium): the largest out-of-balance force of a free
 //    degree of freedom below solver.equilibrium_tolerance × sigma_m·dx at two
 //    checks in a row, no bond broken meanwhile, no bond within
-//    kNearCriticalMargin of its critical stretch still stretching, and a
-//    non-negative reaction;
+//    kNearCriticalMargin of its critical stretch still stretching fast enough to
+//    reach it while the state settles (remainingMotionTime), a non-negative
+//    reaction, and with adaptive relaxation each half in force balance
+//    (kAdrImbalance);
 //  - full failure: the grips are no longer connected through intact bonds
 //    (union-find) and the reaction then falls below kFailureStress of the peak,
 //    or an equilibrium beyond the peak strain carries less than that (a residual
@@ -85,6 +88,11 @@ class SnapBackSolver {
   // Equilibrium: no intact bond within this margin of s0 may still be stretching.
   static constexpr double kNearCriticalMargin = 0.01;
   static constexpr int kEquilibriumHits = 2;  // consecutive checks
+  // With adaptive relaxation an equilibrium also needs each half of the sample in
+  // force balance to this fraction of the stress (halfImbalance): the relaxation
+  // settles the short modes, and with them the largest nodal force, long before
+  // the slow one; jumped from, such a state overshoots the peak.
+  static constexpr double kAdrImbalance = 0.01;
   // Full failure: the reaction below this fraction of the peak stress.
   static constexpr double kFailureStress = 0.01;
   // No load path left while the grips are still connected: beyond the peak, below
@@ -185,6 +193,8 @@ class SnapBackSolver {
     double adr_damping = 0;         // adaptive relaxation: c for the next pseudo step
     double work = 0;                // work of the grips on the sample (energy check)
     double residual = 0;            // out-of-balance force / (sigma_m dx) at the last check
+    double residual_before = 0;     // ... at the check before it
+    double imbalance = 0;           // halfImbalance / stress at the last check that passed the residual test
     double plateau_strain = -1, plateau_stress = 0;  // start of the no-stiffness window (-1: none)
     std::int64_t total_breaks = 0, last_break_step = -1000, last_connect_check_break = -1;
     std::int64_t last_checkpoint_step = 0, equilibrium_hits = 0, final_hits = 0, snapshots_taken = 0;
@@ -205,6 +215,8 @@ class SnapBackSolver {
     f("s.adr_damping", s_.adr_damping);
     f("s.grip_work", s_.work);
     f("s.residual", s_.residual);
+    f("s.residual_before", s_.residual_before);
+    f("s.imbalance", s_.imbalance);
     f("s.plateau_strain", s_.plateau_strain);
     f("s.plateau_stress", s_.plateau_stress);
     f("s.total_breaks", s_.total_breaks);
@@ -226,6 +238,7 @@ class SnapBackSolver {
     f("o.equilibria", out_.equilibria);
     f("o.crack_crossed_step", out_.crack_crossed_step);
     f("o.max_equilibrium_residual", out_.max_equilibrium_residual);
+    f("o.max_equilibrium_imbalance", out_.max_equilibrium_imbalance);
     f("o.time", out_.time);
     f("o.peak_stress", out_.peak_stress);
     f("o.strain_at_peak", out_.strain_at_peak);
@@ -287,7 +300,7 @@ class SnapBackSolver {
     imposeGrips(s_.strain);
     CommHalo halo{comm_, nodes_};
     BreakCounts c;
-    if (adr_) {
+    if (byRelaxation()) {
       {
         const PhaseScope integration(clock_, RunPhase::kIntegration);
         relaxation_.advance(nodes_, sd_, s_.adr_damping);
@@ -427,7 +440,7 @@ class SnapBackSolver {
   // inertia. Summed exactly (same on every rank split). The relaxation's
   // velocities are pseudo velocities with no drag of this kind: the reaction.
   double transmittedStress() {
-    if (adr_) return s_.stress;
+    if (byRelaxation()) return s_.stress;
     ExactSum drag;
     const double yc = 0.5 * sample_.height;
     for (int ly = 0; ly < sd_.ny; ++ly) {
@@ -447,8 +460,10 @@ class SnapBackSolver {
   void onEquilibrium() {
     ++out_.equilibria;
     out_.max_equilibrium_residual = std::max(out_.max_equilibrium_residual, s_.residual);
+    out_.max_equilibrium_imbalance = std::max(out_.max_equilibrium_imbalance, s_.imbalance);
     record("equilibrium");
-    if (s_.mode == kRelaxing) {
+    const bool was_relaxing = s_.mode == kRelaxing;
+    if (was_relaxing) {
       adaptDamping();
       s_.energy_since_relax = 0.0;
       s_.mode = kLoading;
@@ -462,6 +477,7 @@ class SnapBackSolver {
       return;
     }
     s_.fast_tail = out_.crack_crossed_step >= 0 && s_.stress <= kCrossedRateCeiling * out_.peak_stress;
+    if (was_relaxing) setLoadingVelocities();
     // At the next step: nothing is breaking, jump to the next break.
     s_.jump_pending = scene_.loading.elastic_jump ? 1 : 0;
   }
@@ -503,10 +519,12 @@ class SnapBackSolver {
   void resumeLoading() {
     ++out_.equilibria;
     out_.max_equilibrium_residual = std::max(out_.max_equilibrium_residual, s_.residual);
+    out_.max_equilibrium_imbalance = std::max(out_.max_equilibrium_imbalance, s_.imbalance);
     record("equilibrium");
     s_.mode = kLoading;
     s_.by_ligament = 0;
     s_.plateau_strain = -1.0;
+    setLoadingVelocities();
   }
 
   void finish(const char* reason) {
@@ -520,12 +538,51 @@ class SnapBackSolver {
 
   // A true static equilibrium (see the header comment). Sets s_.residual.
   bool atEquilibrium() {
+    s_.residual_before = s_.residual;
     s_.residual = residual();
     const bool quiet = out_.steps - s_.last_break_step >= kCheckInterval;
     bool ok = quiet && s_.residual <= scene_.solver.equilibrium_tolerance && !(s_.strain > 0 && s_.stress < 0);
-    if (ok) ok = comm_.maxInt64(stretchingNearCritical(layout_, physics_, nodes_, state_, kNearCriticalMargin)) == 0;
+    if (ok) {
+      s_.imbalance = halfImbalance() / std::max(std::abs(s_.stress), kFailureStress * out_.peak_stress);
+      if (adr_) ok = s_.imbalance <= kAdrImbalance;
+    }
+    if (ok)
+      ok = comm_.maxInt64(stretchingNearCritical(layout_, physics_, nodes_, state_, kNearCriticalMargin,
+                                                 remainingMotionTime())) == 0;
     s_.equilibrium_hits = ok ? s_.equilibrium_hits + 1 : 0;
     return s_.equilibrium_hits >= kEquilibriumHits;
+  }
+
+  // How much longer (in the integrator's time) the state is expected to move: the
+  // out-of-balance force fell by q = residual / residual_before over the last
+  // check interval; if the approach is geometric at that ratio, the motion still
+  // to come is q / (1 - q) times that of one interval. Infinite unless it fell.
+  double remainingMotionTime() const {
+    if (!(s_.residual_before > 0.0) || !(s_.residual < s_.residual_before))
+      return std::numeric_limits<double>::infinity();
+    const double q = s_.residual / s_.residual_before;
+    const double interval = static_cast<double>(kCheckInterval) * (byRelaxation() ? 1.0 : out_.dt);
+    return interval * q / (1.0 - q);
+  }
+
+  // The out-of-balance force of each half of the sample (the free nodes above and
+  // below the mid-plane), summed in y, over sigma_m·W: a smooth (slow-mode) error
+  // that the largest nodal force hides shows here as a stress.
+  double halfImbalance() {
+    ExactSum top, bottom;
+    const double yc = 0.5 * sample_.height;
+    for (int ly = 0; ly < sd_.ny; ++ly) {
+      const double y = sd_.positionY(ly);
+      if (y == yc) continue;
+      for (int lx = 0; lx < sd_.nx; ++lx) {
+        const std::size_t i = sd_.index(lx, ly);
+        if (nodes_.constraint[i] != kFree || nodes_.phase[i] == kPhaseVoid) continue;
+        (y > yc ? top : bottom).add(nodes_.fy[i]);
+      }
+    }
+    sumExact(comm_, top);
+    sumExact(comm_, bottom);
+    return std::max(std::abs(top.value()), std::abs(bottom.value())) / (sample_.width * dc_.sigma_m);
   }
 
   // The largest out-of-balance force component of a free degree of freedom, over
@@ -578,7 +635,24 @@ class SnapBackSolver {
   // The strain rate of the loading that follows a jump, per unit of the
   // integrator's time: physical time for velocity-Verlet, one pseudo step
   // (the strain increment of a step) for the relaxation.
-  double velocityScale() const { return adr_ ? loadingRate() * out_.dt : loadingRate(); }
+  double velocityScale() const { return loadingRate(); }
+
+  // With solver.relaxation = "adr", the states held at a fixed strain (relaxing
+  // after a cut, the probe, the final hold) are found by adaptive dynamic
+  // relaxation; loading, where the path matters, is damped dynamics.
+  bool byRelaxation() const { return adr_ && s_.mode != kLoading; }
+
+  // Loading resumes from a state found by relaxation, whose velocities are pseudo
+  // velocities: it starts as the linear response to the growing strain (see
+  // scaleState), v = rate·u / strain.
+  void setLoadingVelocities() {
+    if (!adr_) return;
+    const double v_per_u = s_.strain > 0 ? loadingRate() / s_.strain : 0.0;
+    for (std::size_t i = 0; i < nodes_.size(); ++i) {
+      nodes_.vx[i] = v_per_u * nodes_.ux[i];
+      nodes_.vy[i] = v_per_u * nodes_.uy[i];
+    }
+  }
 
   // ---------------------------------------------------------------- forces, grips, reductions
 
@@ -740,7 +814,7 @@ class SnapBackSolver {
                       w.state[5], likelyCause()),
           w);
     }
-    if (!adr_) checkEnergy(w);
+    if (!byRelaxation()) checkEnergy(w);
   }
 
   // Global index of this rank's first node with a value beyond 1e150 (rather than
