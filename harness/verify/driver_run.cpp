@@ -16,13 +16,16 @@ namespace perigrain {
 
 namespace fs = std::filesystem;
 
-bool finishedWithScene(const fs::path& dir, const std::vector<std::string>& sets) {
+bool finishedWithScene(const fs::path& dir, const std::vector<std::string>& sets, const std::string& layout) {
   std::ifstream in(dir / "scene.resolved.toml");
   if (!in || !fs::exists(dir / "summary.json")) return false;
   std::ostringstream text;
   text << in.rdbuf();
+  // The same scene, compared as parsed (not as text): a resolved file written
+  // before a key existed parses to that key's default.
   try {
     Scene want = defaultScene(sets);
+    if (!layout.empty()) want.solver.layout = layout;
     Scene had = parseScene(text.str(), (dir / "scene.resolved.toml").string());
     had.source = want.source;
     return had == want;
@@ -31,21 +34,25 @@ bool finishedWithScene(const fs::path& dir, const std::vector<std::string>& sets
   }
 }
 
+int runDriverProcess(const std::string& exe, const fs::path& dir, const std::vector<std::string>& sets,
+                     const fs::path& log, const std::string& layout) {
+  std::error_code ec;
+  fs::remove_all(dir, ec);
+  fs::create_directories(log.parent_path(), ec);
+  std::string cmd = "OMP_NUM_THREADS=1 " + shellQuote(exe) + " run --quiet --overwrite --out " + shellQuote(dir.string());
+  if (!layout.empty()) cmd += " --layout " + layout;
+  for (const auto& s : sets) cmd += " --set " + shellQuote(s);
+  cmd += " > " + shellQuote(log.string()) + " 2>&1";
+  const int status = std::system(cmd.c_str());
+  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
+
 DriverRun runDriverCase(const std::string& exe, const fs::path& dir, const std::vector<std::string>& sets,
                         const fs::path& log, bool reuse) {
   DriverRun r;
   r.dir = dir;
   r.reused = reuse && finishedWithScene(dir, sets);
-  if (!r.reused) {
-    std::error_code ec;
-    fs::remove_all(dir, ec);
-    fs::create_directories(log.parent_path(), ec);
-    std::string cmd = "OMP_NUM_THREADS=1 " + shellQuote(exe) + " run --quiet --overwrite --out " + shellQuote(dir.string());
-    for (const auto& s : sets) cmd += " --set " + shellQuote(s);
-    cmd += " > " + shellQuote(log.string()) + " 2>&1";
-    const int status = std::system(cmd.c_str());
-    r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  }
+  if (!r.reused) r.exit_code = runDriverProcess(exe, dir, sets, log);
   std::ifstream in(dir / "summary.json");
   if (in) {
     auto j = nlohmann::ordered_json::parse(in, nullptr, false);

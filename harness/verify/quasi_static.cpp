@@ -5,7 +5,6 @@
 #include <fmt/format.h>
 
 #include <algorithm>
-#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -13,7 +12,6 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <string>
-#include <thread>
 #include <vector>
 
 #include "harness/io/atomic_file.hpp"
@@ -113,18 +111,6 @@ double median(std::vector<double> v) {
   if (v.empty()) return std::nan("");
   std::sort(v.begin(), v.end());
   return v[v.size() / 2];
-}
-
-// Runs `count` jobs, `jobs` at a time (each a one-thread subprocess).
-template <class Fn>
-void inParallel(std::size_t count, int jobs, Fn&& fn) {
-  std::atomic<std::size_t> next{0};
-  std::vector<std::thread> pool;
-  for (int t = 0; t < std::max(1, jobs); ++t)
-    pool.emplace_back([&] {
-      for (std::size_t i; (i = next.fetch_add(1)) < count;) fn(i);
-    });
-  for (auto& t : pool) t.join();
 }
 
 ordered_json zooEntry(const ZooScene& z, const DriverRun& r) {
@@ -267,7 +253,7 @@ int runQuasiStatic(const QuasiStaticOptions& o) {
                 {"kappa_band", {kKappaLow, kKappaHigh}}};
   j["zoo"] = zoo_entries;
   j["validation"] = validation;
-  j["wall_seconds"] = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  j["wall_seconds"] = secondsSince(t0);
   writeFileAtomic((out / "quasi_static.json").string(), j.dump(2) + "\n");
   printTables(zoo_entries, validation);
   std::fprintf(stderr, "perigrain verify --quasi-static: %d of %zu zoo scenes failed, %.1f s; %s\n", failed,

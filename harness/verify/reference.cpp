@@ -4,7 +4,6 @@
 #include <fmt/format.h>
 #include <sys/wait.h>
 
-#include <atomic>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -12,7 +11,6 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <sstream>
-#include <thread>
 
 #include "harness/io/atomic_file.hpp"
 #include "harness/io/process.hpp"
@@ -117,14 +115,9 @@ int runReference(const ReferenceOptions& o) {
   std::vector<RunRecord> records(suite.size());
   std::fprintf(stderr, "perigrain verify --reference: %zu event-solver runs -> %s\n", suite.size(), out.c_str());
   // The small cases `jobs` at a time, in suite order; then the large ones alone.
-  std::atomic<std::size_t> next{0};
-  auto worker = [&] {
-    for (std::size_t i; (i = next.fetch_add(1)) < suite.size();)
-      if (!suite[i].large) records[i] = runCase(suite[i], out, exe, o.reuse);
-  };
-  std::vector<std::thread> pool;
-  for (int t = 0; t < std::max(1, o.jobs); ++t) pool.emplace_back(worker);
-  for (auto& t : pool) t.join();
+  inParallel(suite.size(), o.jobs, [&](std::size_t i) {
+    if (!suite[i].large) records[i] = runCase(suite[i], out, exe, o.reuse);
+  });
   for (std::size_t i = 0; i < suite.size(); ++i)
     if (suite[i].large) records[i] = runCase(suite[i], out, exe, o.reuse);
   int failed = 0;
@@ -133,7 +126,7 @@ int runReference(const ReferenceOptions& o) {
     failed += !(r.exit_code == 0 && r.summary.value("full_failure", false));
     runs.push_back(recordJson(r, out));
   }
-  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  const double wall = secondsSince(t0);
   ordered_json j;
   j["version"] = "perigrain verify --reference 1";
   j["what"] = "exact quasi-static reference (solver.method = \"event\") for the snap-back validation";
