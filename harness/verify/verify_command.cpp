@@ -1,7 +1,6 @@
 #include "harness/verify/verify_command.hpp"
 
 #include <fmt/format.h>
-#include <sys/wait.h>
 
 #include <algorithm>
 #include <chrono>
@@ -11,12 +10,11 @@
 #include <filesystem>
 #include <fstream>
 #include <limits>
-#include <map>
 #include <mutex>
 #include <nlohmann/json.hpp>
 #include <numbers>
-#include <sstream>
 #include <thread>
+#include <tuple>
 
 #include "harness/sample/meshing.hpp"
 #include "harness/io/atomic_file.hpp"
@@ -25,6 +23,7 @@
 #include "harness/sample/packing.hpp"
 #include "harness/io/plot.hpp"
 #include "harness/verify/crack_path.hpp"
+#include "harness/verify/driver_run.hpp"
 #include "harness/verify/quasi_static.hpp"
 #include "harness/verify/reference.hpp"
 #include "harness/verify/verify_elastic.hpp"
@@ -88,10 +87,6 @@ struct Ctx {
   }
 };
 
-double seconds(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-}
-
 Rgb palette(int i) {
   static const Rgb c[] = {{31, 119, 180}, {214, 39, 40}, {44, 160, 44}, {148, 103, 189},
                           {255, 127, 14}, {23, 190, 207}, {140, 86, 75}, {80, 80, 80}};
@@ -107,72 +102,31 @@ struct RunResult {
   fs::path dir;  // the run's --out directory (fields.h5 for the crack path)
 };
 
-// `perigrain run` as a subprocess (the driver as users run it), one thread so that
-// wall times compare; reads its summary.json.
-RunResult runDriver(Ctx& ctx, const std::string& name, const std::vector<std::string>& sets,
-                    const std::string& layout = "") {
-  const fs::path dir = ctx.out / "runs" / name;
-  // --reuse: a finished run of the same resolved scene is the same physics
-  // (bit-identical, deterministic): read its summary instead of running it again.
-  bool reused = false;
-  if (ctx.reuse) {
-    std::ifstream in(dir / "scene.resolved.toml");
-    std::ostringstream have;
-    have << in.rdbuf();
-    Scene want = defaultScene(sets);
-    if (!layout.empty()) want.solver.layout = layout;
-    std::error_code e2;
-    // The same scene, compared as parsed (not as text): a resolved file written
-    // before a key existed parses to that key's default.
-    bool same = false;
-    if (in) {
-      try {
-        Scene had = parseScene(have.str(), (dir / "scene.resolved.toml").string());
-        had.source = want.source;
-        same = had == want;
-      } catch (const SceneError&) {
-        same = false;
-      }
-    }
-    reused = same && fs::exists(dir / "summary.json", e2);
-  }
-  RunResult r;
-  r.dir = dir;
-  const auto t0 = std::chrono::steady_clock::now();
-  if (reused) {
-    r.exit_code = 0;
-  } else {
-    std::error_code ec;
-    fs::remove_all(dir, ec);
-    std::string cmd =
-        "OMP_NUM_THREADS=1 " + shellQuote(ctx.exe.string()) + " run --quiet --overwrite --out " + shellQuote(dir.string());
-    if (!layout.empty()) cmd += " --layout " + layout;
-    for (const auto& s : sets) cmd += " --set " + shellQuote(s);
-    cmd += " > " + shellQuote((ctx.out / "runs" / (name + ".log")).string()) + " 2>&1";
-    fs::create_directories(ctx.out / "runs");
-    const int status = std::system(cmd.c_str());
-    r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  }
-  r.wall = seconds(t0);
+// The fields of the run's summary.json into r; false if it wrote none (or one
+// that does not parse).
+bool readRunSummary(const fs::path& dir, RunResult& r) {
   std::ifstream in(dir / "summary.json");
-  if (in) {
-    const auto j = nlohmann::json::parse(in, nullptr, false);
-    if (!j.is_discarded()) {
-      r.full_failure = j.value("full_failure", false);
-      r.peak = j.value("peak_stress_over_sigma_m", 0.0);
-      r.d = j.value("grain_damage_d", 0.0);
-      r.released = j.value("released_energy", 0.0);
-      r.strain_at_peak = j.value("strain_at_peak", 0.0);
-      r.sigma_m = j.value("sigma_m", 0.0);
-      r.kappa = j.value("kappa", 0.0);
-      r.steps = j.value("steps", std::int64_t{0});
-      r.passes = j.value("kernel_passes", std::int64_t{0});
-      r.nodes = j.value("nodes", std::int64_t{0});
-      r.snapbacks = j.value("snapbacks", std::int64_t{0});
-      r.wall = j.value("wall_seconds", r.wall);
-      if (reused) r.exit_code = r.full_failure ? 0 : 4;  // the driver exits 4 when it stopped unfinished
-    }
-  }
+  if (!in) return false;
+  const auto j = nlohmann::json::parse(in, nullptr, false);
+  if (j.is_discarded()) return false;
+  r.full_failure = j.value("full_failure", false);
+  r.peak = j.value("peak_stress_over_sigma_m", 0.0);
+  r.d = j.value("grain_damage_d", 0.0);
+  r.released = j.value("released_energy", 0.0);
+  r.strain_at_peak = j.value("strain_at_peak", 0.0);
+  r.sigma_m = j.value("sigma_m", 0.0);
+  r.kappa = j.value("kappa", 0.0);
+  r.steps = j.value("steps", std::int64_t{0});
+  r.passes = j.value("kernel_passes", std::int64_t{0});
+  r.nodes = j.value("nodes", std::int64_t{0});
+  r.snapbacks = j.value("snapbacks", std::int64_t{0});
+  r.wall = j.value("wall_seconds", r.wall);
+  return true;
+}
+
+// The run's entry in verify.json's "runs".
+ordered_json runRecord(const std::string& name, const std::vector<std::string>& sets, const std::string& layout,
+                       bool reused, const RunResult& r) {
   ordered_json jr;
   jr["name"] = name;
   jr["sets"] = sets;
@@ -187,8 +141,27 @@ RunResult runDriver(Ctx& ctx, const std::string& name, const std::vector<std::st
   jr["nodes"] = r.nodes;
   jr["snapbacks"] = r.snapbacks;
   jr["wall_seconds"] = r.wall;
+  return jr;
+}
+
+// `perigrain run` as a subprocess (the driver as users run it), one thread so that
+// wall times compare; reads its summary.json.
+RunResult runDriver(Ctx& ctx, const std::string& name, const std::vector<std::string>& sets,
+                    const std::string& layout = "") {
+  const fs::path dir = ctx.out / "runs" / name;
+  // --reuse: a finished run of the same resolved scene is the same physics
+  // (bit-identical, deterministic): read its summary instead of running it again.
+  const bool reused = ctx.reuse && finishedWithScene(dir, sets, layout);
+  RunResult r;
+  r.dir = dir;
+  const auto t0 = std::chrono::steady_clock::now();
+  r.exit_code =
+      reused ? 0 : runDriverProcess(ctx.exe.string(), dir, sets, ctx.out / "runs" / (name + ".log"), layout);
+  r.wall = secondsSince(t0);
+  // A reused run's exit code is the one the driver gave: 4 when it stopped unfinished.
+  if (readRunSummary(dir, r) && reused) r.exit_code = r.full_failure ? 0 : 4;
   const std::lock_guard<std::mutex> lock(ctx.runs_mutex);
-  ctx.runs.push_back(jr);
+  ctx.runs.push_back(runRecord(name, sets, layout, reused, r));
   std::fprintf(stderr, "    run %-28s exit %d  peak %.4f  d %.4f  steps %lld  %.1f s\n", name.c_str(), r.exit_code,
                r.peak, r.d, static_cast<long long>(r.steps), r.wall);
   return r;
@@ -226,6 +199,22 @@ std::vector<std::string> homogeneousSets(double w, double h, int npd, double m, 
           "output.snapshots=0"};
 }
 
+// The applied strain of the linear static solves (they are linear: any small value).
+constexpr double kProbeStrain = 1e-6;
+// The grid spacing of the static cells: 16 nodes per unit length.
+constexpr double kCellDx = 1.0 / 16;
+
+// An nx x ny cell of one isotropic phase (grains with the matrix's properties).
+CellSpec homogeneousCell(int nx, int ny, double dx, double young = 1.0) {
+  CellSpec s;
+  s.nx = nx;
+  s.ny = ny;
+  s.dx = dx;
+  s.materials.matrix = {young, 1.0, 1.0};
+  s.materials.grain = s.materials.matrix;
+  return s;
+}
+
 // ---------------------------------------------------------------- 1. elasticity
 // Uniaxial stress along x in a plate periodic in x (no grips: the load is the
 // macroscopic strain carried by the periodic images) with free surfaces at y = 0, H.
@@ -234,60 +223,58 @@ struct PlateResult {
   int iterations;
 };
 PlateResult plate(int nx, int ny, double m) {
-  CellSpec s;
-  s.nx = nx;
-  s.ny = ny;
-  s.dx = 1.0 / 16;
+  CellSpec s = homogeneousCell(nx, ny, kCellDx);
   s.m = m;
   s.periodic_x = true;
-  s.materials.matrix = {1.0, 1.0, 1.0};
-  s.materials.grain = s.materials.matrix;
-  const double e = 1e-6;
+  const double e = kProbeStrain;
   const ElasticResult r = solveElastic(s, e, 0.0);
   return {r.sxx / e, -r.eyy_measured / e, r.cg_iterations};
 }
 
-void checkElasticity(Ctx& ctx) {
-  std::fprintf(stderr, "1. elasticity\n");
-  const double E = 1.0;
-  const CubicModuli lat = squareLatticeModuli(3.0, E), con = continuumModuli(E);
-  // Bulk (periodic in x and y): sigma/strain = the lattice sums exactly.
-  {
-    CellSpec s;
-    s.nx = s.ny = 16;
-    s.dx = 1.0 / 16;
-    s.periodic_x = s.periodic_y = true;
-    s.materials.matrix = {E, 1.0, 1.0};
-    s.materials.grain = s.materials.matrix;
-    const double e = 1e-6;
-    const ElasticResult r = solveElastic(s, e, 0.0);
-    const std::string why =
-        "affine strain 1e-6 is the exact equilibrium of the periodic lattice; the virial uses deformed bond "
-        "vectors, so the stress carries O(strain) = 1e-6 geometric terms: 1e-5 leaves room for them only";
-    ctx.add({"elastic.bulk_C11_m3", r.sxx / e, lat.c11, 1e-5, "relative", NAN,
-             "C11 = (c/2) sum V |xi| nx^4 over the m = 3 family (exact lattice sum)", why});
-    ctx.add({"elastic.bulk_C12_m3", r.syy / e, lat.c12, 1e-5, "relative", NAN,
-             "C12 = (c/2) sum V |xi| nx^2 ny^2 (exact lattice sum)", why});
-  }
-  // Plates of growing width: the free surfaces lose bonds within h of the edge,
-  // so E_eff(H) = E_x (1 - 2 delta / H) once H >> h; two widths extrapolate to 1/H -> 0.
-  std::vector<int> widths = ctx.full ? std::vector<int>{8, 12, 16, 24, 32, 48, 64, 96, 128}
-                                     : std::vector<int>{8, 12, 16, 24, 32, 48, 64};
+// Bulk (periodic in x and y): sigma/strain = the lattice sums exactly.
+void checkBulkModuli(Ctx& ctx, const CubicModuli& lat, double E) {
+  CellSpec s = homogeneousCell(16, 16, kCellDx, E);
+  s.periodic_x = s.periodic_y = true;
+  const double e = kProbeStrain;
+  const ElasticResult r = solveElastic(s, e, 0.0);
+  const std::string why =
+      "affine strain 1e-6 is the exact equilibrium of the periodic lattice; the virial uses deformed bond "
+      "vectors, so the stress carries O(strain) = 1e-6 geometric terms: 1e-5 leaves room for them only";
+  ctx.add({"elastic.bulk_C11_m3", r.sxx / e, lat.c11, 1e-5, "relative", NAN,
+           "C11 = (c/2) sum V |xi| nx^4 over the m = 3 family (exact lattice sum)", why});
+  ctx.add({"elastic.bulk_C12_m3", r.syy / e, lat.c12, 1e-5, "relative", NAN,
+           "C12 = (c/2) sum V |xi| nx^2 ny^2 (exact lattice sum)", why});
+}
+
+// Plates of growing width at m = 3, relative to the lattice's E_x and nu_x.
+struct WidthSweep {
+  std::vector<int> rows;
+  std::vector<double> h_over_H, e_rel, nu_rel;
+};
+
+WidthSweep sweepPlateWidths(bool full, const CubicModuli& lat) {
+  WidthSweep w;
+  w.rows = full ? std::vector<int>{8, 12, 16, 24, 32, 48, 64, 96, 128} : std::vector<int>{8, 12, 16, 24, 32, 48, 64};
   const int nx = 8;  // periodic direction: any length >= 2h+1 gives the same answer
-  std::vector<double> inv_h, e_rel, nu_rel;
-  std::vector<PlateResult> pr;
-  for (int ny : widths) {
-    pr.push_back(plate(nx, ny, 3.0));
-    inv_h.push_back(3.0 / ny);  // h / H
-    e_rel.push_back(pr.back().e_eff / lat.youngAxial());
-    nu_rel.push_back(pr.back().nu_eff / lat.poissonAxial());
+  for (int ny : w.rows) {
+    const PlateResult p = plate(nx, ny, 3.0);
+    w.h_over_H.push_back(3.0 / ny);
+    w.e_rel.push_back(p.e_eff / lat.youngAxial());
+    w.nu_rel.push_back(p.nu_eff / lat.poissonAxial());
   }
-  const std::size_t n = widths.size();
+  return w;
+}
+
+// The free surfaces lose bonds within h of the edge, so E_eff(H) = E_x (1 - 2 delta / H)
+// once H >> h; the two widest plates extrapolate to 1/H -> 0. Returns delta (in h).
+double checkPlateWidths(Ctx& ctx, const WidthSweep& w, const CubicModuli& lat) {
+  const std::size_t n = w.rows.size();
+  const std::vector<double>& inv_h = w.h_over_H;
   auto extrapolate = [&](const std::vector<double>& v) {
     const double x1 = inv_h[n - 2], x2 = inv_h[n - 1];
     return v[n - 1] - (v[n - 2] - v[n - 1]) / (x1 - x2) * x2;
   };
-  const double e_inf = extrapolate(e_rel) * lat.youngAxial(), nu_inf = extrapolate(nu_rel) * lat.poissonAxial();
+  const double e_inf = extrapolate(w.e_rel) * lat.youngAxial(), nu_inf = extrapolate(w.nu_rel) * lat.poissonAxial();
   ctx.add({"elastic.plate_Ex_extrapolated_m3", e_inf, lat.youngAxial(), 2e-3, "relative", NAN,
            "E_x = C11 - C12^2/C11 of the m = 3 lattice (uniaxial stress along a grid axis, sigma_yy = 0)",
            "linear extrapolation in 1/H from the two widest plates; the surface layers stop interacting once H >> "
@@ -297,58 +284,89 @@ void checkElasticity(Ctx& ctx) {
            "same extrapolation; the lateral strain is read from the mean top/bottom row displacements over "
            "(ny-1)dx, an O(dx/H) definition error that the extrapolation removes to O((h/H)^2)"});
   // Surface effect: the stiffness lost, as a depth delta = (1 - E_eff/E_x)·H/2 per free edge.
-  const double delta_a = (1 - e_rel[n - 1]) / inv_h[n - 1] / 2, delta_b = (1 - e_rel[n - 3]) / inv_h[n - 3] / 2;
+  const double delta_a = (1 - w.e_rel[n - 1]) / inv_h[n - 1] / 2, delta_b = (1 - w.e_rel[n - 3]) / inv_h[n - 3] / 2;
   ctx.add({"elastic.surface_loss_depth_consistency", delta_a, delta_b, 0.05, "relative", NAN,
            fmt::format("the depth (in h) of stiffness lost at each free surface, from H = {} rows vs H = {} rows",
-                       widths[n - 1], widths[n - 3]),
+                       w.rows[n - 1], w.rows[n - 3]),
            "a surface effect is a fixed loss per edge: the two widths must give the same depth; 5% allows the "
            "O(h/H) interaction of the two surface layers at the narrower width"});
-  // Lattice against continuum (Eq. 4 calibrates c to the continuum integral).
+  return delta_a;
+}
+
+// Lattice against continuum (Eq. 4 calibrates c to the continuum integral).
+void checkLatticeVsContinuum(Ctx& ctx, const CubicModuli& lat, const CubicModuli& con) {
   ctx.add({"elastic.lattice_vs_continuum_Ex_m3", lat.youngAxial(), con.youngAxial(), 0.10, "relative", NAN,
            "continuum bond-based PD, plane stress: E (Eq. 4 calibration), nu = 1/3",
            "the discrete m = 3 sum differs from the integral by a few % (the cubic grid, the |xi| <= m cut); > 10% "
            "would mean c (Eq. 4) or the horizon family is wrong"});
   ctx.add({"elastic.lattice_vs_continuum_nu_m3", lat.poissonAxial(), 1.0 / 3.0, 0.10, "relative", NAN,
            "continuum bond-based PD in 2D: nu = 1/3", "as above"});
+}
+
+// Against m: the discrete family approaches the continuum, and a plate 16h wide
+// (extrapolation skipped: its ratio to E is reported).
+struct HorizonSweep {
+  std::vector<double> m, lattice_ex, lattice_nu, anisotropy, plate_e;
+};
+
+HorizonSweep sweepHorizon(bool full, double E) {
+  HorizonSweep h;
+  h.m = full ? std::vector<double>{2, 2.5, 3, 3.5, 4, 5, 6} : std::vector<double>{2, 3, 4};
+  for (double m : h.m) {
+    const CubicModuli L = squareLatticeModuli(m, E);
+    h.lattice_ex.push_back(L.youngAxial() / E);
+    h.lattice_nu.push_back(L.poissonAxial() * 3.0);
+    h.anisotropy.push_back(L.anisotropy());
+    const int rows = static_cast<int>(std::lround(16 * m)), cols = 2 * static_cast<int>(std::ceil(m)) + 2;
+    h.plate_e.push_back(plate(cols, rows, m).e_eff / E);
+  }
+  return h;
+}
+
+ordered_json elasticitySeries(const WidthSweep& w, const HorizonSweep& h, const CubicModuli& lat,
+                              const CubicModuli& con, double E, double surface_depth) {
   ordered_json s;
-  s["h_over_H"] = inv_h;
-  s["E_eff_over_Ex"] = e_rel;
-  s["nu_eff_over_nux"] = nu_rel;
-  s["rows"] = widths;
+  s["h_over_H"] = w.h_over_H;
+  s["E_eff_over_Ex"] = w.e_rel;
+  s["nu_eff_over_nux"] = w.nu_rel;
+  s["rows"] = w.rows;
   s["lattice_m3"] = {{"C11", lat.c11}, {"C12", lat.c12}, {"C66", lat.c66}, {"E_x", lat.youngAxial()},
                      {"nu_x", lat.poissonAxial()}, {"anisotropy_2C66_over_C11_minus_C12", lat.anisotropy()}};
   s["continuum"] = {{"C11", con.c11}, {"C12", con.c12}, {"C66", con.c66}, {"E", E}, {"nu", 1.0 / 3.0}};
-  s["surface_loss_depth_over_h"] = delta_a;
-  // Against m (the discrete family approaches the continuum) and against dx at
-  // fixed physical width (the surface effect shrinks with h/H).
-  std::vector<double> ms = ctx.full ? std::vector<double>{2, 2.5, 3, 3.5, 4, 5, 6} : std::vector<double>{2, 3, 4};
-  std::vector<double> ex_m, nu_m, an_m, meas_m;
-  for (double m : ms) {
-    const CubicModuli L = squareLatticeModuli(m, E);
-    ex_m.push_back(L.youngAxial() / E);
-    nu_m.push_back(L.poissonAxial() * 3.0);
-    an_m.push_back(L.anisotropy());
-    // measured: plate 16h wide, extrapolation skipped (ratio to the lattice value reported)
-    const int rows = static_cast<int>(std::lround(16 * m)), cols = 2 * static_cast<int>(std::ceil(m)) + 2;
-    meas_m.push_back(plate(cols, rows, m).e_eff / E);
-  }
-  s["m"] = ms;
-  s["lattice_Ex_over_E"] = ex_m;
-  s["lattice_nu_over_third"] = nu_m;
-  s["lattice_anisotropy"] = an_m;
-  s["plate_16h_E_eff_over_E"] = meas_m;
-  ctx.series["elasticity"] = s;
+  s["surface_loss_depth_over_h"] = surface_depth;
+  s["m"] = h.m;
+  s["lattice_Ex_over_E"] = h.lattice_ex;
+  s["lattice_nu_over_third"] = h.lattice_nu;
+  s["lattice_anisotropy"] = h.anisotropy;
+  s["plate_16h_E_eff_over_E"] = h.plate_e;
+  return s;
+}
+
+void plotElasticity(Ctx& ctx, const WidthSweep& w, const HorizonSweep& h) {
   renderLinePlot(ctx.fig("accuracy_elastic_width.png"),
-                 {{inv_h, e_rel, palette(0), "E_eff / E_x (lattice)", true},
-                  {inv_h, nu_rel, palette(1), "nu_eff / nu_x (lattice)", true}},
+                 {{w.h_over_H, w.e_rel, palette(0), "E_eff / E_x (lattice)", true},
+                  {w.h_over_H, w.nu_rel, palette(1), "nu_eff / nu_x (lattice)", true}},
                  "Plate under uniaxial stress (periodic in x, free edges), m = 3", "h / H (horizon over plate width)",
                  "measured / exact lattice value");
   renderLinePlot(ctx.fig("accuracy_elastic_m.png"),
-                 {{ms, ex_m, palette(0), "lattice E_x / E", true},
-                  {ms, nu_m, palette(1), "lattice nu_x / (1/3)", true},
-                  {ms, an_m, palette(2), "anisotropy 2 C66/(C11-C12)", true},
-                  {ms, meas_m, palette(3), "plate 16h wide: E_eff / E", true}},
+                 {{h.m, h.lattice_ex, palette(0), "lattice E_x / E", true},
+                  {h.m, h.lattice_nu, palette(1), "lattice nu_x / (1/3)", true},
+                  {h.m, h.anisotropy, palette(2), "anisotropy 2 C66/(C11-C12)", true},
+                  {h.m, h.plate_e, palette(3), "plate 16h wide: E_eff / E", true}},
                  "Square-lattice moduli against the horizon m (continuum = 1)", "m = h/dx", "ratio");
+}
+
+void checkElasticity(Ctx& ctx) {
+  std::fprintf(stderr, "1. elasticity\n");
+  const double E = 1.0;
+  const CubicModuli lat = squareLatticeModuli(3.0, E), con = continuumModuli(E);
+  checkBulkModuli(ctx, lat, E);
+  const WidthSweep widths = sweepPlateWidths(ctx.full, lat);
+  const double surface_depth = checkPlateWidths(ctx, widths, lat);
+  checkLatticeVsContinuum(ctx, lat, con);
+  const HorizonSweep horizons = sweepHorizon(ctx.full, E);
+  ctx.series["elasticity"] = elasticitySeries(widths, horizons, lat, con, E, surface_depth);
+  plotElasticity(ctx, widths, horizons);
 }
 
 // ---------------------------------------------------------------- 2. fracture energy
@@ -395,15 +413,10 @@ struct LefmPrediction {
 // lattice actually needs per unit length of a row crack).
 LefmPrediction lefmPrediction(double w, double h, int npd, double m, double a, double g_line_factor) {
   const double dx = 1.0 / npd;
-  CellSpec s;
-  s.nx = static_cast<int>(std::lround(w / dx));
-  s.ny = static_cast<int>(std::lround(h / dx));
-  s.dx = dx;
+  CellSpec s = homogeneousCell(static_cast<int>(std::lround(w / dx)), static_cast<int>(std::lround(h / dx)), dx);
   s.m = m;
   s.grip_rows = static_cast<int>(std::ceil(m));
-  s.materials.matrix = {1.0, 1.0, 1.0};
-  s.materials.grain = s.materials.matrix;
-  const double e = 1e-6, notch_y = std::round(0.5 * s.ny) * dx;
+  const double e = kProbeStrain, notch_y = std::round(0.5 * s.ny) * dx;
   auto energyAt = [&](double len, double* stress) {
     CellSpec c = s;
     c.notch = Notch{len, notch_y};
@@ -431,88 +444,123 @@ LefmPrediction lefmPrediction(double w, double h, int npd, double m, double a, d
   return {sigma_c / sigma_m, f};
 }
 
-void checkLefm(Ctx& ctx, double g_row) {
-  std::fprintf(stderr, "3. LEFM (single-edge-notched tension)\n");
-  const double w = 4, h = 4, m = 3;
-  const int npd = ctx.full ? 16 : 12;
-  const double gm = 1e-6;
-  std::vector<double> ratios = {0.1, 0.2, 0.3, 0.4, 0.5}, meas, pred, tada, fcl;
-  const CubicModuli L = squareLatticeModuli(m, 1.0);
-  const double sigma_m = L.youngAxial() * criticalStretch(1.0, gm, m / npd);
-  for (double x : ratios) {
-    const double a = x * w;
-    auto sets = homogeneousSets(w, h, npd, m, a);
-    if (ctx.full) sets.push_back("loading.strain_rate=5e-6");  // converged loading (see snapback_sent)
-    const RunResult r = runDriver(ctx, fmt::format("sent_aW{:.1f}_npd{}", x, npd), sets);
-    const LefmPrediction p = lefmPrediction(w, h, npd, m, a, g_row);
-    const double k_c = std::sqrt(L.youngAxial() * g_row * gm);
-    meas.push_back(r.peak);
-    pred.push_back(p.sigma_c_over_sigma_m);
-    fcl.push_back(p.f_clamped);
-    tada.push_back(k_c / (tadaF(x) * std::sqrt(std::numbers::pi * a)) / sigma_m);
-    // Energy balance: the first increment of crack must be paid at least G_line
-    // per unit length, so the measured peak cannot lie below the LEFM stress with
-    // G_c = G_line (3%: the snap-back's discrete load steps and the +-2dx
-    // difference of U(a)).
-    ctx.add({fmt::format("lefm.sent_energy_balance_aW{:.1f}", x), r.peak / p.sigma_c_over_sigma_m, 1.0, 0.03,
-             "at_least", NAN,
-             "LEFM: sigma_c = sigma(a) sqrt(G_line/G(a)), G(a) = -dU/da at fixed grips from static solves of the same "
-             "lattice with the driver's frictionless clamped grips (Irwin-Kies); measured / LEFM >= 1",
-             "Griffith's energy balance is a necessary condition for growth; 3% for the discrete load steps and "
-             "the finite difference of U(a)"});
-    if (r.exit_code != 0)
-      ctx.add({fmt::format("lefm.sent_run_aW{:.1f}_full_failure", x), static_cast<double>(r.exit_code), 0, 0,
-               "absolute", NAN, "exit code 0 (full failure)", "the run must finish"});
-    // Fracture energy of the propagating crack (item 2): released energy per length of ligament.
-    if (std::abs(x - 0.3) < 1e-9) {
-      const double per_length = r.released / (w - a) / gm;
-      ctx.add({"fracture.propagating_row_crack_sent_aW0.3", per_length, g_row, 0.30, "at_most", NAN,
-               "G_line of a grid row (the least a straight crack can dissipate); measured: the driver's released "
-               "energy (broken bonds x (1/2)k s0^2|xi|) over the ligament W - a",
-               "a real crack is rough and breaks extra bonds, so it dissipates more than the straight-cut minimum; "
-               "more than 30% above means diffuse damage rather than one crack (at_most: G_line + 0.30 G)"});
-      ctx.add({"fracture.propagating_row_crack_at_least_line", per_length, g_row, 0.02, "at_least", NAN,
-               "a crack that separates the sample must cut at least the bonds of one straight line",
-               "the ligament is W - a only to within the notch-tip geometry: 2%"});
-    }
+
+// The SENT sample of sections 3 and 5b: W = H = 4 mean diameters, m = 3.
+constexpr double kSentSize = 4, kSentHorizon = 3;
+// The matrix fracture energy that the LEFM references of the SENT runs take.
+constexpr double kSentMatrixG = 1e-6;
+// The notch depth of the convergence and snap-back sweeps.
+constexpr double kSentSweepNotch = 0.3;
+
+// The homogeneous SENT scene; --full loads it at the converged rate (see snapback_sent).
+std::vector<std::string> sentSets(const Ctx& ctx, int npd, double m, double a) {
+  auto sets = homogeneousSets(kSentSize, kSentSize, npd, m, a);
+  if (ctx.full) sets.push_back("loading.strain_rate=5e-6");
+  return sets;
+}
+
+// Peak stress over notch depth a/W: measured, LEFM on the clamped lattice, LEFM with Tada's F.
+struct NotchSweep {
+  std::vector<double> a_over_w, measured, predicted, tada, f_clamped;
+};
+
+// sigma_c / sigma_m of Tada's pin-loaded SENT (notch a = x W) with K_c = sqrt(E_x G_line G_m).
+double tadaPeak(double x, double a, int npd, double g_row) {
+  const CubicModuli L = squareLatticeModuli(kSentHorizon, 1.0);
+  const double sigma_m = L.youngAxial() * criticalStretch(1.0, kSentMatrixG, kSentHorizon / npd);
+  const double k_c = std::sqrt(L.youngAxial() * g_row * kSentMatrixG);
+  return k_c / (tadaF(x) * std::sqrt(std::numbers::pi * a)) / sigma_m;
+}
+
+void checkNotchRun(Ctx& ctx, double x, const RunResult& r, const LefmPrediction& p) {
+  // Energy balance: the first increment of crack must be paid at least G_line
+  // per unit length, so the measured peak cannot lie below the LEFM stress with
+  // G_c = G_line (3%: the snap-back's discrete load steps and the +-2dx
+  // difference of U(a)).
+  ctx.add({fmt::format("lefm.sent_energy_balance_aW{:.1f}", x), r.peak / p.sigma_c_over_sigma_m, 1.0, 0.03,
+           "at_least", NAN,
+           "LEFM: sigma_c = sigma(a) sqrt(G_line/G(a)), G(a) = -dU/da at fixed grips from static solves of the same "
+           "lattice with the driver's frictionless clamped grips (Irwin-Kies); measured / LEFM >= 1",
+           "Griffith's energy balance is a necessary condition for growth; 3% for the discrete load steps and "
+           "the finite difference of U(a)"});
+  if (r.exit_code != 0)
+    ctx.add({fmt::format("lefm.sent_run_aW{:.1f}_full_failure", x), static_cast<double>(r.exit_code), 0, 0,
+             "absolute", NAN, "exit code 0 (full failure)", "the run must finish"});
+}
+
+// Fracture energy of the propagating crack (item 2): released energy per length of ligament.
+void checkPropagatingCrack(Ctx& ctx, const RunResult& r, double ligament, double g_row) {
+  const double per_length = r.released / ligament / kSentMatrixG;
+  ctx.add({"fracture.propagating_row_crack_sent_aW0.3", per_length, g_row, 0.30, "at_most", NAN,
+           "G_line of a grid row (the least a straight crack can dissipate); measured: the driver's released "
+           "energy (broken bonds x (1/2)k s0^2|xi|) over the ligament W - a",
+           "a real crack is rough and breaks extra bonds, so it dissipates more than the straight-cut minimum; "
+           "more than 30% above means diffuse damage rather than one crack (at_most: G_line + 0.30 G)"});
+  ctx.add({"fracture.propagating_row_crack_at_least_line", per_length, g_row, 0.02, "at_least", NAN,
+           "a crack that separates the sample must cut at least the bonds of one straight line",
+           "the ligament is W - a only to within the notch-tip geometry: 2%"});
+}
+
+NotchSweep sweepNotchDepths(Ctx& ctx, int npd, double g_row) {
+  NotchSweep s;
+  s.a_over_w = {0.1, 0.2, 0.3, 0.4, 0.5};
+  for (double x : s.a_over_w) {
+    const double a = x * kSentSize;
+    const RunResult r = runDriver(ctx, fmt::format("sent_aW{:.1f}_npd{}", x, npd), sentSets(ctx, npd, kSentHorizon, a));
+    const LefmPrediction p = lefmPrediction(kSentSize, kSentSize, npd, kSentHorizon, a, g_row);
+    s.measured.push_back(r.peak);
+    s.predicted.push_back(p.sigma_c_over_sigma_m);
+    s.f_clamped.push_back(p.f_clamped);
+    s.tada.push_back(tadaPeak(x, a, npd, g_row));
+    checkNotchRun(ctx, x, r, p);
+    if (std::abs(x - kSentSweepNotch) < 1e-9) checkPropagatingCrack(ctx, r, kSentSize - a, g_row);
   }
-  // LEFM's dependence on a (with the clamped-grip F): PD initiates at
-  // K_init = C sqrt(E G_line) with C independent of a once a >> h (the tip field
-  // is K-dominated outside a zone of size ~h): measured/LEFM must be the same
-  // constant for every a/W >= 0.2 (a >= 8 dx).
-  {
-    double mean = 0;
-    int cnt = 0;
-    for (std::size_t i = 0; i < ratios.size(); ++i)
-      if (ratios[i] >= 0.2 - 1e-9) mean += meas[i] / pred[i], ++cnt;
-    mean /= cnt;
-    for (std::size_t i = 0; i < ratios.size(); ++i)
-      if (ratios[i] >= 0.2 - 1e-9)
-        ctx.add({fmt::format("lefm.sent_shape_aW{:.1f}", ratios[i]), meas[i] / pred[i], mean, 0.06, "relative", NAN,
-                 "the mean of measured/LEFM over a/W = 0.2..0.5 (the initiation constant C; ~1.3 measured)",
-                 "LEFM fixes how sigma_c falls with a; a and the ligament are 8-30 dx here, so the K-field covers the "
-                 "tip only to O(h/a) ~ 5%: 6%"});
-    ctx.series["lefm_initiation_constant_C"] = mean;
-  }
-  ctx.series["lefm"] = {{"a_over_W", ratios},        {"measured_peak", meas}, {"compliance_prediction", pred},
-                        {"tada_pin_loaded", tada},     {"F_clamped_equivalent", fcl},
-                        {"F_tada", [&] { std::vector<double> v; for (double x : ratios) v.push_back(tadaF(x)); return v; }()},
-                        {"npd", npd}, {"W", w}, {"H", h}, {"m", m}};
-  renderLinePlot(ctx.fig("accuracy_lefm.png"),
-                 {{ratios, meas, palette(0), "PD peak stress (perigrain run)", true},
-                  {ratios, pred, palette(1), "LEFM, compliance of the clamped lattice", true},
-                  {ratios, tada, palette(2), "LEFM, Tada F (pin-loaded)", true}},
-                 fmt::format("SENT, W = H = {}, {} nodes/D, m = 3", w, npd), "a / W", "sigma_c / sigma_m");
-  // Convergence in dx at fixed m and in m at fixed h (a/W = 0.3).
+  return s;
+}
+
+// LEFM's dependence on a (with the clamped-grip F): PD initiates at
+// K_init = C sqrt(E G_line) with C independent of a once a >> h (the tip field
+// is K-dominated outside a zone of size ~h): measured/LEFM must be the same
+// constant for every a/W >= 0.2 (a >= 8 dx). Returns that constant C.
+double checkNotchShape(Ctx& ctx, const NotchSweep& s) {
+  const auto& ratios = s.a_over_w;
+  double mean = 0;
+  int cnt = 0;
+  for (std::size_t i = 0; i < ratios.size(); ++i)
+    if (ratios[i] >= 0.2 - 1e-9) mean += s.measured[i] / s.predicted[i], ++cnt;
+  mean /= cnt;
+  for (std::size_t i = 0; i < ratios.size(); ++i)
+    if (ratios[i] >= 0.2 - 1e-9)
+      ctx.add({fmt::format("lefm.sent_shape_aW{:.1f}", ratios[i]), s.measured[i] / s.predicted[i], mean, 0.06,
+               "relative", NAN, "the mean of measured/LEFM over a/W = 0.2..0.5 (the initiation constant C; ~1.3 measured)",
+               "LEFM fixes how sigma_c falls with a; a and the ligament are 8-30 dx here, so the K-field covers the "
+               "tip only to O(h/a) ~ 5%: 6%"});
+  return mean;
+}
+
+ordered_json lefmSeries(const NotchSweep& s, int npd) {
+  std::vector<double> f_tada;
+  for (double x : s.a_over_w) f_tada.push_back(tadaF(x));
+  return {{"a_over_W", s.a_over_w},     {"measured_peak", s.measured}, {"compliance_prediction", s.predicted},
+          {"tada_pin_loaded", s.tada},  {"F_clamped_equivalent", s.f_clamped},
+          {"F_tada", f_tada},           {"npd", npd}, {"W", kSentSize}, {"H", kSentSize}, {"m", kSentHorizon}};
+}
+
+// PD peak / LEFM - 1 of the a/W = 0.3 SENT at npd nodes/D and horizon m.
+double sentPeakError(Ctx& ctx, const std::string& name, int npd, double m, double g_line) {
+  const double a = kSentSweepNotch * kSentSize;
+  const RunResult r = runDriver(ctx, name, sentSets(ctx, npd, m, a));
+  const LefmPrediction lp = lefmPrediction(kSentSize, kSentSize, npd, m, a, g_line);
+  return r.peak / lp.sigma_c_over_sigma_m - 1;
+}
+
+// Convergence in dx at fixed m and (--full) in m at fixed h (a/W = 0.3).
+void checkLefmConvergence(Ctx& ctx, double g_row) {
   std::vector<int> npds = ctx.full ? std::vector<int>{8, 12, 16, 24} : std::vector<int>{8, 12};
   std::vector<double> dxs, err_dx;
   for (int p : npds) {
-    auto sets = homogeneousSets(w, h, p, m, 0.3 * w);
-    if (ctx.full) sets.push_back("loading.strain_rate=5e-6");
-    const RunResult r = runDriver(ctx, fmt::format("sent_conv_dx_npd{}", p), sets);
-    const LefmPrediction lp = lefmPrediction(w, h, p, m, 0.3 * w, g_row);
+    err_dx.push_back(sentPeakError(ctx, fmt::format("sent_conv_dx_npd{}", p), p, kSentHorizon, g_row));
     dxs.push_back(1.0 / p);
-    err_dx.push_back(r.peak / lp.sigma_c_over_sigma_m - 1);
   }
   ordered_json conv = {{"dx", dxs}, {"rel_error_dx", err_dx}};
   std::vector<Series> cs = {{dxs, err_dx, palette(0), "dx at m = 3", true}};
@@ -521,13 +569,9 @@ void checkLefm(Ctx& ctx, double g_row) {
     std::vector<double> mm = {2, 3, 4}, hs, err_m;
     for (double mv : mm) {
       const int p = static_cast<int>(std::lround(16 * mv / 3));
-      auto sets = homogeneousSets(w, h, p, mv, 0.3 * w);
-      sets.push_back("loading.strain_rate=5e-6");
-      const RunResult r = runDriver(ctx, fmt::format("sent_conv_m{}_npd{}", mv, p), sets);
-      const double gl = lineFractureEnergyFactor(mv, 0, 1);
-      const LefmPrediction lp = lefmPrediction(w, h, p, mv, 0.3 * w, gl);
+      err_m.push_back(
+          sentPeakError(ctx, fmt::format("sent_conv_m{}_npd{}", mv, p), p, mv, lineFractureEnergyFactor(mv, 0, 1)));
       hs.push_back(1.0 / p);
-      err_m.push_back(r.peak / lp.sigma_c_over_sigma_m - 1);
     }
     conv["m_at_fixed_h"] = mm;
     conv["dx_at_fixed_h"] = hs;
@@ -542,6 +586,20 @@ void checkLefm(Ctx& ctx, double g_row) {
                        npds.back()),
            "at fixed m, C = K_init/sqrt(E G_line) depends on m only (dimensional analysis: h is the only length at "
            "the tip): it must not move with dx by more than the 5% of the discrete crack advance"});
+}
+
+void checkLefm(Ctx& ctx, double g_row) {
+  std::fprintf(stderr, "3. LEFM (single-edge-notched tension)\n");
+  const int npd = ctx.full ? 16 : 12;
+  const NotchSweep s = sweepNotchDepths(ctx, npd, g_row);
+  ctx.series["lefm_initiation_constant_C"] = checkNotchShape(ctx, s);
+  ctx.series["lefm"] = lefmSeries(s, npd);
+  renderLinePlot(ctx.fig("accuracy_lefm.png"),
+                 {{s.a_over_w, s.measured, palette(0), "PD peak stress (perigrain run)", true},
+                  {s.a_over_w, s.predicted, palette(1), "LEFM, compliance of the clamped lattice", true},
+                  {s.a_over_w, s.tada, palette(2), "LEFM, Tada F (pin-loaded)", true}},
+                 fmt::format("SENT, W = H = {}, {} nodes/D, m = 3", kSentSize, npd), "a / W", "sigma_c / sigma_m");
+  checkLefmConvergence(ctx, g_row);
 }
 
 // ---------------------------------------------------------------- 4. composites
@@ -565,87 +623,118 @@ HsBounds hashinShtrikman(double k1, double mu1, double k2, double mu2, double f2
   return {kl, ku, young(kl, mu_l), young(ku, mu_u)};
 }
 
-void checkComposites(Ctx& ctx) {
-  std::fprintf(stderr, "4. composite stiffness\n");
-  const double L = ctx.full ? 6.0 : 4.0;
-  const int npd = 16;
-  const CubicModuli lat = squareLatticeModuli(3.0, 1.0);
-  ordered_json s = ordered_json::array();
-  std::map<double, std::vector<double>> meas, lo, hi, phis;
-  for (double ratio : {0.25, 4.0})
-    for (double phi : {0.3, 0.5, 0.7}) {
-      PackingOptions o;
-      o.box_width = o.box_height = L + 2;
-      o.seed = 5;
-      const Packing pk = generatePacking(o);
-      const double ox = 1.0, oy = 1.0;
-      auto window = [&](double f) {
-        std::vector<Disk> out;
-        for (const Disk& k : pk.disks) out.push_back({k.x - ox, k.y - oy, k.r * f});
-        return out;
-      };
-      MeshedSample mesh = meshDisks(window(1.0), L, L, npd);
-      double fac = std::sqrt(phi / mesh.meshed_phi);
-      mesh = meshDisks(window(fac), L, L, npd);
-      fac *= std::sqrt(phi / mesh.meshed_phi);
-      mesh = meshDisks(window(fac), L, L, npd);
-      CellSpec c;
-      c.nx = mesh.nx;
-      c.ny = mesh.ny;
-      c.dx = 1.0 / npd;
-      c.periodic_x = c.periodic_y = true;
-      c.materials.matrix = {1.0, 1.0, 1.0};
-      c.materials.grain = {ratio, 1.0, 1.0};
-      c.phase_of = [&mesh](int ix, int iy) {
-        const std::size_t g = static_cast<std::size_t>(iy) * mesh.nx + ix;
-        return std::pair<std::uint8_t, std::int32_t>{mesh.phase[g], mesh.grain[g]};
-      };
-      const double e = 1e-6;
-      const ElasticResult rx = solveElastic(c, e, 0.0, 1e-8), ry = solveElastic(c, 0.0, e, 1e-8);
-      const double c11 = rx.sxx / e, c21 = rx.syy / e, c12 = ry.sxx / e, c22 = ry.syy / e;
-      const double cs = 0.5 * (c12 + c21);
-      const double ex = c11 - cs * cs / c22, kappa = 0.25 * (c11 + c22 + 2 * cs);
-      // The kernel's phase fraction: interface (and inter-grain) bonds take the
-      // softer phase's E, so by bonds the stiff phase is smaller than by nodes.
-      const auto wts = bondClassWeights(c);
-      const double wsum = wts[0] + wts[1] + wts[2] + wts[3];
-      const double phi_bond = ratio > 1 ? wts[1] / wsum : (wts[1] + wts[2] + wts[3]) / wsum;
-      const HsBounds b = hashinShtrikman(lat.bulk(), lat.shear45(), ratio * lat.bulk(), ratio * lat.shear45(),
-                                         phi_bond);
-      const HsBounds bn = hashinShtrikman(lat.bulk(), lat.shear45(), ratio * lat.bulk(), ratio * lat.shear45(),
-                                          mesh.meshed_phi);
-      const std::string nm = fmt::format("composite.Eg{}_phi{}", ratio, phi);
-      const std::string why =
-          "HS bounds assume isotropic phases; the lattice phases are cubic (anisotropy 2C66/(C11-C12) = " +
-          fmt::format("{:.3f}", lat.anisotropy()) +
-          "), the cell holds a few dozen disks (a finite, slightly anisotropic sample) and interface bonds take "
-          "E = min(Eg, Em) (handled by the phi envelope): 2% beyond the bounds";
-      // The model's phase fraction lies between the node count and the bond
-      // count (interface bonds: a shell ~h wide of the softer E): the check takes
-      // the envelope of the HS bounds over both.
-      ctx.add({nm + "_Ex", ex, std::min(b.e_lo, bn.e_lo), 0.02, "within", std::max(b.e_hi, bn.e_hi),
-               fmt::format("2D Hashin-Shtrikman bounds on E, envelope over phi_node = {:.4f} and phi_bond = {:.4f} "
-                           "(fraction of bonds with the grain's E side: grain-grain bonds for stiff grains, all "
-                           "grain-touching bonds for soft ones)",
-                           mesh.meshed_phi, phi_bond),
-               why});
-      ctx.add({nm + "_bulk", kappa, std::min(b.k_lo, bn.k_lo), 0.02, "within", std::max(b.k_hi, bn.k_hi),
-               "2D Hashin-Shtrikman bounds on the bulk modulus, same envelope", why});
-      meas[ratio].push_back(ex);
-      lo[ratio].push_back(b.e_lo);
-      hi[ratio].push_back(b.e_hi);
-      phis[ratio].push_back(phi_bond);
-      s.push_back({{"Eg_over_Em", ratio}, {"phi", phi}, {"phi_meshed", mesh.meshed_phi}, {"phi_bond", phi_bond},
-                   {"E_x", ex}, {"bulk", kappa}, {"hs_E", {b.e_lo, b.e_hi}}, {"hs_bulk", {b.k_lo, b.k_hi}},
-                   {"hs_E_at_node_phi", {bn.e_lo, bn.e_hi}}, {"cg_iterations", rx.cg_iterations}});
-    }
-  ctx.series["composites"] = s;
+
+// One periodic composite cell: its meshed and bond phase fractions, measured
+// moduli and the HS bounds at both fractions.
+struct CompositePoint {
+  double ratio, phi, phi_meshed, phi_bond, ex, kappa;
+  HsBounds by_bond, by_node;
+  int cg_iterations;
+};
+
+// The packing's disks shifted to the window at (1, 1), radii scaled by f.
+std::vector<Disk> packingWindow(const Packing& pk, double f) {
+  const double ox = 1.0, oy = 1.0;
+  std::vector<Disk> out;
+  for (const Disk& k : pk.disks) out.push_back({k.x - ox, k.y - oy, k.r * f});
+  return out;
+}
+
+// The L x L window meshed with its radii scaled twice towards the meshed fraction phi.
+MeshedSample meshAtFraction(const Packing& pk, double L, int npd, double phi) {
+  MeshedSample mesh = meshDisks(packingWindow(pk, 1.0), L, L, npd);
+  double fac = std::sqrt(phi / mesh.meshed_phi);
+  mesh = meshDisks(packingWindow(pk, fac), L, L, npd);
+  fac *= std::sqrt(phi / mesh.meshed_phi);
+  return meshDisks(packingWindow(pk, fac), L, L, npd);
+}
+
+// The periodic cell of a meshed sample, grains ratio x stiffer; reads mesh, which must outlive it.
+CellSpec compositeCell(const MeshedSample& mesh, int npd, double ratio) {
+  CellSpec c;
+  c.nx = mesh.nx;
+  c.ny = mesh.ny;
+  c.dx = 1.0 / npd;
+  c.periodic_x = c.periodic_y = true;
+  c.materials.matrix = {1.0, 1.0, 1.0};
+  c.materials.grain = {ratio, 1.0, 1.0};
+  c.phase_of = [&mesh](int ix, int iy) {
+    const std::size_t g = static_cast<std::size_t>(iy) * mesh.nx + ix;
+    return std::pair<std::uint8_t, std::int32_t>{mesh.phase[g], mesh.grain[g]};
+  };
+  return c;
+}
+
+CompositePoint measureComposite(const Packing& pk, double L, int npd, double ratio, double phi,
+                                const CubicModuli& lat) {
+  const MeshedSample mesh = meshAtFraction(pk, L, npd, phi);
+  const CellSpec c = compositeCell(mesh, npd, ratio);
+  const double e = kProbeStrain;
+  const ElasticResult rx = solveElastic(c, e, 0.0, 1e-8), ry = solveElastic(c, 0.0, e, 1e-8);
+  const double c11 = rx.sxx / e, c21 = rx.syy / e, c12 = ry.sxx / e, c22 = ry.syy / e;
+  const double cs = 0.5 * (c12 + c21);
+  CompositePoint p;
+  p.ratio = ratio;
+  p.phi = phi;
+  p.phi_meshed = mesh.meshed_phi;
+  p.ex = c11 - cs * cs / c22;
+  p.kappa = 0.25 * (c11 + c22 + 2 * cs);
+  p.cg_iterations = rx.cg_iterations;
+  // The kernel's phase fraction: interface (and inter-grain) bonds take the
+  // softer phase's E, so by bonds the stiff phase is smaller than by nodes.
+  const auto wts = bondClassWeights(c);
+  const double wsum = wts[0] + wts[1] + wts[2] + wts[3];
+  p.phi_bond = ratio > 1 ? wts[1] / wsum : (wts[1] + wts[2] + wts[3]) / wsum;
+  p.by_bond = hashinShtrikman(lat.bulk(), lat.shear45(), ratio * lat.bulk(), ratio * lat.shear45(), p.phi_bond);
+  p.by_node = hashinShtrikman(lat.bulk(), lat.shear45(), ratio * lat.bulk(), ratio * lat.shear45(), p.phi_meshed);
+  return p;
+}
+
+void checkCompositeBounds(Ctx& ctx, const CompositePoint& p, const CubicModuli& lat) {
+  const HsBounds& b = p.by_bond;
+  const HsBounds& bn = p.by_node;
+  const std::string nm = fmt::format("composite.Eg{}_phi{}", p.ratio, p.phi);
+  const std::string why =
+      "HS bounds assume isotropic phases; the lattice phases are cubic (anisotropy 2C66/(C11-C12) = " +
+      fmt::format("{:.3f}", lat.anisotropy()) +
+      "), the cell holds a few dozen disks (a finite, slightly anisotropic sample) and interface bonds take "
+      "E = min(Eg, Em) (handled by the phi envelope): 2% beyond the bounds";
+  // The model's phase fraction lies between the node count and the bond
+  // count (interface bonds: a shell ~h wide of the softer E): the check takes
+  // the envelope of the HS bounds over both.
+  ctx.add({nm + "_Ex", p.ex, std::min(b.e_lo, bn.e_lo), 0.02, "within", std::max(b.e_hi, bn.e_hi),
+           fmt::format("2D Hashin-Shtrikman bounds on E, envelope over phi_node = {:.4f} and phi_bond = {:.4f} "
+                       "(fraction of bonds with the grain's E side: grain-grain bonds for stiff grains, all "
+                       "grain-touching bonds for soft ones)",
+                       p.phi_meshed, p.phi_bond),
+           why});
+  ctx.add({nm + "_bulk", p.kappa, std::min(b.k_lo, bn.k_lo), 0.02, "within", std::max(b.k_hi, bn.k_hi),
+           "2D Hashin-Shtrikman bounds on the bulk modulus, same envelope", why});
+}
+
+ordered_json compositeJson(const CompositePoint& p) {
+  const HsBounds& b = p.by_bond;
+  return {{"Eg_over_Em", p.ratio}, {"phi", p.phi}, {"phi_meshed", p.phi_meshed}, {"phi_bond", p.phi_bond},
+          {"E_x", p.ex}, {"bulk", p.kappa}, {"hs_E", {b.e_lo, b.e_hi}}, {"hs_bulk", {b.k_lo, b.k_hi}},
+          {"hs_E_at_node_phi", {p.by_node.e_lo, p.by_node.e_hi}}, {"cg_iterations", p.cg_iterations}};
+}
+
+void plotComposites(Ctx& ctx, const std::vector<CompositePoint>& pts, const std::vector<double>& ratios, double L,
+                    int npd) {
   std::vector<Series> ser;
   int ci = 0;
-  for (double ratio : {0.25, 4.0}) {
-    ser.push_back({phis[ratio], meas[ratio], palette(ci), fmt::format("measured, Eg/Em = {}", ratio), true});
-    ser.push_back({phis[ratio], lo[ratio], palette(ci), "", false});
-    ser.push_back({phis[ratio], hi[ratio], palette(ci), "", false});
+  for (double ratio : ratios) {
+    std::vector<double> phis, meas, lo, hi;
+    for (const CompositePoint& p : pts)
+      if (p.ratio == ratio) {
+        phis.push_back(p.phi_bond);
+        meas.push_back(p.ex);
+        lo.push_back(p.by_bond.e_lo);
+        hi.push_back(p.by_bond.e_hi);
+      }
+    ser.push_back({phis, meas, palette(ci), fmt::format("measured, Eg/Em = {}", ratio), true});
+    ser.push_back({phis, lo, palette(ci), "", false});
+    ser.push_back({phis, hi, palette(ci), "", false});
     ++ci;
   }
   renderLinePlot(ctx.fig("accuracy_composite.png"), ser,
@@ -653,35 +742,44 @@ void checkComposites(Ctx& ctx) {
                  "fraction of bonds with the grain's E (phi_b)", "E_x (lattice units, Em = 1)");
 }
 
+void checkComposites(Ctx& ctx) {
+  std::fprintf(stderr, "4. composite stiffness\n");
+  const double L = ctx.full ? 6.0 : 4.0;
+  const int npd = 16;
+  const CubicModuli lat = squareLatticeModuli(3.0, 1.0);
+  PackingOptions o;
+  o.box_width = o.box_height = L + 2;
+  o.seed = 5;
+  const Packing pk = generatePacking(o);  // one seeded packing, its radii scaled per phi
+  const std::vector<double> ratios = {0.25, 4.0};
+  std::vector<CompositePoint> pts;
+  ordered_json s = ordered_json::array();
+  for (double ratio : ratios)
+    for (double phi : {0.3, 0.5, 0.7}) {
+      pts.push_back(measureComposite(pk, L, npd, ratio, phi, lat));
+      checkCompositeBounds(ctx, pts.back(), lat);
+      s.push_back(compositeJson(pts.back()));
+    }
+  ctx.series["composites"] = s;
+  plotComposites(ctx, pts, ratios, L, npd);
+}
+
 // ---------------------------------------------------------------- 5. stability
-void checkStability(Ctx& ctx, ordered_json& pareto_runs) {
-  std::fprintf(stderr, "5. stability\n");
-  CellSpec s;
-  s.nx = s.ny = 24;
-  s.dx = 1.0 / 16;
-  s.periodic_x = s.periodic_y = true;
-  s.materials.matrix = {1.0, 1.0, 1.0};
-  s.materials.grain = s.materials.matrix;
-  // Exact Verlet limit: dt < 2/sqrt(lambda_max(M^-1 K)).
-  const double lambda = maxEigenvalue(s, ctx.full ? 800 : 300);
-  const VerletEnergyTrace probe = verletEnergy(s, 0.1, 1);
-  const double predicted = 2.0 / std::sqrt(lambda) / probe.dt_crit_sa;
-  // Measured threshold: bisection on dt/dt_SA, blow-up = energy x10 within N steps.
+// The measured Verlet limit in dt/dt_SA: bisection, blow-up = energy x10 within N steps.
+double measuredVerletLimit(const CellSpec& s, bool full) {
   const int steps = 600;
   double lo = 1.0, hi = 2.5;
   if (verletEnergy(s, lo, steps).blew_up) lo = 0.0;
-  for (int it = 0; it < (ctx.full ? 9 : 7); ++it) {
+  for (int it = 0; it < (full ? 9 : 7); ++it) {
     const double mid = 0.5 * (lo + hi);
     (verletEnergy(s, mid, steps).blew_up ? hi : lo) = mid;
   }
-  const double measured = 0.5 * (lo + hi);
-  ctx.add({"stability.verlet_threshold_vs_eigenvalue", measured, predicted, 0.03, "relative", NAN,
-           "dt_max/dt_SA = 2/sqrt(lambda_max(M^-1 K)) / dt_SA, lambda_max by power iteration on the kernel",
-           "bisection resolves 1.5/2^7 ~ 1%; near the limit an unstable mode grows slowly, so 600 steps detect it "
-           "only ~1% above; the power iteration's Rayleigh quotient approaches lambda_max from below: 3%"});
-  ctx.add({"stability.silling_askari_bound_is_safe", measured, 1.0, 0.0, "at_least", NAN,
-           "the Silling-Askari dt is a sufficient (Gershgorin-type) bound: the measured limit must be >= 1",
-           "exact inequality"});
+  return 0.5 * (lo + hi);
+}
+
+// Energy traces of undamped Verlet at several dt, and at the driver's 0.7 dt_SA
+// the check of its energy oscillation against the single-mode bound.
+ordered_json checkVerletTraces(Ctx& ctx, const CellSpec& s, double predicted, double measured) {
   std::vector<Series> ser;
   ordered_json traces = ordered_json::array();
   int ci = 0;
@@ -708,123 +806,167 @@ void checkStability(Ctx& ctx, ordered_json& pareto_runs) {
   renderLinePlot(ctx.fig("accuracy_verlet.png"), ser,
                  fmt::format("Undamped Verlet, periodic 24x24, m = 3 (measured limit {:.3f} dt_SA)", measured), "step",
                  "log10 E(t)/E(0)");
-  // Damping: steps from the homogeneous strain guess to equilibrium (driver tolerance 1e-4).
-  CellSpec g;
-  g.nx = g.ny = 40;
-  g.dx = 1.0 / 16;
+  return traces;
+}
+
+// Damping: steps from the homogeneous strain guess to equilibrium (driver tolerance 1e-4).
+struct DampingSweep {
+  std::vector<double> fraction, steps;
+};
+
+DampingSweep checkDampingSweep(Ctx& ctx) {
+  CellSpec g = homogeneousCell(40, 40, kCellDx);
   g.grip_rows = 3;
-  g.materials.matrix = {1.0, 1.0, 1.0};
-  g.materials.grain = g.materials.matrix;
-  std::vector<double> zetas = {0.05, 0.1, 0.3, 0.6, 1.0, 2.0, 4.0, 10.0}, st, lz;
-  for (double z : zetas) {
+  DampingSweep d;
+  d.fraction = {0.05, 0.1, 0.3, 0.6, 1.0, 2.0, 4.0, 10.0};
+  for (double z : d.fraction) {
     const std::int64_t n = stepsToEquilibrium(g, z, 1e-4, 100000);
-    st.push_back(n > 0 ? static_cast<double>(n) : NAN);
-    lz.push_back(std::log10(z));
+    d.steps.push_back(n > 0 ? static_cast<double>(n) : NAN);
   }
-  const auto best = std::min_element(st.begin(), st.end(), [](double a, double b) {
+  const auto best = std::min_element(d.steps.begin(), d.steps.end(), [](double a, double b) {
     return std::isfinite(a) && (!std::isfinite(b) || a < b);
   });
-  const double z_best = zetas[best - st.begin()];
+  const double z_best = d.fraction[best - d.steps.begin()];
   ctx.add({"stability.optimal_damping_fraction", z_best, 0.3, 0.0, "within", 3.0,
            "the damping is a fraction of critical for the lowest mode: the fastest equilibrium must lie near 1",
            "the sweep's grid is 0.05..10; an optimum outside [0.3, 3] would mean omega_1 is mis-estimated"});
+  return d;
+}
+
+void checkStability(Ctx& ctx) {
+  std::fprintf(stderr, "5. stability\n");
+  CellSpec s = homogeneousCell(24, 24, kCellDx);
+  s.periodic_x = s.periodic_y = true;
+  // Exact Verlet limit: dt < 2/sqrt(lambda_max(M^-1 K)).
+  const double lambda = maxEigenvalue(s, ctx.full ? 800 : 300);
+  const VerletEnergyTrace probe = verletEnergy(s, 0.1, 1);
+  const double predicted = 2.0 / std::sqrt(lambda) / probe.dt_crit_sa;
+  const double measured = measuredVerletLimit(s, ctx.full);
+  ctx.add({"stability.verlet_threshold_vs_eigenvalue", measured, predicted, 0.03, "relative", NAN,
+           "dt_max/dt_SA = 2/sqrt(lambda_max(M^-1 K)) / dt_SA, lambda_max by power iteration on the kernel",
+           "bisection resolves 1.5/2^7 ~ 1%; near the limit an unstable mode grows slowly, so 600 steps detect it "
+           "only ~1% above; the power iteration's Rayleigh quotient approaches lambda_max from below: 3%"});
+  ctx.add({"stability.silling_askari_bound_is_safe", measured, 1.0, 0.0, "at_least", NAN,
+           "the Silling-Askari dt is a sufficient (Gershgorin-type) bound: the measured limit must be >= 1",
+           "exact inequality"});
+  const ordered_json traces = checkVerletTraces(ctx, s, predicted, measured);
+  const DampingSweep d = checkDampingSweep(ctx);
   ctx.series["stability"] = {{"lambda_max", lambda}, {"dt_sa", probe.dt_crit_sa}, {"threshold_predicted", predicted},
-                             {"threshold_measured", measured}, {"traces", traces}, {"damping_fraction", zetas},
-                             {"steps_to_equilibrium", st}};
-  renderLinePlot(ctx.fig("accuracy_damping.png"), {{lz, st, palette(0), "steps to KE < 1e-4 U", true}},
+                             {"threshold_measured", measured}, {"traces", traces}, {"damping_fraction", d.fraction},
+                             {"steps_to_equilibrium", d.steps}};
+  std::vector<double> lz;
+  for (double z : d.fraction) lz.push_back(std::log10(z));
+  renderLinePlot(ctx.fig("accuracy_damping.png"), {{lz, d.steps, palette(0), "steps to KE < 1e-4 U", true}},
                  "Damping sweep: 40x40 plate, grips, from the homogeneous-strain guess", "log10 damping / critical",
                  "steps");
-  (void)pareto_runs;
 }
 
 // ---------------------------------------------------------------- 5b/6. snap-back sweeps, accuracy vs cost
-void checkSnapback(Ctx& ctx) {
-  std::fprintf(stderr, "5b/6. snap-back sweeps and accuracy against cost\n");
-  // (a) Homogeneous SENT (a/W = 0.3): the peak stress must converge as kappa and
-  // the loading rate go to 0, and the defaults must sit within 2% of the limit.
-  {
-    const double w = 4;
-    const int npd = 12;
-    auto sets = [&](double kappa, double rate) {
-      auto s = homogeneousSets(w, w, npd, 3.0, 0.3 * w);
-      s.push_back(fmt::format("solver.kappa_fraction={}", kappa));
-      s.push_back(fmt::format("loading.strain_rate={}", rate));
-      return s;
-    };
-    const RunResult ref = runDriver(ctx, "sent_ref_k0.0025_r5e-6", sets(0.0025, 5e-6));
-    const RunResult def = runDriver(ctx, "sent_default_k0.01_r2e-5", sets(0.01, 2e-5));
-    // The quasi-static error of a ramp: the sample lags the grips by about one
-    // wave transit H/c, so the peak overshoots by ~ rate·(H/c)/strain_at_peak.
-    const double c_wave = std::sqrt(squareLatticeModuli(3.0, 1.0).youngAxial());
-    const double predicted = 2e-5 * (w / c_wave) / ref.strain_at_peak;
-    ctx.add({"snapback.sent_default_rate_overshoot", def.peak / ref.peak - 1, predicted, 0.5, "relative", NAN,
-             "overshoot of the peak at the default strain_rate 2e-5 (kappa 0.01) over the converged run (rate 5e-6, "
-             "kappa 0.0025): predicted rate·(H/c)/strain_at_peak",
-             "the lag estimate is an order-of-magnitude law (one transit time; the damping adds to it): within a "
-             "factor [0.5, 1.5]"});
-    std::vector<double> kap = ctx.full ? std::vector<double>{0.0025, 0.005, 0.01, 0.02, 0.05, 0.1, 0.3}
-                                       : std::vector<double>{0.3};
-    std::vector<double> rat = ctx.full ? std::vector<double>{5e-6, 2e-5, 1e-4, 5e-4, 2e-3} : std::vector<double>{2e-3};
-    std::vector<double> lk, ek, lr, er;
-    for (double k : kap) {
-      const RunResult r = runDriver(ctx, fmt::format("sent_kappa{}", k), sets(k, 5e-6));
-      lk.push_back(std::log10(k));
-      ek.push_back(r.peak / ref.peak - 1);
-    }
-    for (double q : rat) {
-      const RunResult r = runDriver(ctx, fmt::format("sent_rate{}", q), sets(0.0025, q));
-      lr.push_back(std::log10(q));
-      er.push_back(r.peak / ref.peak - 1);
-    }
-    // A method that cannot fail to converge is not being tested: the fast-loading
-    // end must be seen to depart (overshoot by inertia), which is what the driver
-    // warning is for. The oracle of the slow end is the exact quasi-static solver
-    // on the same sample.
-    if (!kap.empty()) {
-      auto event_sets = sets(kap.back(), 5e-6);
-      event_sets.push_back("solver.method=event");
-      const RunResult exact = runDriver(ctx, "sent_event", event_sets);
-      ctx.add({"snapback.sent_peak_vs_exact", ref.peak / exact.peak - 1, 0.0, 0.05, "absolute", NAN,
-               fmt::format("peak at kappa_fraction 0.0025, rate 5e-6 vs the event solver's ({:.4f} vs {:.4f})",
-                           ref.peak, exact.peak),
-               "the converged snap-back run is the quasi-static path: its peak within 5% of the exact one"});
-      const double big_kappa_peak = (ek.back() + 1.0) * ref.peak;
-      ctx.add({"snapback.sent_kappa_insensitive", big_kappa_peak / exact.peak - 1, 0.0, 0.05, "absolute",
-               NAN, fmt::format("peak at kappa_fraction = {} (rate 5e-6) vs the event solver's", kap.back()),
-               "a notched homogeneous sample fails unstably at its peak: the snap-back acts after the peak, so even a "
-               "large kappa keeps the peak within 5% of the exact quasi-static one"});
-    }
-    ctx.add({"snapback.sent_fast_rate_departs", er.back(), 0.05, 0.0, "at_least", NAN,
-             fmt::format("strain_rate = {} overshoots the converged peak by more than 5%", rat.back()),
-             "dynamic overshoot: the sample is loaded faster than it can equilibrate (the regime the driver must warn "
-             "about)"});
-    ctx.series["snapback_sent"] = {{"reference_peak", ref.peak}, {"default_peak", def.peak},
-                                   {"log10_kappa_fraction", lk}, {"kappa_peak_rel_err", ek},
-                                   {"log10_strain_rate", lr}, {"rate_peak_rel_err", er}};
-    renderLinePlot(ctx.fig("accuracy_kappa_rate.png"),
-                   {{lk, ek, palette(0), "vs log10 kappa_fraction (rate 5e-6)", true},
-                    {lr, er, palette(1), "vs log10 strain_rate (kappa 0.0025)", true}},
-                   "SENT a/W = 0.3, 48x48: peak stress / converged - 1", "log10 parameter", "relative error of the peak");
+// The converged reference of the SENT snap-back sweep, and the default settings.
+constexpr double kSentRefKappa = 0.0025, kSentRefRate = 5e-6;
+constexpr double kDefaultKappa = 0.01, kDefaultRate = 2e-5;
+
+// The homogeneous SENT (a/W = 0.3, 12 nodes/D) at a kappa_fraction and loading rate.
+std::vector<std::string> sentControlSets(double kappa, double rate) {
+  auto s = homogeneousSets(kSentSize, kSentSize, 12, kSentHorizon, kSentSweepNotch * kSentSize);
+  s.push_back(fmt::format("solver.kappa_fraction={}", kappa));
+  s.push_back(fmt::format("loading.strain_rate={}", rate));
+  return s;
+}
+
+// Peak / reference peak - 1 against log10 of the swept parameter.
+struct PeakErrorSweep {
+  std::vector<double> log10_value, rel_err;
+};
+
+template <class RunAt>
+PeakErrorSweep sweepPeakError(const std::vector<double>& values, double ref_peak, RunAt&& run_at) {
+  PeakErrorSweep s;
+  for (double v : values) {
+    const RunResult r = run_at(v);
+    s.log10_value.push_back(std::log10(v));
+    s.rel_err.push_back(r.peak / ref_peak - 1);
   }
-  if (!ctx.full) return;
-  // (b) Composite (the default scene at 4 x 4 D): peak stress and d against a fine
-  // reference over kappa, rate, damping, resolution and layout; cost = kernel passes.
+  return s;
+}
+
+// A method that cannot fail to converge is not being tested: the fast-loading
+// end must be seen to depart (overshoot by inertia), which is what the driver
+// warning is for. The oracle of the slow end is the exact quasi-static solver
+// on the same sample.
+void checkSentAgainstEvent(Ctx& ctx, const RunResult& ref, double big_kappa, double big_kappa_err) {
+  auto event_sets = sentControlSets(big_kappa, kSentRefRate);
+  event_sets.push_back("solver.method=event");
+  const RunResult exact = runDriver(ctx, "sent_event", event_sets);
+  ctx.add({"snapback.sent_peak_vs_exact", ref.peak / exact.peak - 1, 0.0, 0.05, "absolute", NAN,
+           fmt::format("peak at kappa_fraction 0.0025, rate 5e-6 vs the event solver's ({:.4f} vs {:.4f})", ref.peak,
+                       exact.peak),
+           "the converged snap-back run is the quasi-static path: its peak within 5% of the exact one"});
+  const double big_kappa_peak = (big_kappa_err + 1.0) * ref.peak;
+  ctx.add({"snapback.sent_kappa_insensitive", big_kappa_peak / exact.peak - 1, 0.0, 0.05, "absolute", NAN,
+           fmt::format("peak at kappa_fraction = {} (rate 5e-6) vs the event solver's", big_kappa),
+           "a notched homogeneous sample fails unstably at its peak: the snap-back acts after the peak, so even a "
+           "large kappa keeps the peak within 5% of the exact quasi-static one"});
+}
+
+// (a) Homogeneous SENT (a/W = 0.3): the peak stress must converge as kappa and
+// the loading rate go to 0, and the defaults must sit within 2% of the limit.
+void checkSnapbackSent(Ctx& ctx) {
+  const RunResult ref = runDriver(ctx, "sent_ref_k0.0025_r5e-6", sentControlSets(kSentRefKappa, kSentRefRate));
+  const RunResult def = runDriver(ctx, "sent_default_k0.01_r2e-5", sentControlSets(kDefaultKappa, kDefaultRate));
+  // The quasi-static error of a ramp: the sample lags the grips by about one
+  // wave transit H/c, so the peak overshoots by ~ rate·(H/c)/strain_at_peak.
+  const double c_wave = std::sqrt(squareLatticeModuli(3.0, 1.0).youngAxial());
+  const double predicted = kDefaultRate * (kSentSize / c_wave) / ref.strain_at_peak;
+  ctx.add({"snapback.sent_default_rate_overshoot", def.peak / ref.peak - 1, predicted, 0.5, "relative", NAN,
+           "overshoot of the peak at the default strain_rate 2e-5 (kappa 0.01) over the converged run (rate 5e-6, "
+           "kappa 0.0025): predicted rate·(H/c)/strain_at_peak",
+           "the lag estimate is an order-of-magnitude law (one transit time; the damping adds to it): within a "
+           "factor [0.5, 1.5]"});
+  const std::vector<double> kap = ctx.full ? std::vector<double>{0.0025, 0.005, 0.01, 0.02, 0.05, 0.1, 0.3}
+                                           : std::vector<double>{0.3};
+  const std::vector<double> rat = ctx.full ? std::vector<double>{5e-6, 2e-5, 1e-4, 5e-4, 2e-3}
+                                           : std::vector<double>{2e-3};
+  const PeakErrorSweep by_kappa = sweepPeakError(kap, ref.peak, [&](double k) {
+    return runDriver(ctx, fmt::format("sent_kappa{}", k), sentControlSets(k, kSentRefRate));
+  });
+  const PeakErrorSweep by_rate = sweepPeakError(rat, ref.peak, [&](double q) {
+    return runDriver(ctx, fmt::format("sent_rate{}", q), sentControlSets(kSentRefKappa, q));
+  });
+  checkSentAgainstEvent(ctx, ref, kap.back(), by_kappa.rel_err.back());
+  ctx.add({"snapback.sent_fast_rate_departs", by_rate.rel_err.back(), 0.05, 0.0, "at_least", NAN,
+           fmt::format("strain_rate = {} overshoots the converged peak by more than 5%", rat.back()),
+           "dynamic overshoot: the sample is loaded faster than it can equilibrate (the regime the driver must warn "
+           "about)"});
+  ctx.series["snapback_sent"] = {{"reference_peak", ref.peak},           {"default_peak", def.peak},
+                                 {"log10_kappa_fraction", by_kappa.log10_value}, {"kappa_peak_rel_err", by_kappa.rel_err},
+                                 {"log10_strain_rate", by_rate.log10_value},     {"rate_peak_rel_err", by_rate.rel_err}};
+  renderLinePlot(ctx.fig("accuracy_kappa_rate.png"),
+                 {{by_kappa.log10_value, by_kappa.rel_err, palette(0), "vs log10 kappa_fraction (rate 5e-6)", true},
+                  {by_rate.log10_value, by_rate.rel_err, palette(1), "vs log10 strain_rate (kappa 0.0025)", true}},
+                 "SENT a/W = 0.3, 48x48: peak stress / converged - 1", "log10 parameter", "relative error of the peak");
+}
+
+// The default scene at 4 x 4 D, 12 nodes/D, with extra settings.
+std::vector<std::string> compositeSweepSets(const std::vector<std::string>& extra) {
   const double w = 4;
   const int npd = 12;
-  auto base = [&](std::vector<std::string> extra) {
-    std::vector<std::string> s = kSettingsBeforePresets;
-    s.insert(s.end(), {fmt::format("sample.width={}", w), fmt::format("sample.height={}", w),
-                       fmt::format("sample.nodes_per_diameter={}", npd), "output.snapshots=0"});
-    s.insert(s.end(), extra.begin(), extra.end());
-    return s;
-  };
-  const RunResult ref = runDriver(ctx, "sb_ref", base({"solver.kappa_fraction=0.0025", "loading.strain_rate=5e-6"}));
-  struct Point {
-    std::string param;
-    double value;
-    RunResult r;
-  };
-  std::vector<Point> pts;
+  std::vector<std::string> s = kSettingsBeforePresets;
+  s.insert(s.end(), {fmt::format("sample.width={}", w), fmt::format("sample.height={}", w),
+                     fmt::format("sample.nodes_per_diameter={}", npd), "output.snapshots=0"});
+  s.insert(s.end(), extra.begin(), extra.end());
+  return s;
+}
+
+struct SweepPoint {
+  std::string param;
+  double value;
+  RunResult r;
+};
+
+std::vector<SweepPoint> runCompositeSweep(Ctx& ctx) {
+  auto base = compositeSweepSets;
+  std::vector<SweepPoint> pts;
   for (double k : {0.005, 0.01, 0.02, 0.05, 0.1, 0.3})
     pts.push_back({"kappa_fraction", k,
                    runDriver(ctx, fmt::format("sb_kappa{}", k), base({fmt::format("solver.kappa_fraction={}", k)}))});
@@ -836,6 +978,15 @@ void checkSnapback(Ctx& ctx) {
   pts.push_back({"default", 0, runDriver(ctx, "sb_default", base({}))});
   pts.push_back({"layout_mask", 0, runDriver(ctx, "sb_default_mask", base({}), "mask")});
   pts.push_back({"layout_csr", 0, runDriver(ctx, "sb_default_csr", base({}), "csr")});
+  return pts;
+}
+
+// (b) Composite (the default scene at 4 x 4 D): peak stress and d against a fine
+// reference over kappa, rate, damping, resolution and layout; cost = kernel passes.
+void checkSnapbackComposite(Ctx& ctx) {
+  const RunResult ref =
+      runDriver(ctx, "sb_ref", compositeSweepSets({"solver.kappa_fraction=0.0025", "loading.strain_rate=5e-6"}));
+  const std::vector<SweepPoint> pts = runCompositeSweep(ctx);
   ordered_json sj = ordered_json::array();
   std::vector<double> cost, err, wall;
   for (const auto& p : pts) {
@@ -863,6 +1014,290 @@ void checkSnapback(Ctx& ctx) {
                  "log10 max(|peak/peak_ref - 1|, |d - d_ref|)");
 }
 
+void checkSnapback(Ctx& ctx) {
+  std::fprintf(stderr, "5b/6. snap-back sweeps and accuracy against cost\n");
+  checkSnapbackSent(ctx);
+  if (ctx.full) checkSnapbackComposite(ctx);
+}
+
+// ---------------------------------------------------------------- 7. accuracy presets
+// The horizon of the default scene, and the columns a crack path skips at each side.
+constexpr double kParetoHorizon = 3;
+// The slow snap-back references: A on the 4 x 4 D cut, B on the default scene.
+constexpr double kSmallRefRate = 1e-6, kSmallRefKappa = 0.0025;
+constexpr double kDefaultRefRate = 2e-6, kDefaultRefKappa = 0.05;
+
+struct ParetoPoint {
+  std::string name, label, preset, method = "snapback";
+  double rate = NAN, kappa = NAN, damping = NAN;
+  std::vector<std::string> sets;
+  RunResult r;
+  double e_peak = NAN, e_d = NAN, e_path = NAN, shared = NAN;
+  double e_path_event = NAN, shared_event = NAN;  // B: to the event solver's path
+};
+
+// A point of the sweep: the scene `base` at (rate r, kappa k, damping z), or
+// through a named preset, or the event solver.
+ParetoPoint paretoPoint(const std::string& prefix, std::vector<std::string> base, double r, double k, double z,
+                        const std::string& preset = "", const std::string& method = "snapback") {
+  ParetoPoint p;
+  p.rate = r, p.kappa = k, p.damping = z, p.preset = preset, p.method = method;
+  if (!preset.empty()) {
+    const AccuracyPreset* ap = findAccuracyPreset(preset);
+    p.rate = ap->strain_rate, p.kappa = ap->kappa_fraction, p.damping = ap->damping;
+    p.name = prefix + "_preset_" + preset;
+    p.label = fmt::format("preset {} (rate {} kappa {} damping {})", preset, p.rate, p.kappa, p.damping);
+    base.push_back("solver.accuracy=" + preset);
+  } else if (method == "event") {
+    p.name = prefix + "_event";
+    p.label = "event solver (exact quasi-static)";
+    base.push_back("solver.method=event");
+  } else {
+    p.name = fmt::format("{}_r{}_k{}_z{}", prefix, r, k, z);
+    p.label = fmt::format("rate {} kappa {} damping {}", r, k, z);
+    base.insert(base.end(), {fmt::format("loading.strain_rate={}", r), fmt::format("solver.kappa_fraction={}", k),
+                             fmt::format("solver.damping={}", z)});
+  }
+  p.sets = std::move(base);
+  return p;
+}
+
+ParetoPoint paretoReference(const std::string& prefix, const std::vector<std::string>& base, double r, double k) {
+  ParetoPoint p = paretoPoint(prefix, base, r, k, 1.0);
+  p.name = prefix + "_ref";
+  return p;
+}
+
+void runPoint(Ctx& ctx, ParetoPoint& p) { p.r = runDriver(ctx, p.name, p.sets); }
+
+void runPoints(Ctx& ctx, std::vector<ParetoPoint>& pts) {
+  for (auto& p : pts) runPoint(ctx, p);
+}
+
+// The crack path of a run's last snapshot (empty if it wrote none).
+std::vector<double> crackPathOf(const RunResult& r) {
+  const int skip = 2 * static_cast<int>(std::ceil(kParetoHorizon));
+  const auto f = readFinalDamage(r.dir / "fields.h5");
+  return f ? crackPath(*f, kParetoHorizon, skip) : std::vector<double>{};
+}
+
+ordered_json pointJson(const ParetoPoint& p) {
+  return {{"name", p.name},          {"label", p.label},          {"method", p.method},
+          {"preset", p.preset},      {"strain_rate", p.rate},     {"kappa_fraction", p.kappa},
+          {"damping", p.damping},    {"peak", p.r.peak},          {"d", p.r.d},
+          {"peak_rel_err", p.e_peak}, {"d_abs_err", p.e_d},       {"path_dist_dx", p.e_path},
+          {"path_shared", p.shared}, {"kernel_passes", p.r.passes}, {"wall", p.r.wall},
+          {"exit_code", p.r.exit_code}};
+}
+
+// Errors against the reference `ref`; with `event_path`, also the crack-path
+// distance to that path.
+ordered_json scorePoints(std::vector<ParetoPoint>& pts, const RunResult& ref,
+                         const std::vector<double>& event_path = {}) {
+  const std::vector<double> ref_path = crackPathOf(ref);
+  ordered_json out = ordered_json::array();
+  for (auto& p : pts) {
+    p.e_peak = ref.peak > 0 && p.r.exit_code == 0 ? std::abs(p.r.peak / ref.peak - 1) : NAN;
+    p.e_d = p.r.exit_code == 0 ? std::abs(p.r.d - ref.d) : NAN;
+    if (const std::vector<double> path = crackPathOf(p.r); !path.empty()) {
+      if (!ref_path.empty()) {
+        const PathDistance pd = pathDistance(path, ref_path);
+        p.e_path = pd.mean_dx;
+        p.shared = pd.shared;
+      }
+      if (!event_path.empty()) {
+        const PathDistance pd = pathDistance(path, event_path);
+        p.e_path_event = pd.mean_dx;
+        p.shared_event = pd.shared;
+      }
+    }
+    out.push_back(pointJson(p));
+  }
+  return out;
+}
+
+// A: the default scene cut to 4 x 4 D.
+std::vector<std::string> smallParetoScene() {
+  const double w = 4;
+  return {fmt::format("sample.width={}", w), fmt::format("sample.height={}", w),
+          fmt::format("sample.notch_length={}", w / 8), "output.snapshots=0"};
+}
+
+std::vector<ParetoPoint> smallParetoPoints() {
+  const std::vector<std::string> small = smallParetoScene();
+  std::vector<ParetoPoint> a;
+  auto add = [&](double r, double k, double z) { a.push_back(paretoPoint("pareto_small", small, r, k, z)); };
+  for (double r : {2e-6, 5e-6, 1e-5, 2e-5, 5e-5, 1e-4, 2e-4}) add(r, 0.01, 1.0);
+  for (double r : {2e-6, 5e-6, 2e-5}) add(r, 0.0025, 1.0);
+  for (double r : {2e-6, 5e-6, 1e-5, 2e-5, 5e-5, 1e-4}) add(r, 0.05, 1.0);
+  for (double r : {5e-6, 2e-5}) add(r, 0.1, 1.0);
+  for (double z : {0.5, 0.3}) {
+    for (double r : {5e-6, 2e-5}) add(r, 0.01, z);
+    for (double r : {2e-6, 5e-6, 1e-5, 2e-5, 5e-5}) add(r, 0.05, z);
+  }
+  add(1e-5, 0.01, 0.5);
+  add(1e-4, 0.05, 0.3);
+  add(1e-5, 0.1, 0.5);
+  add(2e-5, 0.1, 0.3);
+  add(5e-5, 0.1, 0.3);
+  a.push_back(paretoPoint("pareto_small", small, 0, 0, 0, "", "event"));
+  return a;
+}
+
+// B: the default scene itself (8 x 8 D).
+const std::vector<std::string> kDefaultParetoScene = {"output.snapshots=0"};
+
+std::vector<ParetoPoint> defaultSceneParetoPoints() {
+  std::vector<ParetoPoint> b;
+  for (auto [r, k, z] : std::vector<std::tuple<double, double, double>>{
+           {2e-5, 0.01, 1.0}, {5e-5, 0.05, 0.3}, {2e-5, 0.05, 0.3}, {2e-5, 0.05, 0.5}, {1e-5, 0.05, 0.3},
+           {1e-5, 0.05, 0.5}, {1e-5, 0.05, 1.0}, {7e-6, 0.05, 0.5}, {5e-6, 0.05, 0.3}, {5e-6, 0.05, 0.5},
+           {5e-6, 0.05, 1.0}, {5e-6, 0.01, 0.5}, {3e-6, 0.05, 0.5}})
+    b.push_back(paretoPoint("pareto_default", kDefaultParetoScene, r, k, z));
+  for (const auto& ap : accuracyPresets())
+    b.push_back(paretoPoint("pareto_default", kDefaultParetoScene, 0, 0, 0, std::string(ap.name)));
+  return b;
+}
+
+// The reference of A: converged in the rate (the same kappa at twice the rate),
+// and the exact quasi-static event solver must agree with it.
+void checkSmallReference(Ctx& ctx, const std::vector<ParetoPoint>& a, const ParetoPoint& ref_a) {
+  const auto ref2 = std::find_if(a.begin(), a.end(), [&](const ParetoPoint& p) {
+    return p.method == "snapback" && p.rate == 2 * kSmallRefRate && p.kappa == kSmallRefKappa && p.damping == 1.0;
+  });
+  if (ref2 != a.end()) {
+    ctx.add({"pareto.small_reference_converged_peak", ref2->e_peak, 0.0, 0.01, "absolute", NAN,
+             fmt::format("|peak(rate {}) / peak(rate {}) - 1| at kappa_fraction {}", 2 * kSmallRefRate, kSmallRefRate,
+                         kSmallRefKappa),
+             "the reference must be converged in the rate well below the finest preset's 2%: halving the rate may "
+             "move the peak by 1% at most"});
+    ctx.add({"pareto.small_reference_converged_d", ref2->e_d, 0.0, 0.06, "absolute", NAN, "|d(2e-6) - d(1e-6)|",
+             "d of a ~20-grain sample changes by a few hundredths when the crack takes another grain: 0.06 is the "
+             "scatter of the converged runs here, and no preset can promise less"});
+  }
+  if (const auto ev = std::find_if(a.begin(), a.end(), [](const ParetoPoint& p) { return p.method == "event"; });
+      ev != a.end()) {
+    ctx.add({"pareto.event_vs_slow_snapback_peak", ev->r.peak, ref_a.r.peak, 0.02, "relative", NAN,
+             "peak of the slow snap-back reference (rate 1e-6, kappa_fraction 0.0025) on the same sample",
+             "both approximate the quasi-static limit: the event solver exactly, up to its linearised bonds "
+             "(0.13%); the snap-back to its rate and kappa error (<= 1%, the check above): 2%"});
+  }
+}
+
+// The cheapest candidate of B within the preset's tolerances, among the settings
+// the driver does not warn about; null when none is.
+const ParetoPoint* cheapestWithin(const std::vector<ParetoPoint>& b, const AccuracyPreset& ap) {
+  const ParetoPoint* cheapest = nullptr;
+  for (const auto& p : b)
+    if (p.preset.empty() && p.e_peak <= ap.peak_tolerance && p.e_d <= ap.d_tolerance && p.kappa <= 0.05 &&
+        p.damping >= 0.3 && (!cheapest || p.r.passes < cheapest->r.passes))
+      cheapest = &p;
+  return cheapest;
+}
+
+// B: each preset within its tolerance of the default scene's reference, and the
+// cheapest of the candidates that meet that tolerance (5% slack in passes).
+ordered_json checkPresets(Ctx& ctx, const std::vector<ParetoPoint>& b) {
+  ordered_json pj = ordered_json::array();
+  for (const auto& ap : accuracyPresets()) {
+    const auto it = std::find_if(b.begin(), b.end(), [&](const ParetoPoint& p) { return p.preset == ap.name; });
+    if (it == b.end()) continue;
+    const std::string n(ap.name);
+    ctx.add({"pareto.preset_" + n + "_peak", it->e_peak, 0.0, ap.peak_tolerance, "absolute", NAN,
+             fmt::format("|peak / peak_ref - 1| on the default scene; reference rate {} kappa_fraction {}",
+                         kDefaultRefRate, kDefaultRefKappa),
+             fmt::format("the tolerance the \"{}\" preset states (scene.cpp accuracyPresets)", n)});
+    ctx.add({"pareto.preset_" + n + "_d", it->e_d, 0.0, ap.d_tolerance, "absolute", NAN, "|d - d_ref| on the default scene",
+             fmt::format("the tolerance the \"{}\" preset states", n)});
+    const ParetoPoint* cheapest = cheapestWithin(b, ap);
+    const std::string cheapest_name = cheapest ? cheapest->label : "";
+    const double c = cheapest ? static_cast<double>(cheapest->r.passes) : NAN;
+    ctx.add({"pareto.preset_" + n + "_cheapest", static_cast<double>(it->r.passes), c, 0.05 * c, "at_most", NAN,
+             fmt::format("kernel passes of the cheapest candidate within the tolerance ({})", cheapest_name),
+             "the preset is the cheapest measured point that meets its tolerance among the settings the driver does "
+             "not warn about (kappa_fraction <= 0.05, damping >= 0.3); 5% slack for a preset between grid points"});
+    pj.push_back({{"name", n}, {"strain_rate", ap.strain_rate}, {"kappa_fraction", ap.kappa_fraction},
+                  {"damping", ap.damping}, {"peak_tolerance", ap.peak_tolerance}, {"d_tolerance", ap.d_tolerance},
+                  {"peak_rel_err", it->e_peak}, {"d_abs_err", it->e_d}, {"path_dist_dx", it->e_path},
+                  {"kernel_passes", it->r.passes}, {"wall", it->r.wall}, {"cheapest_within_tolerance", cheapest_name},
+                  {"cheapest_passes", c}});
+  }
+  return pj;
+}
+
+// Every default-scene point's crack-path distance to the event solver's path
+// (and the slow snap-back reference's own).
+ordered_json pathsToEvent(const ParetoPoint& ref_b, const std::vector<ParetoPoint>& b,
+                          const std::vector<double>& ev_path) {
+  ordered_json evj = ordered_json::array();
+  const PathDistance ref_to_event = ev_path.empty() ? PathDistance{} : pathDistance(crackPathOf(ref_b.r), ev_path);
+  auto row = [&](const ParetoPoint& p, double to_event, double shared, double to_ref) {
+    evj.push_back({{"name", p.name}, {"label", p.label}, {"damping", p.damping}, {"strain_rate", p.rate},
+                   {"path_dist_event_dx", to_event}, {"path_shared", shared}, {"path_dist_reference_dx", to_ref}});
+    std::fprintf(stderr, "    path %-34s to the event solver's %6.2f dx, to the slow snap-back reference's %6.2f dx\n",
+                 p.name.c_str(), to_event, to_ref);
+  };
+  row(ref_b, ref_to_event.mean_dx, ref_to_event.shared, 0.0);
+  for (const auto& p : b) row(p, p.e_path_event, p.shared_event, p.e_path);
+  return evj;
+}
+
+ordered_json referenceJson(const ParetoPoint& p) {
+  return ordered_json{{"sets", p.sets},         {"peak", p.r.peak},   {"d", p.r.d},
+                      {"kernel_passes", p.r.passes}, {"wall", p.r.wall}, {"exit_code", p.r.exit_code}};
+}
+
+double log10Passes(const RunResult& r) { return std::log10(std::max<double>(1, static_cast<double>(r.passes))); }
+double log10Error(const ParetoPoint& p) { return std::log10(std::max(1e-4, std::max(p.e_peak, p.e_d))); }
+
+// log10 of max(peak error, d error) against log10 kernel passes, with the front
+// (the lowest error at each cost) and the presets marked.
+void paretoChart(Ctx& ctx, const std::string& file, const std::vector<ParetoPoint>& pts, const std::string& title) {
+  std::vector<double> cost, err, fx, fy, px, py;
+  for (const auto& p : pts) {
+    if (p.method == "event" || !std::isfinite(p.e_peak)) continue;
+    (p.preset.empty() ? cost : px).push_back(log10Passes(p.r));
+    (p.preset.empty() ? err : py).push_back(log10Error(p));
+  }
+  paretoFront(cost, err, fx, fy);
+  std::vector<Series> s = {{cost, err, palette(0), "snap-back runs (rate, kappa, damping)", true, false},
+                           {fx, fy, palette(1), "Pareto front", true}};
+  if (!px.empty()) s.push_back({px, py, palette(2), "presets fast / default / fine", true, false});
+  renderLinePlot(ctx.fig(file), s, title, "log10 kernel passes", "log10 max(|peak/peak_ref - 1|, |d - d_ref|)");
+}
+
+void pathDistanceChart(Ctx& ctx, const std::vector<ParetoPoint>& a, const std::vector<ParetoPoint>& b) {
+  std::vector<double> cx, cy, dx_, dy_;
+  for (const auto& p : a)
+    if (p.method == "snapback" && std::isfinite(p.e_path)) {
+      cx.push_back(log10Passes(p.r));
+      cy.push_back(p.e_path);
+    }
+  for (const auto& p : b)
+    if (std::isfinite(p.e_path)) {
+      dx_.push_back(log10Passes(p.r));
+      dy_.push_back(p.e_path);
+    }
+  renderLinePlot(ctx.fig("accuracy_pareto_path.png"),
+                 {{cx, cy, palette(0), "4x4 D runs", true, false}, {dx_, dy_, palette(3), "8x8 D runs", true, false}},
+                 "Crack-path distance to the reference (A and B)", "log10 kernel passes",
+                 "mean |y_crack - y_crack,ref| (dx)");
+}
+
+void wallTimeChart(Ctx& ctx, const std::vector<ParetoPoint>& a) {
+  std::vector<double> wx, wy, ex, ey;
+  for (const auto& p : a) {
+    if (!std::isfinite(p.e_peak)) continue;
+    (p.method == "event" ? ex : wx).push_back(std::log10(std::max(1e-3, p.r.wall)));
+    (p.method == "event" ? ey : wy).push_back(log10Error(p));
+  }
+  renderLinePlot(ctx.fig("accuracy_pareto_wall.png"),
+                 {{wx, wy, palette(0), "snap-back runs", true, false},
+                  {ex, ey, palette(3), "event solver (exact quasi-static)", true, false}},
+                 "A against wall time (1 thread, loaded 2-vCPU VM)", "log10 wall seconds",
+                 "log10 max(|peak/peak_ref - 1|, |d - d_ref|)");
+}
+
 // `perigrain verify --pareto`: the data the solver.accuracy presets are chosen
 // from, in two parts that run at the same time (one OpenMP thread per run each):
 //  A. the front: the default scene at 4 x 4 D (its 16 nodes/D, notch W/8, phi 0.5,
@@ -877,264 +1312,54 @@ void checkSnapback(Ctx& ctx) {
 // |y_c - y_c,ref| in dx); cost: kernel passes (noise-free), wall seconds (noisy).
 void checkPareto(Ctx& ctx) {
   std::fprintf(stderr, "7. accuracy presets: the accuracy-against-cost front\n");
-  const double m = 3;
-  const int skip = 2 * static_cast<int>(std::ceil(m));
-  auto rate = [](double r) { return fmt::format("loading.strain_rate={}", r); };
-  auto kap = [](double k) { return fmt::format("solver.kappa_fraction={}", k); };
-  auto damp = [](double z) { return fmt::format("solver.damping={}", z); };
-  struct Point {
-    std::string name, label, preset, method = "snapback";
-    double rate = NAN, kappa = NAN, damping = NAN;
-    std::vector<std::string> sets;
-    RunResult r;
-    double e_peak = NAN, e_d = NAN, e_path = NAN, shared = NAN;
-    double e_path_event = NAN, shared_event = NAN;  // B: to the event solver's path
-  };
-  auto point = [&](const std::string& prefix, std::vector<std::string> base, double r, double k, double z,
-                   const std::string& preset = "", const std::string& method = "snapback") {
-    Point p;
-    p.rate = r, p.kappa = k, p.damping = z, p.preset = preset, p.method = method;
-    if (!preset.empty()) {
-      const AccuracyPreset* ap = findAccuracyPreset(preset);
-      p.rate = ap->strain_rate, p.kappa = ap->kappa_fraction, p.damping = ap->damping;
-      p.name = prefix + "_preset_" + preset;
-      p.label = fmt::format("preset {} (rate {} kappa {} damping {})", preset, p.rate, p.kappa, p.damping);
-      base.push_back("solver.accuracy=" + preset);
-    } else if (method == "event") {
-      p.name = prefix + "_event";
-      p.label = "event solver (exact quasi-static)";
-      base.push_back("solver.method=event");
-    } else {
-      p.name = fmt::format("{}_r{}_k{}_z{}", prefix, r, k, z);
-      p.label = fmt::format("rate {} kappa {} damping {}", r, k, z);
-      base.insert(base.end(), {rate(r), kap(k), damp(z)});
-    }
-    p.sets = std::move(base);
-    return p;
-  };
-  auto runAll = [&](std::vector<Point>& pts) {
-    for (auto& p : pts) p.r = runDriver(ctx, p.name, p.sets);
-  };
-  // The crack path of a run's last snapshot (empty if it wrote none).
-  auto pathOf = [&](const RunResult& r) {
-    const auto f = readFinalDamage(r.dir / "fields.h5");
-    return f ? crackPath(*f, m, skip) : std::vector<double>{};
-  };
-  // Errors against the reference `ref`; with `event_path`, also the crack-path
-  // distance to that path.
-  auto score = [&](std::vector<Point>& pts, const RunResult& ref, const std::vector<double>& event_path = {}) {
-    const std::vector<double> ref_path = pathOf(ref);
-    ordered_json out = ordered_json::array();
-    for (auto& p : pts) {
-      p.e_peak = ref.peak > 0 && p.r.exit_code == 0 ? std::abs(p.r.peak / ref.peak - 1) : NAN;
-      p.e_d = p.r.exit_code == 0 ? std::abs(p.r.d - ref.d) : NAN;
-      if (const std::vector<double> path = pathOf(p.r); !path.empty()) {
-        if (!ref_path.empty()) {
-          const PathDistance pd = pathDistance(path, ref_path);
-          p.e_path = pd.mean_dx;
-          p.shared = pd.shared;
-        }
-        if (!event_path.empty()) {
-          const PathDistance pd = pathDistance(path, event_path);
-          p.e_path_event = pd.mean_dx;
-          p.shared_event = pd.shared;
-        }
-      }
-      out.push_back({{"name", p.name}, {"label", p.label}, {"method", p.method}, {"preset", p.preset},
-                     {"strain_rate", p.rate}, {"kappa_fraction", p.kappa}, {"damping", p.damping},
-                     {"peak", p.r.peak}, {"d", p.r.d}, {"peak_rel_err", p.e_peak}, {"d_abs_err", p.e_d},
-                     {"path_dist_dx", p.e_path}, {"path_shared", p.shared}, {"kernel_passes", p.r.passes},
-                     {"wall", p.r.wall}, {"exit_code", p.r.exit_code}});
-    }
-    return out;
-  };
-
-  // ---- A. the front on the 4 x 4 D sample
-  const double w = 4;
-  const std::vector<std::string> small = {fmt::format("sample.width={}", w), fmt::format("sample.height={}", w),
-                                          fmt::format("sample.notch_length={}", w / 8), "output.snapshots=0"};
-  const double ref_rate = 1e-6, ref_kappa = 0.0025;
-  Point ref_a = point("pareto_small", small, ref_rate, ref_kappa, 1.0);
-  ref_a.name = "pareto_small_ref";
-  std::vector<Point> a;
-  for (double r : {2e-6, 5e-6, 1e-5, 2e-5, 5e-5, 1e-4, 2e-4}) a.push_back(point("pareto_small", small, r, 0.01, 1.0));
-  for (double r : {2e-6, 5e-6, 2e-5}) a.push_back(point("pareto_small", small, r, 0.0025, 1.0));
-  for (double r : {2e-6, 5e-6, 1e-5, 2e-5, 5e-5, 1e-4}) a.push_back(point("pareto_small", small, r, 0.05, 1.0));
-  for (double r : {5e-6, 2e-5}) a.push_back(point("pareto_small", small, r, 0.1, 1.0));
-  for (double z : {0.5, 0.3}) {
-    for (double r : {5e-6, 2e-5}) a.push_back(point("pareto_small", small, r, 0.01, z));
-    for (double r : {2e-6, 5e-6, 1e-5, 2e-5, 5e-5}) a.push_back(point("pareto_small", small, r, 0.05, z));
-  }
-  a.push_back(point("pareto_small", small, 1e-5, 0.01, 0.5));
-  a.push_back(point("pareto_small", small, 1e-4, 0.05, 0.3));
-  a.push_back(point("pareto_small", small, 1e-5, 0.1, 0.5));
-  a.push_back(point("pareto_small", small, 2e-5, 0.1, 0.3));
-  a.push_back(point("pareto_small", small, 5e-5, 0.1, 0.3));
-  a.push_back(point("pareto_small", small, 0, 0, 0, "", "event"));
-
-  // ---- B. the selection on the default scene (8 x 8 D)
-  const std::vector<std::string> full_scene = {"output.snapshots=0"};
-  const double ref_b_rate = 2e-6, ref_b_kappa = 0.05;
-  Point ref_b = point("pareto_default", full_scene, ref_b_rate, ref_b_kappa, 1.0);
-  ref_b.name = "pareto_default_ref";
-  std::vector<Point> b;
-  for (auto [r, k, z] : std::vector<std::tuple<double, double, double>>{
-           {2e-5, 0.01, 1.0}, {5e-5, 0.05, 0.3}, {2e-5, 0.05, 0.3}, {2e-5, 0.05, 0.5}, {1e-5, 0.05, 0.3},
-           {1e-5, 0.05, 0.5}, {1e-5, 0.05, 1.0}, {7e-6, 0.05, 0.5}, {5e-6, 0.05, 0.3}, {5e-6, 0.05, 0.5},
-           {5e-6, 0.05, 1.0}, {5e-6, 0.01, 0.5}, {3e-6, 0.05, 0.5}})
-    b.push_back(point("pareto_default", full_scene, r, k, z));
-  for (const auto& ap : accuracyPresets()) b.push_back(point("pareto_default", full_scene, 0, 0, 0, std::string(ap.name)));
-
+  ParetoPoint ref_a = paretoReference("pareto_small", smallParetoScene(), kSmallRefRate, kSmallRefKappa);
+  std::vector<ParetoPoint> a = smallParetoPoints();
+  ParetoPoint ref_b = paretoReference("pareto_default", kDefaultParetoScene, kDefaultRefRate, kDefaultRefKappa);
+  std::vector<ParetoPoint> b = defaultSceneParetoPoints();
   // The exact quasi-static event solver on the default scene: a second reference,
   // for the crack path only. The slow snap-back reference is critically damped and
   // the presets are not, and they take other paths (docs/accuracy.md Sec. 7): the
   // event solver says which of the two is the quasi-static one. Not a candidate
   // (its cost is solves, not kernel passes).
-  Point ev_b = point("pareto_default", full_scene, 0, 0, 0, "", "event");
-
+  ParetoPoint ev_b = paretoPoint("pareto_default", kDefaultParetoScene, 0, 0, 0, "", "event");
   std::thread part_b([&] {
-    ref_b.r = runDriver(ctx, ref_b.name, ref_b.sets);
-    runAll(b);
-    ev_b.r = runDriver(ctx, ev_b.name, ev_b.sets);
+    runPoint(ctx, ref_b);
+    runPoints(ctx, b);
+    runPoint(ctx, ev_b);
   });
-  ref_a.r = runDriver(ctx, ref_a.name, ref_a.sets);
-  runAll(a);
+  runPoint(ctx, ref_a);
+  runPoints(ctx, a);
   part_b.join();
-  const std::vector<double> ev_path = pathOf(ev_b.r);
-  const ordered_json aj = score(a, ref_a.r), bj = score(b, ref_b.r, ev_path);
 
-  // The reference of A: converged in the rate (the same kappa at twice the rate),
-  // and the exact quasi-static event solver must agree with it.
-  const auto ref2 = std::find_if(a.begin(), a.end(), [&](const Point& p) {
-    return p.method == "snapback" && p.rate == 2 * ref_rate && p.kappa == ref_kappa && p.damping == 1.0;
-  });
-  if (ref2 != a.end()) {
-    ctx.add({"pareto.small_reference_converged_peak", ref2->e_peak, 0.0, 0.01, "absolute", NAN,
-             fmt::format("|peak(rate {}) / peak(rate {}) - 1| at kappa_fraction {}", 2 * ref_rate, ref_rate, ref_kappa),
-             "the reference must be converged in the rate well below the finest preset's 2%: halving the rate may "
-             "move the peak by 1% at most"});
-    ctx.add({"pareto.small_reference_converged_d", ref2->e_d, 0.0, 0.06, "absolute", NAN, "|d(2e-6) - d(1e-6)|",
-             "d of a ~20-grain sample changes by a few hundredths when the crack takes another grain: 0.06 is the "
-             "scatter of the converged runs here, and no preset can promise less"});
-  }
-  if (const auto ev = std::find_if(a.begin(), a.end(), [](const Point& p) { return p.method == "event"; });
-      ev != a.end()) {
-    ctx.add({"pareto.event_vs_slow_snapback_peak", ev->r.peak, ref_a.r.peak, 0.02, "relative", NAN,
-             "peak of the slow snap-back reference (rate 1e-6, kappa_fraction 0.0025) on the same sample",
-             "both approximate the quasi-static limit: the event solver exactly, up to its linearised bonds "
-             "(0.13%); the snap-back to its rate and kappa error (<= 1%, the check above): 2%"});
-  }
-  // B: each preset within its tolerance of the default scene's reference, and the
-  // cheapest of the candidates that meet that tolerance (5% slack in passes).
-  ordered_json pj = ordered_json::array();
-  for (const auto& ap : accuracyPresets()) {
-    const auto it = std::find_if(b.begin(), b.end(),
-                                 [&](const Point& p) { return p.preset == ap.name; });
-    if (it == b.end()) continue;
-    const std::string n(ap.name);
-    ctx.add({"pareto.preset_" + n + "_peak", it->e_peak, 0.0, ap.peak_tolerance, "absolute", NAN,
-             fmt::format("|peak / peak_ref - 1| on the default scene; reference rate {} kappa_fraction {}", ref_b_rate,
-                         ref_b_kappa),
-             fmt::format("the tolerance the \"{}\" preset states (scene.cpp accuracyPresets)", n)});
-    ctx.add({"pareto.preset_" + n + "_d", it->e_d, 0.0, ap.d_tolerance, "absolute", NAN, "|d - d_ref| on the default scene",
-             fmt::format("the tolerance the \"{}\" preset states", n)});
-    std::int64_t cheapest = std::numeric_limits<std::int64_t>::max();
-    std::string cheapest_name;
-    for (const auto& p : b)
-      if (p.preset.empty() && p.e_peak <= ap.peak_tolerance && p.e_d <= ap.d_tolerance &&
-          p.kappa <= 0.05 && p.damping >= 0.3 && p.r.passes < cheapest) {
-        cheapest = p.r.passes;
-        cheapest_name = p.label;
-      }
-    const double c = cheapest == std::numeric_limits<std::int64_t>::max() ? NAN : static_cast<double>(cheapest);
-    ctx.add({"pareto.preset_" + n + "_cheapest", static_cast<double>(it->r.passes), c, 0.05 * c, "at_most", NAN,
-             fmt::format("kernel passes of the cheapest candidate within the tolerance ({})", cheapest_name),
-             "the preset is the cheapest measured point that meets its tolerance among the settings the driver does "
-             "not warn about (kappa_fraction <= 0.05, damping >= 0.3); 5% slack for a preset between grid points"});
-    pj.push_back({{"name", n}, {"strain_rate", ap.strain_rate}, {"kappa_fraction", ap.kappa_fraction},
-                  {"damping", ap.damping}, {"peak_tolerance", ap.peak_tolerance}, {"d_tolerance", ap.d_tolerance},
-                  {"peak_rel_err", it->e_peak}, {"d_abs_err", it->e_d}, {"path_dist_dx", it->e_path},
-                  {"kernel_passes", it->r.passes}, {"wall", it->r.wall}, {"cheapest_within_tolerance", cheapest_name},
-                  {"cheapest_passes", c}});
-  }
-  // Every default-scene point's crack-path distance to the event solver's path
-  // (and the slow snap-back reference's own).
-  ordered_json evj = ordered_json::array();
-  {
-    const PathDistance ref_to_event =
-        ev_path.empty() ? PathDistance{} : pathDistance(pathOf(ref_b.r), ev_path);
-    auto row = [&](const Point& p, double to_event, double shared, double to_ref) {
-      evj.push_back({{"name", p.name}, {"label", p.label}, {"damping", p.damping}, {"strain_rate", p.rate},
-                     {"path_dist_event_dx", to_event}, {"path_shared", shared}, {"path_dist_reference_dx", to_ref}});
-      std::fprintf(stderr, "    path %-34s to the event solver's %6.2f dx, to the slow snap-back reference's %6.2f dx\n",
-                   p.name.c_str(), to_event, to_ref);
-    };
-    row(ref_b, ref_to_event.mean_dx, ref_to_event.shared, 0.0);
-    for (const auto& p : b) row(p, p.e_path_event, p.shared_event, p.e_path);
-  }
-  auto refJson = [](const Point& p) {
-    return ordered_json{{"sets", p.sets},         {"peak", p.r.peak},   {"d", p.r.d},
-                        {"kernel_passes", p.r.passes}, {"wall", p.r.wall}, {"exit_code", p.r.exit_code}};
-  };
-  ctx.series["pareto"] = {{"small", {{"reference", refJson(ref_a)}, {"points", aj}}},
-                          {"default_scene", {{"reference", refJson(ref_b)}, {"points", bj}}},
-                          {"default_scene_event", {{"run", refJson(ev_b)}, {"paths", evj}}},
+  const std::vector<double> ev_path = crackPathOf(ev_b.r);
+  const ordered_json aj = scorePoints(a, ref_a.r), bj = scorePoints(b, ref_b.r, ev_path);
+  checkSmallReference(ctx, a, ref_a);
+  const ordered_json pj = checkPresets(ctx, b);
+  const ordered_json evj = pathsToEvent(ref_b, b, ev_path);
+  ctx.series["pareto"] = {{"small", {{"reference", referenceJson(ref_a)}, {"points", aj}}},
+                          {"default_scene", {{"reference", referenceJson(ref_b)}, {"points", bj}}},
+                          {"default_scene_event", {{"run", referenceJson(ev_b)}, {"paths", evj}}},
                           {"presets", pj}};
+  paretoChart(ctx, "accuracy_pareto.png", a, "A: default scene cut to 4x4 D (64x64), ref. rate 1e-6");
+  paretoChart(ctx, "accuracy_pareto_default_scene.png", b, "B: default scene 8x8 D (128x128), ref. rate 2e-6");
+  pathDistanceChart(ctx, a, b);
+  wallTimeChart(ctx, a);
+}
 
-  // Charts: log10 of max(peak error, d error) against log10 kernel passes, with
-  // the front (the lowest error at each cost) and the presets marked.
-  auto chart = [&](const std::string& file, const std::vector<Point>& pts, const std::string& title) {
-    std::vector<double> cost, err, fx, fy, px, py;
-    for (const auto& p : pts) {
-      if (p.method == "event" || !std::isfinite(p.e_peak)) continue;
-      const double c = std::log10(std::max<double>(1, static_cast<double>(p.r.passes)));
-      const double e = std::log10(std::max(1e-4, std::max(p.e_peak, p.e_d)));
-      std::vector<double>& xs = p.preset.empty() ? cost : px;
-      std::vector<double>& ys = p.preset.empty() ? err : py;
-      xs.push_back(c);
-      ys.push_back(e);
-    }
-    paretoFront(cost, err, fx, fy);
-    std::vector<Series> s = {{cost, err, palette(0), "snap-back runs (rate, kappa, damping)", true, false},
-                             {fx, fy, palette(1), "Pareto front", true}};
-    if (!px.empty()) s.push_back({px, py, palette(2), "presets fast / default / fine", true, false});
-    renderLinePlot(ctx.fig(file), s, title, "log10 kernel passes", "log10 max(|peak/peak_ref - 1|, |d - d_ref|)");
-  };
-  chart("accuracy_pareto.png", a, "A: default scene cut to 4x4 D (64x64), ref. rate 1e-6");
-  chart("accuracy_pareto_default_scene.png", b,
-        "B: default scene 8x8 D (128x128), ref. rate 2e-6");
-  {
-    std::vector<double> cx, cy, dx_, dy_;
-    for (const auto& p : a)
-      if (p.method == "snapback" && std::isfinite(p.e_path)) {
-        cx.push_back(std::log10(std::max<double>(1, static_cast<double>(p.r.passes))));
-        cy.push_back(p.e_path);
-      }
-    for (const auto& p : b)
-      if (std::isfinite(p.e_path)) {
-        dx_.push_back(std::log10(std::max<double>(1, static_cast<double>(p.r.passes))));
-        dy_.push_back(p.e_path);
-      }
-    renderLinePlot(ctx.fig("accuracy_pareto_path.png"),
-                   {{cx, cy, palette(0), "4x4 D runs", true, false}, {dx_, dy_, palette(3), "8x8 D runs", true, false}},
-                   "Crack-path distance to the reference (A and B)", "log10 kernel passes",
-                   "mean |y_crack - y_crack,ref| (dx)");
-  }
-  {
-    std::vector<double> wx, wy, ex, ey;
-    for (const auto& p : a) {
-      if (!std::isfinite(p.e_peak)) continue;
-      auto& xs = p.method == "event" ? ex : wx;
-      auto& ys = p.method == "event" ? ey : wy;
-      xs.push_back(std::log10(std::max(1e-3, p.r.wall)));
-      ys.push_back(std::log10(std::max(1e-4, std::max(p.e_peak, p.e_d))));
-    }
-    renderLinePlot(ctx.fig("accuracy_pareto_wall.png"),
-                   {{wx, wy, palette(0), "snap-back runs", true, false},
-                    {ex, ey, palette(3), "event solver (exact quasi-static)", true, false}},
-                   "A against wall time (1 thread, loaded 2-vCPU VM)", "log10 wall seconds",
-                   "log10 max(|peak/peak_ref - 1|, |d - d_ref|)");
-  }
+// The sections of `verify` (quick and --full), in the order they run.
+constexpr const char* kSections[] = {"elasticity", "fracture_energy", "lefm", "composites", "stability", "snapback"};
+
+ordered_json checkJson(const Check& c) {
+  ordered_json j;
+  j["name"] = c.name;
+  j["measured"] = c.measured;
+  j["reference"] = std::isfinite(c.reference_hi) ? ordered_json{c.reference, c.reference_hi} : ordered_json(c.reference);
+  j["tolerance"] = c.tolerance;
+  j["tolerance_kind"] = c.kind;
+  j["pass"] = c.pass;
+  j["reference_is"] = c.reference_is;
+  j["tolerance_why"] = c.tolerance_why;
+  return j;
 }
 
 int runVerify(bool full, bool pareto, bool reuse, const std::string& out_dir, const std::string& only) {
@@ -1150,10 +1375,9 @@ int runVerify(bool full, bool pareto, bool reuse, const std::string& out_dir, co
     if (!only.empty() && only != name) return;
     const auto t = std::chrono::steady_clock::now();
     f();
-    timing[name] = seconds(t);
+    timing[name] = secondsSince(t);
   };
   double g_row = 1.0;
-  ordered_json unused;
   if (pareto) {
     timed("pareto", [&] { checkPareto(ctx); });
   } else {
@@ -1161,128 +1385,121 @@ int runVerify(bool full, bool pareto, bool reuse, const std::string& out_dir, co
     timed("fracture_energy", [&] { checkFractureEnergy(ctx, g_row); });
     timed("lefm", [&] { checkLefm(ctx, g_row); });
     timed("composites", [&] { checkComposites(ctx); });
-    timed("stability", [&] { checkStability(ctx, unused); });
+    timed("stability", [&] { checkStability(ctx); });
     timed("snapback", [&] { checkSnapback(ctx); });
   }
   int failed = 0;
   ordered_json checks = ordered_json::array();
   for (const auto& c : ctx.checks) {
     failed += !c.pass;
-    ordered_json j;
-    j["name"] = c.name;
-    j["measured"] = c.measured;
-    j["reference"] = std::isfinite(c.reference_hi) ? ordered_json{c.reference, c.reference_hi} : ordered_json(c.reference);
-    j["tolerance"] = c.tolerance;
-    j["tolerance_kind"] = c.kind;
-    j["pass"] = c.pass;
-    j["reference_is"] = c.reference_is;
-    j["tolerance_why"] = c.tolerance_why;
-    checks.push_back(j);
+    checks.push_back(checkJson(c));
   }
+  const char* mode = pareto ? "pareto" : full ? "full" : "quick";
   ordered_json j;
   j["version"] = "perigrain verify 1";
-  j["mode"] = pareto ? "pareto" : full ? "full" : "quick";
+  j["mode"] = mode;
   j["passed"] = failed == 0;
   j["checks_failed"] = failed;
   j["checks_total"] = ctx.checks.size();
-  j["wall_seconds"] = seconds(t0);
+  j["wall_seconds"] = secondsSince(t0);
   j["section_seconds"] = timing;
   j["checks"] = checks;
   j["series"] = ctx.series;
   j["runs"] = ctx.runs;
   j["figures"] = ctx.figures;
   writeFileAtomic((ctx.out / "verify.json").string(), j.dump(2) + "\n");
-  std::fprintf(stderr, "perigrain verify (%s): %d of %zu checks failed, %.1f s; %s\n",
-               pareto ? "pareto" : full ? "full" : "quick", failed,
-               ctx.checks.size(), seconds(t0), (ctx.out / "verify.json").c_str());
+  std::fprintf(stderr, "perigrain verify (%s): %d of %zu checks failed, %.1f s; %s\n", mode, failed,
+               ctx.checks.size(), secondsSince(t0), (ctx.out / "verify.json").c_str());
   return failed == 0 ? 0 : 1;
+}
+
+struct VerifyOptions {
+  bool quick = false, full = false, pareto = false, reference = false, quasi_static = false, reuse = false;
+  std::string out = "out/verify";
+  std::string reference_dir = "out/reference";
+  std::string only;
+  int jobs = 2;
+};
+
+void addVerifyOptions(CLI::App* v, VerifyOptions& o) {
+  v->add_flag("--quick", o.quick, "Small plates, < ~60 s on one core (the CI test)");
+  v->add_flag("--full", o.full, "The larger sweeps (minutes)");
+  v->add_flag("--pareto", o.pareto,
+              "The accuracy-against-cost sweep the solver.accuracy presets are chosen from (tens of minutes)");
+  v->add_flag("--reference", o.reference,
+              "The event solver's exact quasi-static reference runs for the snap-back validation (phi x psi x "
+              "packings at 16 nodes per diameter, one sample at 50; tens of minutes; --out default out/reference)");
+  v->add_flag("--quasi-static", o.quasi_static,
+              "Is the snap-back control quasi-static? The scene zoo (termination, true equilibria, kappa-sized "
+              "relaxations) and the presets against the event solver's runs of --reference-dir (made if missing); "
+              "with --quick the small zoo scenes only (--out default out/quasi_static)");
+  v->add_option("--reference-dir", o.reference_dir, "--quasi-static: where the --reference runs are (or go)")
+      ->capture_default_str();
+  v->add_option("--jobs", o.jobs, "--reference, --quasi-static: runs at a time, one thread each")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 64));
+  v->add_flag("--reuse", o.reuse,
+              "Reuse a run under --out/runs/ whose scene.resolved.toml equals this build's for the same settings "
+              "(same physics) instead of running it again");
+  v->add_option("--out", o.out, "Output directory (verify.json, accuracy_*.png, runs/)")->capture_default_str();
+  v->add_option("--only", o.only, "Run one section: elasticity, fracture_energy, lefm, composites, stability, snapback");
+}
+
+// Runs one mode of verify: an exception is reported and exits 1, a non-zero code exits with it.
+template <class Mode>
+void runMode(Mode&& mode) {
+  int code;
+  try {
+    code = mode();
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "perigrain verify: error: %s\n", e.what());
+    code = 1;
+  }
+  if (code != 0) throw CLI::RuntimeError(code);
+}
+
+// Exits 2 on modes that exclude each other and on an unknown --only section.
+void checkVerifyOptions(const VerifyOptions& o) {
+  if (o.full + o.pareto + o.reference + o.quasi_static > 1 || (o.quick && (o.full || o.pareto || o.reference))) {
+    std::fprintf(stderr, "perigrain verify: --full, --pareto, --reference and --quasi-static exclude each other "
+                         "(--quick goes alone or with --quasi-static)\n");
+    throw CLI::RuntimeError(2);
+  }
+  if (!o.only.empty() && !o.quasi_static && !o.reference &&
+      std::none_of(std::begin(kSections), std::end(kSections), [&](const char* n) { return o.only == n; })) {
+    std::fprintf(stderr,
+                 "perigrain verify: --only %s: unknown section; allowed: elasticity, fracture_energy, lefm, "
+                 "composites, stability, snapback\n",
+                 o.only.c_str());
+    throw CLI::RuntimeError(2);
+  }
 }
 
 }  // namespace
 
 void addVerifyCommand(CLI::App& app) {
-  struct Opts {
-    bool quick = false, full = false, pareto = false, reference = false, quasi_static = false, reuse = false;
-    std::string out = "out/verify";
-    std::string reference_dir = "out/reference";
-    std::string only;
-    int jobs = 2;
-  };
-  auto o = std::make_shared<Opts>();
+  auto o = std::make_shared<VerifyOptions>();
   CLI::App* v = app.add_subcommand("verify", "Check the physics against closed forms and exact lattice sums");
-  v->add_flag("--quick", o->quick, "Small plates, < ~60 s on one core (the CI test)");
-  v->add_flag("--full", o->full, "The larger sweeps (minutes)");
-  v->add_flag("--pareto", o->pareto,
-              "The accuracy-against-cost sweep the solver.accuracy presets are chosen from (tens of minutes)");
-  v->add_flag("--reference", o->reference,
-              "The event solver's exact quasi-static reference runs for the snap-back validation (phi x psi x "
-              "packings at 16 nodes per diameter, one sample at 50; tens of minutes; --out default out/reference)");
-  v->add_flag("--quasi-static", o->quasi_static,
-              "Is the snap-back control quasi-static? The scene zoo (termination, true equilibria, kappa-sized "
-              "relaxations) and the presets against the event solver's runs of --reference-dir (made if missing); "
-              "with --quick the small zoo scenes only (--out default out/quasi_static)");
-  v->add_option("--reference-dir", o->reference_dir, "--quasi-static: where the --reference runs are (or go)")
-      ->capture_default_str();
-  v->add_option("--jobs", o->jobs, "--reference, --quasi-static: runs at a time, one thread each")
-      ->capture_default_str()
-      ->check(CLI::Range(1, 64));
-  v->add_flag("--reuse", o->reuse,
-              "Reuse a run under --out/runs/ whose scene.resolved.toml equals this build's for the same settings "
-              "(same physics) instead of running it again");
-  v->add_option("--out", o->out, "Output directory (verify.json, accuracy_*.png, runs/)")->capture_default_str();
-  v->add_option("--only", o->only, "Run one section: elasticity, fracture_energy, lefm, composites, stability, snapback");
+  addVerifyOptions(v, *o);
   v->callback([o, v] {
-    if (o->full + o->pareto + o->reference + o->quasi_static > 1 ||
-        (o->quick && (o->full || o->pareto || o->reference))) {
-      std::fprintf(stderr, "perigrain verify: --full, --pareto, --reference and --quasi-static exclude each other "
-                           "(--quick goes alone or with --quasi-static)\n");
-      throw CLI::RuntimeError(2);
-    }
+    checkVerifyOptions(*o);
+    // --quasi-static and --reference write elsewhere unless --out is given.
+    auto out_or = [&](const char* fallback) { return v->count("--out") ? o->out : std::string(fallback); };
     if (o->quasi_static) {
-      int code;
-      try {
+      runMode([&] {
         QuasiStaticOptions q;
-        q.out = v->count("--out") ? o->out : std::string("out/quasi_static");
+        q.out = out_or("out/quasi_static");
         q.reference = o->reference_dir;
         q.quick = o->quick;
         q.reuse = o->reuse;
         q.jobs = o->jobs;
-        code = runQuasiStatic(q);
-      } catch (const std::exception& e) {
-        std::fprintf(stderr, "perigrain verify: error: %s\n", e.what());
-        code = 1;
-      }
-      if (code != 0) throw CLI::RuntimeError(code);
-      return;
+        return runQuasiStatic(q);
+      });
+    } else if (o->reference) {
+      runMode([&] { return runReference({out_or("out/reference"), o->reuse, o->jobs}); });
+    } else {
+      runMode([&] { return runVerify(o->full, o->pareto, o->reuse, o->out, o->only); });
     }
-    if (o->reference) {
-      int code;
-      try {
-        code = runReference({v->count("--out") ? o->out : std::string("out/reference"), o->reuse, o->jobs});
-      } catch (const std::exception& e) {
-        std::fprintf(stderr, "perigrain verify: error: %s\n", e.what());
-        code = 1;
-      }
-      if (code != 0) throw CLI::RuntimeError(code);
-      return;
-    }
-    static const char* kSections[] = {"elasticity", "fracture_energy", "lefm", "composites", "stability", "snapback"};
-    if (!o->only.empty() && std::none_of(std::begin(kSections), std::end(kSections),
-                                         [&](const char* n) { return o->only == n; })) {
-      std::fprintf(stderr,
-                   "perigrain verify: --only %s: unknown section; allowed: elasticity, fracture_energy, lefm, "
-                   "composites, stability, snapback\n",
-                   o->only.c_str());
-      throw CLI::RuntimeError(2);
-    }
-    int code;
-    try {
-      code = runVerify(o->full, o->pareto, o->reuse, o->out, o->only);
-    } catch (const std::exception& e) {
-      std::fprintf(stderr, "perigrain verify: error: %s\n", e.what());
-      code = 1;
-    }
-    if (code != 0) throw CLI::RuntimeError(code);
   });
 }
 
