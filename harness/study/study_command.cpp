@@ -196,125 +196,165 @@ pid_t spawnRun(const StudyOptions& o, const std::vector<std::string>& args, int 
   return pid;
 }
 
-// Runs every unfinished run of the study; returns the number of failed runs (no summary).
-int executeRuns(const StudyOptions& o, const Study& s, const std::vector<StudyRun>& runs, const Paths& P,
-                bool& interrupted) {
-  const int cores = std::max(1u, std::thread::hardware_concurrency());
-  const int jobs = std::max(1, o.jobs);
-  const int ranks = std::max(1, o.mpi);
-  const int threads = o.threads > 0 ? o.threads : std::max(1, cores / (jobs * ranks));
+// The counts of one executeRuns call.
+struct RunCounts {
+  std::size_t total = 0, to_run = 0;
+  int skipped = 0, failed_before = 0, done = 0, failed = 0;
+};
+
+// The runs to start: not finished, and not failed before unless --retry-failed
+// (whose failure marks are removed).
+std::vector<std::size_t> pendingRuns(const StudyOptions& o, const std::vector<StudyRun>& runs, const Paths& P,
+                                     RunCounts& c) {
   std::vector<std::size_t> todo;
-  int skipped = 0, failed_before = 0;
   for (std::size_t i = 0; i < runs.size(); ++i) {
     const auto& id = runs[i].id;
     if (P.finished(id)) {
-      ++skipped;
+      ++c.skipped;
       continue;
     }
     if (fs::exists(P.failedMark(id))) {
       if (!o.retry_failed) {
-        ++failed_before;
+        ++c.failed_before;
         continue;
       }
       fs::remove(P.failedMark(id));
     }
     todo.push_back(i);
   }
+  c.total = runs.size();
+  c.to_run = todo.size();
+  return todo;
+}
+
+int threadsPerRun(const StudyOptions& o) {
+  const int cores = std::max(1u, std::thread::hardware_concurrency());
+  const int jobs = std::max(1, o.jobs);
+  const int ranks = std::max(1, o.mpi);
+  return o.threads > 0 ? o.threads : std::max(1, cores / (jobs * ranks));
+}
+
+// The arguments that (re)start a run. A run stopped or killed half-way continues
+// from its checkpoint (bitwise the same result as an uninterrupted run); without
+// one it is started afresh.
+std::vector<std::string> startArgs(const Study& s, const StudyRun& r, const Paths& P) {
+  if (fs::exists(P.runDir(r.id) / "ckpt.bin") || fs::exists(P.runDir(r.id) / "ckpt.prev.bin"))
+    return {"run", "--restart", P.runDir(r.id).string(), "--quiet", "--no-figures"};
+  std::error_code ec;
+  fs::remove_all(P.runDir(r.id), ec);
+  return runArgs(s, r, P.runDir(r.id).string());
+}
+
+// The study's progress line on stderr: rewritten in place on a terminal (at most
+// once a second), one line every 30 s to a log.
+class ProgressLine {
+ public:
+  explicit ProgressLine(bool quiet) : quiet_(quiet), tty_(isatty(2)) {}
+  bool tty() const { return tty_; }
+  double elapsed() const { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0_).count(); }
+
+  void print(const RunCounts& c, std::size_t running, bool force) {
+    if (quiet_) return;
+    const auto now = std::chrono::steady_clock::now();
+    if (!force && now - last_print_ < std::chrono::seconds(tty_ ? 1 : 30)) return;
+    last_print_ = now;
+    const int finished = c.done + c.failed;
+    const double el = elapsed();
+    const double eta = finished > 0 ? el / finished * (c.to_run - finished) : -1;
+    const std::string line =
+        fmt::format("study: {}/{} runs done ({} skipped, {} failed), {} running, elapsed {}, ETA {}",
+                    c.skipped + c.done, c.total, c.skipped, c.failed, running, hms(el), hms(eta));
+    if (tty_)
+      std::fprintf(stderr, "\r%s\033[K", line.c_str());
+    else
+      std::fprintf(stderr, "%s\n", line.c_str());
+  }
+
+ private:
+  bool quiet_, tty_;
+  std::chrono::steady_clock::time_point t0_ = std::chrono::steady_clock::now();
+  std::chrono::steady_clock::time_point last_print_ = t0_ - std::chrono::hours(1);
+};
+
+// A run that has exited: done when it left a finished summary (exit 0, full
+// failure, or 3/4 with a summary: the aggregation reads which), else failed and marked.
+void recordExit(const StudyOptions& o, const Paths& P, const std::string& id, int code, bool tty, RunCounts& c) {
+  if (P.finished(id)) {
+    ++c.done;
+    if (code != 0 && !o.quiet)
+      fmt::print(stderr, "{}study: run {} exited with code {} (summary written; see {})\n", tty ? "\n" : "", id, code,
+                 P.log(id).string());
+    return;
+  }
+  ++c.failed;
+  writeFileAtomic(P.failedMark(id).string(), fmt::format("exit_code = {}\nlog = \"{}\"\n", code, P.log(id).string()));
+  if (!o.quiet)
+    fmt::print(stderr, "{}study: run {} FAILED with exit code {} (no finished summary.json); log: {}\n", tty ? "\n" : "",
+               id, code, P.log(id).string());
+}
+
+// A run stopped by us is not finished (its summary says stop_signal); it has
+// written a checkpoint on the way out, and the next call continues it from there.
+void stopRuns(const StudyOptions& o, const std::vector<Child>& running) {
+  for (const auto& c : running) kill(c.pid, SIGTERM);
+  for (const auto& c : running) waitpid(c.pid, nullptr, 0);
+  if (!o.quiet)
+    fmt::print(stderr, "\nstudy: interrupted; {} runs stopped half-way will continue from their checkpoints on the "
+                       "next call\n",
+               running.size());
+}
+
+// Runs every unfinished run of the study; returns the number of failed runs (no summary).
+int executeRuns(const StudyOptions& o, const Study& s, const std::vector<StudyRun>& runs, const Paths& P,
+                bool& interrupted) {
+  const int jobs = std::max(1, o.jobs);
+  const int threads = threadsPerRun(o);
+  RunCounts c;
+  const std::vector<std::size_t> todo = pendingRuns(o, runs, P, c);
   if (!o.quiet)
     fmt::print(stderr,
                "perigrain study '{}': {} runs, {} already finished (skipped), {} failed before (not retried{}), {} to "
                "run; {} at a time x {} threads{} -> {}\n",
-               s.name, runs.size(), skipped, failed_before, o.retry_failed ? "" : "; --retry-failed reruns them",
+               s.name, runs.size(), c.skipped, c.failed_before, o.retry_failed ? "" : "; --retry-failed reruns them",
                todo.size(), jobs, threads, o.mpi > 0 ? fmt::format(" x {} MPI ranks", o.mpi) : "", P.root.string());
 
   installStopSignalHandlers();
-
-  const bool tty = isatty(2);
-  const auto t0 = std::chrono::steady_clock::now();
-  auto last_print = t0 - std::chrono::hours(1);
+  ProgressLine progress(o.quiet);
   std::vector<Child> running;
   std::size_t next = 0;
-  int done = 0, failed = 0;
-  auto elapsed = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
-  auto progress = [&](bool force) {
-    if (o.quiet) return;
-    const auto now = std::chrono::steady_clock::now();
-    if (!force && now - last_print < std::chrono::seconds(tty ? 1 : 30)) return;
-    last_print = now;
-    const int finished = done + failed;
-    const double el = elapsed();
-    const double eta = finished > 0 ? el / finished * (todo.size() - finished) : -1;
-    const std::string line =
-        fmt::format("study: {}/{} runs done ({} skipped, {} failed), {} running, elapsed {}, ETA {}",
-                    skipped + done, runs.size(), skipped, failed, running.size(), hms(el), hms(eta));
-    if (tty)
-      std::fprintf(stderr, "\r%s\033[K", line.c_str());
-    else
-      std::fprintf(stderr, "%s\n", line.c_str());
-  };
   while ((next < todo.size() || !running.empty())) {
     if (stopRequested()) break;
-    while (next < todo.size() && static_cast<int>(running.size()) < jobs) {
-      const auto& r = runs[todo[next]];
-      // A run stopped or killed half-way continues from its checkpoint (bitwise the
-      // same result as an uninterrupted run); without one it is started afresh.
-      std::vector<std::string> args;
-      if (fs::exists(P.runDir(r.id) / "ckpt.bin") || fs::exists(P.runDir(r.id) / "ckpt.prev.bin")) {
-        args = {"run", "--restart", P.runDir(r.id).string(), "--quiet", "--no-figures"};
-      } else {
-        std::error_code ec;
-        fs::remove_all(P.runDir(r.id), ec);
-        args = runArgs(s, r, P.runDir(r.id).string());
-      }
-      running.push_back({spawnRun(o, args, threads, P.log(r.id)), todo[next]});
-      ++next;
+    for (; next < todo.size() && static_cast<int>(running.size()) < jobs; ++next) {
+      const StudyRun& r = runs[todo[next]];
+      running.push_back({spawnRun(o, startArgs(s, r, P), threads, P.log(r.id)), todo[next]});
     }
-    progress(false);
+    progress.print(c, running.size(), false);
     int status = 0;
     const pid_t pid = waitpid(-1, &status, WNOHANG);
     if (pid <= 0) {
       std::this_thread::sleep_for(std::chrono::milliseconds(100));
       continue;
     }
-    const auto it = std::find_if(running.begin(), running.end(), [&](const Child& c) { return c.pid == pid; });
+    const auto it = std::find_if(running.begin(), running.end(), [&](const Child& ch) { return ch.pid == pid; });
     if (it == running.end()) continue;
-    const auto& r = runs[it->run];
+    const StudyRun& r = runs[it->run];
     const int code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
     running.erase(it);
     if (stopRequested()) break;
-    if (P.finished(r.id)) {
-      ++done;  // exit 0 (full failure) or 3/4 with a summary: the aggregation reads which
-      if (code != 0 && !o.quiet)
-        fmt::print(stderr, "{}study: run {} exited with code {} (summary written; see {})\n", tty ? "\n" : "", r.id,
-                   code, P.log(r.id).string());
-    } else {
-      ++failed;
-      writeFileAtomic(P.failedMark(r.id).string(),
-                      fmt::format("exit_code = {}\nlog = \"{}\"\n", code, P.log(r.id).string()));
-      if (!o.quiet)
-        fmt::print(stderr, "{}study: run {} FAILED with exit code {} (no finished summary.json); log: {}\n", tty ? "\n" : "",
-                   r.id, code, P.log(r.id).string());
-    }
-    progress(true);
+    recordExit(o, P, r.id, code, progress.tty(), c);
+    progress.print(c, running.size(), true);
   }
   if (stopRequested()) {
     interrupted = true;
-    for (const auto& c : running) kill(c.pid, SIGTERM);
-    // A run stopped by us is not finished (its summary says stop_signal); it has
-    // written a checkpoint on the way out, and the next call continues it from there.
-    for (const auto& c : running) waitpid(c.pid, nullptr, 0);
-    if (!o.quiet)
-      fmt::print(stderr, "\nstudy: interrupted; {} runs stopped half-way will continue from their checkpoints on the "
-                         "next call\n",
-                 running.size());
+    stopRuns(o, running);
   } else {
-    progress(true);
-    if (!o.quiet && tty) std::fprintf(stderr, "\n");
+    progress.print(c, running.size(), true);
+    if (!o.quiet && progress.tty()) std::fprintf(stderr, "\n");
   }
   restoreStopSignalHandlers();
   if (!o.quiet && !interrupted)
-    fmt::print(stderr, "study: {} runs in {} ({} failed)\n", done, hms(elapsed()), failed);
-  return failed + failed_before;
+    fmt::print(stderr, "study: {} runs in {} ({} failed)\n", c.done, hms(progress.elapsed()), c.failed);
+  return c.failed + c.failed_before;
 }
 
 // ---------------------------------------------------------------------------------------
@@ -432,73 +472,82 @@ std::vector<ManifestRow> readManifest(const fs::path& root) {
 
 constexpr const char* kClasses[] = {"matrix", "grain", "interface", "inter_grain"};
 
-int aggregate(const fs::path& root, bool quiet) {
-  const auto rows = readManifest(root);
-  struct Acc {
-    std::int64_t broken[4] = {0, 0, 0, 0}, ng = 0, ntot = 0;
-    std::vector<double> d, peak;
-    int excluded = 0, missing = 0;
-  };
-  std::map<std::pair<double, double>, Acc> acc;
-  std::string runs_csv =
-      "id,phi,psi,seed,status,full_failure,d,broken_matrix,broken_grain,broken_interface,broken_inter_grain,N_g,N_tot,"
-      "peak_stress_over_sigma_m,strain_at_peak,snapbacks,steps,nodes,bonds,grains,phi_meshed,wall_seconds,threads,"
-      "ranks\n";
-  Paths P{root};
-  int missing = 0, post_errors = 0;
-  for (const auto& r : rows) {
-    auto& a = acc[{r.phi, r.psi}];
-    if (!P.finished(r.id)) {
-      ++a.missing;
-      ++missing;
-      runs_csv += fmt::format("{},{},{},{},{},,,,,,,,,,,,,,,,,,,\n", r.id, gShort(r.phi), gShort(r.psi), r.seed,
-                              fs::exists(P.failedMark(r.id)) ? "failed" : "missing");
-      continue;
-    }
-    nlohmann::json j;
-    try {
-      std::ifstream f(P.summary(r.id));
-      j = nlohmann::json::parse(f);
-    } catch (const std::exception& e) {
-      throw std::runtime_error(P.summary(r.id).string() + ": " + e.what());
-    }
-    const bool full = j.value("full_failure", false);
-    std::int64_t b[4];
-    for (int c = 0; c < 4; ++c) b[c] = j["broken_bonds"].value(kClasses[c], std::int64_t{0});
-    const std::int64_t ng = j.value("damage_grain_N_g", std::int64_t{0}), nt = j.value("damage_total_N_tot", std::int64_t{0});
-    const double d = nt > 0 ? static_cast<double>(ng) / nt : 0.0;
-    runs_csv += fmt::format("{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n", r.id,
-                            gShort(r.phi), gShort(r.psi), r.seed, full ? "ok" : "not_full_failure", full ? 1 : 0,
-                            g17(d), b[0], b[1], b[2], b[3], ng, nt, g17(j.value("peak_stress_over_sigma_m", 0.0)),
-                            g17(j.value("strain_at_peak", 0.0)), j.value("snapbacks", 0), j.value("steps", 0),
-                            j.value("nodes", 0), j.value("bonds", 0), j.value("grains", 0),
-                            g17(j.value("phi_meshed", 0.0)), g17(j.value("wall_seconds", 0.0)), j.value("threads", 0),
-                            j.value("ranks", 0));
-    if (!full) {
-      ++a.excluded;  // the paper takes the damage after full failure only
-      continue;
-    }
-    for (int c = 0; c < 4; ++c) a.broken[c] += b[c];
-    a.ng += ng;
-    a.ntot += nt;
-    a.d.push_back(d);
-    a.peak.push_back(j.value("peak_stress_over_sigma_m", 0.0));
-    try {
-      postProcessRun(P, r.id);
-    } catch (const std::exception& e) {
-      ++post_errors;
-      fmt::print(stderr, "study: post-processing {} failed: {}\n", r.id, e.what());
-    }
+// The cumulated results of the samples of one (phi, psi).
+struct CellTotals {
+  std::int64_t broken[4] = {0, 0, 0, 0}, ng = 0, ntot = 0;
+  std::vector<double> d, peak;
+  int excluded = 0, missing = 0;
+};
+using CellMap = std::map<std::pair<double, double>, CellTotals>;
+
+// One finished run's summary.json counts.
+struct RunDamage {
+  bool full_failure = false;
+  std::int64_t broken[4] = {0, 0, 0, 0}, ng = 0, ntot = 0;
+  double d = 0;
+};
+
+nlohmann::json readSummary(const Paths& P, const std::string& id) {
+  try {
+    std::ifstream f(P.summary(id));
+    return nlohmann::json::parse(f);
+  } catch (const std::exception& e) {
+    throw std::runtime_error(P.summary(id).string() + ": " + e.what());
   }
-  auto meanStd = [](const std::vector<double>& v) {
-    if (v.empty()) return std::pair<double, double>(NAN, NAN);
-    double m = 0;
-    for (double x : v) m += x;
-    m /= v.size();
-    double s = 0;
-    for (double x : v) s += (x - m) * (x - m);
-    return std::pair<double, double>(m, v.size() > 1 ? std::sqrt(s / (v.size() - 1)) : 0.0);
-  };
+}
+
+// (j is not const: its operator[] reads broken_bonds as the summary's other readers do.)
+RunDamage runDamage(nlohmann::json& j) {
+  RunDamage r;
+  r.full_failure = j.value("full_failure", false);
+  for (int c = 0; c < 4; ++c) r.broken[c] = j["broken_bonds"].value(kClasses[c], std::int64_t{0});
+  r.ng = j.value("damage_grain_N_g", std::int64_t{0});
+  r.ntot = j.value("damage_total_N_tot", std::int64_t{0});
+  r.d = r.ntot > 0 ? static_cast<double>(r.ng) / r.ntot : 0.0;
+  return r;
+}
+
+constexpr const char* kRunsCsvHeader =
+    "id,phi,psi,seed,status,full_failure,d,broken_matrix,broken_grain,broken_interface,broken_inter_grain,N_g,N_tot,"
+    "peak_stress_over_sigma_m,strain_at_peak,snapbacks,steps,nodes,bonds,grains,phi_meshed,wall_seconds,threads,"
+    "ranks\n";
+
+std::string unfinishedRunRow(const ManifestRow& r, const Paths& P) {
+  return fmt::format("{},{},{},{},{},,,,,,,,,,,,,,,,,,,\n", r.id, gShort(r.phi), gShort(r.psi), r.seed,
+                     fs::exists(P.failedMark(r.id)) ? "failed" : "missing");
+}
+
+std::string finishedRunRow(const ManifestRow& r, const nlohmann::json& j, const RunDamage& g) {
+  const bool full = g.full_failure;
+  return fmt::format("{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n", r.id,
+                     gShort(r.phi), gShort(r.psi), r.seed, full ? "ok" : "not_full_failure", full ? 1 : 0, g17(g.d),
+                     g.broken[0], g.broken[1], g.broken[2], g.broken[3], g.ng, g.ntot,
+                     g17(j.value("peak_stress_over_sigma_m", 0.0)), g17(j.value("strain_at_peak", 0.0)),
+                     j.value("snapbacks", 0), j.value("steps", 0), j.value("nodes", 0), j.value("bonds", 0),
+                     j.value("grains", 0), g17(j.value("phi_meshed", 0.0)), g17(j.value("wall_seconds", 0.0)),
+                     j.value("threads", 0), j.value("ranks", 0));
+}
+
+void addToCell(CellTotals& a, const RunDamage& g, double peak) {
+  for (int c = 0; c < 4; ++c) a.broken[c] += g.broken[c];
+  a.ng += g.ng;
+  a.ntot += g.ntot;
+  a.d.push_back(g.d);
+  a.peak.push_back(peak);
+}
+
+// Mean and standard deviation (n - 1; 0 for one value, NaN for none).
+std::pair<double, double> meanStd(const std::vector<double>& v) {
+  if (v.empty()) return std::pair<double, double>(NAN, NAN);
+  double m = 0;
+  for (double x : v) m += x;
+  m /= v.size();
+  double s = 0;
+  for (double x : v) s += (x - m) * (x - m);
+  return std::pair<double, double>(m, v.size() > 1 ? std::sqrt(s / (v.size() - 1)) : 0.0);
+}
+
+std::string aggregateCsv(const CellMap& acc) {
   std::string csv =
       "phi,psi,d,d_std,broken_matrix,broken_grain,broken_interface,broken_inter_grain,samples,N_g,N_tot,d_mean,"
       "peak_stress_over_sigma_m_mean,peak_stress_over_sigma_m_std,excluded,missing,d_bulk\n";
@@ -516,18 +565,53 @@ int aggregate(const fs::path& root, bool quiet) {
                        g17(ds), a.broken[0], a.broken[1], a.broken[2], a.broken[3], a.d.size(), a.ng, a.ntot, g17(dm),
                        g17(pm), g17(ps), a.excluded, a.missing, g17(d_bulk));
   }
+  return csv;
+}
+
+void printAggregate(const CellMap& acc) {
+  fmt::print("{:>5} {:>6} {:>8} {:>8} {:>8}\n", "phi", "psi", "d", "d_std", "samples");
+  for (const auto& [k, a] : acc) {
+    const double ds = meanStd(a.d).second;
+    fmt::print("{:>5} {:>6} {:>8.4f} {:>8.4f} {:>8}\n", gShort(k.first), gShort(k.second),
+               a.ntot > 0 ? static_cast<double>(a.ng) / a.ntot : NAN, ds, a.d.size());
+  }
+}
+
+int aggregate(const fs::path& root, bool quiet) {
+  const auto rows = readManifest(root);
+  CellMap acc;
+  std::string runs_csv = kRunsCsvHeader;
+  Paths P{root};
+  int missing = 0, post_errors = 0;
+  for (const auto& r : rows) {
+    auto& a = acc[{r.phi, r.psi}];
+    if (!P.finished(r.id)) {
+      ++a.missing;
+      ++missing;
+      runs_csv += unfinishedRunRow(r, P);
+      continue;
+    }
+    nlohmann::json j = readSummary(P, r.id);
+    const RunDamage g = runDamage(j);
+    runs_csv += finishedRunRow(r, j, g);
+    if (!g.full_failure) {
+      ++a.excluded;  // the paper takes the damage after full failure only
+      continue;
+    }
+    addToCell(a, g, j.value("peak_stress_over_sigma_m", 0.0));
+    try {
+      postProcessRun(P, r.id);
+    } catch (const std::exception& e) {
+      ++post_errors;
+      fmt::print(stderr, "study: post-processing {} failed: {}\n", r.id, e.what());
+    }
+  }
   writeFileAtomic((root / "runs.csv").string(), runs_csv);
-  writeFileAtomic((root / "aggregate.csv").string(), csv);
+  writeFileAtomic((root / "aggregate.csv").string(), aggregateCsv(acc));
   if (!quiet) {
     fmt::print(stderr, "study: aggregated {} runs ({} missing or failed) -> {}\n", rows.size() - missing, missing,
                (root / "aggregate.csv").string());
-    fmt::print("{:>5} {:>6} {:>8} {:>8} {:>8}\n", "phi", "psi", "d", "d_std", "samples");
-    for (const auto& [k, a] : acc) {
-      const auto [dm, ds] = meanStd(a.d);
-      (void)dm;
-      fmt::print("{:>5} {:>6} {:>8.4f} {:>8.4f} {:>8}\n", gShort(k.first), gShort(k.second),
-                 a.ntot > 0 ? static_cast<double>(a.ng) / a.ntot : NAN, ds, a.d.size());
-    }
+    printAggregate(acc);
   }
   return post_errors;
 }
@@ -557,10 +641,9 @@ void makeFigures(const fs::path& root, bool quiet) {
 // and the outputs of a paper-size run.
 constexpr int kSlurmStopGraceSeconds = 300;
 
-void emitSlurm(const StudyOptions& o, const Study& s, const std::vector<StudyRun>& runs, const Paths& P) {
-  const fs::path dir = P.root / "slurm";
+// One .args file per array task (the run's arguments, one a line) and manifest.tsv.
+void writeSlurmTasks(const Study& s, const std::vector<StudyRun>& runs, const Paths& P, const fs::path& dir) {
   fs::create_directories(dir / "tasks");
-  const std::string exe = selfExe();
   std::string manifest = "task\tid\tphi\tpsi\tseed\tout\n";
   for (std::size_t i = 0; i < runs.size(); ++i) {
     const auto& r = runs[i];
@@ -571,10 +654,14 @@ void emitSlurm(const StudyOptions& o, const Study& s, const std::vector<StudyRun
                             fs::absolute(P.runDir(r.id)).string());
   }
   writeFileAtomic((dir / "manifest.tsv").string(), manifest);
+}
+
+// study.sbatch: the job array, one task per run.
+std::string slurmArrayScript(const StudyOptions& o, const Study& s, std::size_t n, const std::string& dir,
+                             const std::string& root, const std::string& exe) {
   const int ranks = std::max(1, o.mpi);
   const int threads = std::max(1, o.threads);
-  const std::string root = fs::absolute(P.root).string();
-  std::string script = fmt::format(
+  return fmt::format(
       "#!/bin/bash\n"
       "# PeriGrain study '{name}': {n} runs, one Slurm array task each (an MPI job of {ranks} ranks x {threads}\n"
       "# OpenMP threads under srun). Submit:  sbatch {dir}/study.sbatch\n"
@@ -607,14 +694,16 @@ void emitSlurm(const StudyOptions& o, const Study& s, const std::vector<StudyRun
       "  rm -rf \"$OUT\"\n"
       "  srun {exe} \"${{ARGS[@]}}\"\n"
       "fi\n",
-      fmt::arg("name", s.name), fmt::arg("n", runs.size()), fmt::arg("ranks", ranks), fmt::arg("threads", threads),
-      fmt::arg("dir", fs::absolute(dir).string()), fmt::arg("exe", exe), fmt::arg("root", root),
-      fmt::arg("last", runs.size() - 1), fmt::arg("time", o.slurm_time), fmt::arg("mem", o.slurm_mem),
-      fmt::arg("grace", kSlurmStopGraceSeconds),
+      fmt::arg("name", s.name), fmt::arg("n", n), fmt::arg("ranks", ranks), fmt::arg("threads", threads),
+      fmt::arg("dir", dir), fmt::arg("exe", exe), fmt::arg("root", root), fmt::arg("last", n - 1),
+      fmt::arg("time", o.slurm_time), fmt::arg("mem", o.slurm_mem), fmt::arg("grace", kSlurmStopGraceSeconds),
       fmt::arg("par", o.slurm_parallel > 0 ? fmt::format("%{}", o.slurm_parallel) : std::string()));
-  writeFileAtomic((dir / "study.sbatch").string(), script);
-  // The aggregation as a job of its own, after every array task has ended well.
-  const std::string aggregate = fmt::format(
+}
+
+// aggregate.sbatch: the aggregation as a job of its own, after every array task has ended well.
+std::string slurmAggregateScript(const Study& s, const std::string& dir, const std::string& root,
+                                 const std::string& exe) {
+  return fmt::format(
       "#!/bin/bash\n"
       "# After the array of study.sbatch (submit both with {dir}/submit.sh).\n"
       "#SBATCH --job-name=perigrain-{name}-aggregate\n"
@@ -625,17 +714,28 @@ void emitSlurm(const StudyOptions& o, const Study& s, const std::vector<StudyRun
       "##SBATCH --account=ACCOUNT\n"
       "set -euo pipefail\n"
       "{exe} study --aggregate {root}\n",
-      fmt::arg("name", s.name), fmt::arg("dir", fs::absolute(dir).string()), fmt::arg("root", root),
-      fmt::arg("exe", exe));
-  writeFileAtomic((dir / "aggregate.sbatch").string(), aggregate);
-  const std::string submit = fmt::format(
+      fmt::arg("name", s.name), fmt::arg("dir", dir), fmt::arg("root", root), fmt::arg("exe", exe));
+}
+
+// submit.sh: the run array, then the aggregation once every task has ended well (afterok).
+std::string slurmSubmitScript(const std::string& dir) {
+  return fmt::format(
       "#!/bin/bash\n"
       "# Submits the run array, then the aggregation once every task has ended well (afterok).\n"
       "set -euo pipefail\n"
       "array=$(sbatch --parsable {dir}/study.sbatch)\n"
       "sbatch --dependency=afterok:${{array%%;*}} {dir}/aggregate.sbatch\n",
-      fmt::arg("dir", fs::absolute(dir).string()));
-  writeFileAtomic((dir / "submit.sh").string(), submit);
+      fmt::arg("dir", dir));
+}
+
+void emitSlurm(const StudyOptions& o, const Study& s, const std::vector<StudyRun>& runs, const Paths& P) {
+  const fs::path dir = P.root / "slurm";
+  writeSlurmTasks(s, runs, P, dir);
+  const std::string exe = selfExe();
+  const std::string root = fs::absolute(P.root).string(), abs_dir = fs::absolute(dir).string();
+  writeFileAtomic((dir / "study.sbatch").string(), slurmArrayScript(o, s, runs.size(), abs_dir, root, exe));
+  writeFileAtomic((dir / "aggregate.sbatch").string(), slurmAggregateScript(s, abs_dir, root, exe));
+  writeFileAtomic((dir / "submit.sh").string(), slurmSubmitScript(abs_dir));
   for (const char* f : {"study.sbatch", "aggregate.sbatch", "submit.sh"})
     fs::permissions(dir / f, fs::perms::owner_exec | fs::perms::group_exec | fs::perms::others_exec,
                     fs::perm_options::add);
@@ -723,6 +823,67 @@ int runStudy(const StudyOptions& o) {
   return failed > 0 || post_errors > 0 ? 1 : 0;
 }
 
+// The keys of [study]: name, scene (relative to the study file), set.
+void parseStudySection(const toml::table& st, const std::string& source, Study& s) {
+  for (const auto& [k, v] : st) {
+    const std::string key(k.str());
+    if (key == "name") {
+      const auto* n = v.as_string();
+      if (!n || n->get().empty() || n->get().find_first_of("/\\ ") != std::string::npos)
+        studyError(source, v.source(), "study.name", "study.name must be a non-empty string without '/' or spaces");
+      s.name = n->get();
+    } else if (key == "scene") {
+      const auto* n = v.as_string();
+      if (!n) studyError(source, v.source(), "study.scene", "study.scene must be a string (\"\" = the default scene)");
+      if (!n->get().empty()) {
+        fs::path p(n->get());
+        if (p.is_relative() && source.front() != '<') p = fs::path(source).parent_path() / p;
+        if (!fs::exists(p))
+          studyError(source, v.source(), "study.scene",
+                     fmt::format("study.scene = \"{}\": no such file (relative paths are relative to the study file)",
+                                 n->get()));
+        s.scene = fs::absolute(p).lexically_normal().string();
+      }
+    } else if (key == "set") {
+      s.sets = stringList(v, source, "study.set");
+    } else {
+      studyError(source, v.source(), "study." + key,
+                 fmt::format("unknown key 'study.{}'; allowed keys in [study]: name, scene, set", key));
+    }
+  }
+}
+
+// One [[grid]]: phi, psi and seeds (required), set.
+StudyGrid parseGrid(const toml::node& gn, const std::string& source) {
+  const auto* gt = gn.as_table();
+  if (!gt) studyError(source, gn.source(), "grid", "grid must be an array of tables [[grid]]");
+  StudyGrid g;
+  bool has_phi = false, has_psi = false, has_seeds = false;
+  for (const auto& [k, v] : *gt) {
+    const std::string key(k.str());
+    if (key == "phi") {
+      g.phi = numberList(v, source, "grid.phi", "0 < phi < 0.9", [](double x) { return x > 0 && x < 0.9; });
+      has_phi = true;
+    } else if (key == "psi") {
+      g.psi = numberList(v, source, "grid.psi", "0 < psi <= 1000", [](double x) { return x > 0 && x <= 1000; });
+      has_psi = true;
+    } else if (key == "seeds") {
+      for (double x : numberList(v, source, "grid.seeds", "integers >= 0",
+                                 [](double x) { return x >= 0 && x == std::floor(x) && x < 9e15; }))
+        g.seeds.push_back(static_cast<std::int64_t>(x));
+      has_seeds = true;
+    } else if (key == "set") {
+      g.sets = stringList(v, source, "grid.set");
+    } else {
+      studyError(source, v.source(), "grid." + key,
+                 fmt::format("unknown key 'grid.{}'; allowed keys in [[grid]]: phi, psi, seeds, set", key));
+    }
+  }
+  if (!has_phi || !has_psi || !has_seeds)
+    studyError(source, gn.source(), "grid", "every [[grid]] needs phi, psi and seeds (arrays)");
+  return g;
+}
+
 }  // namespace
 
 std::vector<std::string> studyPresetNames() { return {"smoke", "quick", "medium", "paper"}; }
@@ -750,71 +911,15 @@ Study parseStudy(std::string_view text, const std::string& source) {
     if (key != "study" && key != "grid")
       studyError(source, v.source(), key, fmt::format("unknown key '{}'; allowed: [study], [[grid]]", key));
   }
-  if (const auto* st = root["study"].as_table()) {
-    for (const auto& [k, v] : *st) {
-      const std::string key(k.str());
-      if (key == "name") {
-        const auto* n = v.as_string();
-        if (!n || n->get().empty() || n->get().find_first_of("/\\ ") != std::string::npos)
-          studyError(source, v.source(), "study.name", "study.name must be a non-empty string without '/' or spaces");
-        s.name = n->get();
-      } else if (key == "scene") {
-        const auto* n = v.as_string();
-        if (!n) studyError(source, v.source(), "study.scene", "study.scene must be a string (\"\" = the default scene)");
-        if (!n->get().empty()) {
-          fs::path p(n->get());
-          if (p.is_relative() && source.front() != '<') p = fs::path(source).parent_path() / p;
-          if (!fs::exists(p))
-            studyError(source, v.source(), "study.scene",
-                       fmt::format("study.scene = \"{}\": no such file (relative paths are relative to the study file)",
-                                   n->get()));
-          s.scene = fs::absolute(p).lexically_normal().string();
-        }
-      } else if (key == "set") {
-        s.sets = stringList(v, source, "study.set");
-      } else {
-        studyError(source, v.source(), "study." + key,
-                   fmt::format("unknown key 'study.{}'; allowed keys in [study]: name, scene, set", key));
-      }
-    }
-  } else if (root.contains("study")) {
+  if (const auto* st = root["study"].as_table())
+    parseStudySection(*st, source, s);
+  else if (root.contains("study"))
     studyError(source, root["study"].node()->source(), "study", "study must be a table [study]");
-  }
-  if (s.name.empty()) {
-    s.name = source.front() == '<' ? "study" : fs::path(source).stem().string();
-  }
+  if (s.name.empty()) s.name = source.front() == '<' ? "study" : fs::path(source).stem().string();
   const auto* grids = root["grid"].as_array();
   if (!grids || grids->empty())
     studyError(source, root.source(), "grid", "a study needs at least one [[grid]] with phi, psi and seeds");
-  for (const auto& gn : *grids) {
-    const auto* gt = gn.as_table();
-    if (!gt) studyError(source, gn.source(), "grid", "grid must be an array of tables [[grid]]");
-    StudyGrid g;
-    bool has_phi = false, has_psi = false, has_seeds = false;
-    for (const auto& [k, v] : *gt) {
-      const std::string key(k.str());
-      if (key == "phi") {
-        g.phi = numberList(v, source, "grid.phi", "0 < phi < 0.9", [](double x) { return x > 0 && x < 0.9; });
-        has_phi = true;
-      } else if (key == "psi") {
-        g.psi = numberList(v, source, "grid.psi", "0 < psi <= 1000", [](double x) { return x > 0 && x <= 1000; });
-        has_psi = true;
-      } else if (key == "seeds") {
-        for (double x : numberList(v, source, "grid.seeds", "integers >= 0",
-                                   [](double x) { return x >= 0 && x == std::floor(x) && x < 9e15; }))
-          g.seeds.push_back(static_cast<std::int64_t>(x));
-        has_seeds = true;
-      } else if (key == "set") {
-        g.sets = stringList(v, source, "grid.set");
-      } else {
-        studyError(source, v.source(), "grid." + key,
-                   fmt::format("unknown key 'grid.{}'; allowed keys in [[grid]]: phi, psi, seeds, set", key));
-      }
-    }
-    if (!has_phi || !has_psi || !has_seeds)
-      studyError(source, gn.source(), "grid", "every [[grid]] needs phi, psi and seeds (arrays)");
-    s.grids.push_back(std::move(g));
-  }
+  for (const auto& gn : *grids) s.grids.push_back(parseGrid(gn, source));
   return s;
 }
 
