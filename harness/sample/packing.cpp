@@ -303,6 +303,105 @@ double areaSum(const std::vector<Disk>& disks) {
   return a;
 }
 
+// Throws std::invalid_argument on options out of range.
+void validatePackingOptions(const PackingOptions& opt, bool box_given) {
+  if (!(opt.dispersion >= 0 && opt.dispersion < 1)) throw std::invalid_argument("packing: dispersion must be in [0, 1)");
+  if (!(opt.target_phi0 > 0 && opt.target_phi0 < 0.9069))
+    throw std::invalid_argument("packing: target_phi0 must be in (0, 0.9069)");
+  if (!(opt.overlap_tolerance > 0)) throw std::invalid_argument("packing: overlap_tolerance must be > 0");
+  if (box_given && !(opt.box_width > 0 && opt.box_height > 0))
+    throw std::invalid_argument("packing: give both box_width and box_height, or neither");
+  if (!box_given && !(opt.aspect > 0 && std::isfinite(opt.aspect)))
+    throw std::invalid_argument("packing: aspect must be > 0");
+}
+
+// opt.grains, or (0) as many as fill the given box to target_phi0 on average.
+int grainCount(const PackingOptions& opt, bool box_given) {
+  int n = opt.grains;
+  if (n < 0) throw std::invalid_argument("packing: grains must be >= 0");
+  if (n == 0) {
+    if (!box_given) throw std::invalid_argument("packing: give grains or a box");
+    // <r^2> of r uniform in 0.5[1-D, 1+D]: 0.25 + variance (0.5·2D)^2/12 = 0.25 + D^2/12.
+    const double mean_r2 = 0.25 + opt.dispersion * opt.dispersion / 12.0;
+    n = static_cast<int>(std::lround(opt.target_phi0 * opt.box_width * opt.box_height / (std::numbers::pi * mean_r2)));
+    if (n < 1) throw std::invalid_argument("packing: box too small for one grain");
+  }
+  return n;
+}
+
+// Radii uniform in 0.5[1-D, 1+D], normalised to a mean diameter of 1; their total area in `area`.
+std::vector<double> drawRadii(int n, double dispersion, std::mt19937_64& rng, double& area) {
+  std::vector<double> r0(n);
+  double sum_u = 0;
+  for (int i = 0; i < n; ++i) {
+    r0[i] = 0.5 * (1.0 + dispersion * (2.0 * uniform01(rng) - 1.0));
+    sum_u += r0[i];
+  }
+  const double norm = 0.5 / (sum_u / n);
+  area = 0;
+  for (int i = 0; i < n; ++i) {
+    r0[i] *= norm;
+    area += std::numbers::pi * r0[i] * r0[i];
+  }
+  return r0;
+}
+
+// Grows the radii from s_start towards s_fit by factors 1 + ds, minimising after
+// each step until the largest overlap is <= aim. A step whose minimisation does
+// not get there within the budget means the packing jammed: restore the last good
+// state and halve ds; stop when s = s_fit or ds < 1e-4 (the jamming point is then
+// bracketed to 0.01% in radius). Returns the last good scale.
+double growToJamming(SoftDisks& sys, double s_start, double s_fit, double aim) {
+  constexpr double kFirstStep = 0.1;  // radius growth of the first steps: 21% in fraction
+  constexpr double kMinStep = 1e-4;
+  constexpr long kBudget = 3000;       // FIRE steps allowed per growth step
+  double s = s_start;
+  sys.setScale(s);
+  sys.minimise(aim, 10 * kBudget);  // phi_start is far below jamming: this converges
+  auto saved = sys.positions();
+  for (double ds = kFirstStep; s < s_fit && ds >= kMinStep;) {
+    const double s_try = std::min(s_fit, s * (1 + ds));
+    sys.setScale(s_try);
+    if (sys.minimise(aim, kBudget) == SoftDisks::Outcome::kConverged) {
+      s = s_try;
+      saved = sys.positions();
+    } else {
+      ds *= 0.5;
+      sys.setPositions(saved);
+      sys.setScale(s);
+    }
+  }
+  return s;
+}
+
+// The packing at the drawn radii r0: positions and box scaled back by 1/s.
+Packing scaledBack(const SoftDisks& sys, const std::vector<double>& r0, double w, double h, double s,
+                   const PackingOptions& opt) {
+  const int n = static_cast<int>(r0.size());
+  Packing out;
+  out.box_width = w / s;
+  out.box_height = h / s;
+  std::vector<double> fx(sys.x()), fy(sys.y());
+  for (int i = 0; i < n; ++i) {
+    if (s != 1.0) {
+      fx[i] /= s;
+      fy[i] /= s;
+    }
+  }
+  for (int i = 0; i < n; ++i) {  // the 1/s scaling may round a disk an ulp into a wall
+    clampCoordinate(fx[i], r0[i], out.box_width);
+    clampCoordinate(fy[i], r0[i], out.box_height);
+  }
+  out.disks.resize(n);
+  for (int i = 0; i < n; ++i) out.disks[i] = {fx[i], fy[i], r0[i]};
+  out.phi0 = areaSum(out.disks) / (out.box_width * out.box_height);
+  out.seed = opt.seed;
+  out.dispersion = opt.dispersion;
+  out.algorithm = kPackingAlgorithm;
+  out.version = kPackingVersion;
+  return out;
+}
+
 }  // namespace
 
 double maxRelativeOverlap(const std::vector<Disk>& disks, double box_w, double box_h) {
@@ -332,40 +431,13 @@ double maxRelativeOverlap(const std::vector<Disk>& disks, double box_w, double b
 }
 
 Packing generatePacking(const PackingOptions& opt) {
-  const double pi = std::numbers::pi;
-  if (!(opt.dispersion >= 0 && opt.dispersion < 1)) throw std::invalid_argument("packing: dispersion must be in [0, 1)");
-  if (!(opt.target_phi0 > 0 && opt.target_phi0 < 0.9069))
-    throw std::invalid_argument("packing: target_phi0 must be in (0, 0.9069)");
-  if (!(opt.overlap_tolerance > 0)) throw std::invalid_argument("packing: overlap_tolerance must be > 0");
   const bool box_given = opt.box_width > 0 || opt.box_height > 0;
-  if (box_given && !(opt.box_width > 0 && opt.box_height > 0))
-    throw std::invalid_argument("packing: give both box_width and box_height, or neither");
-  if (!box_given && !(opt.aspect > 0 && std::isfinite(opt.aspect)))
-    throw std::invalid_argument("packing: aspect must be > 0");
-  int n = opt.grains;
-  if (n < 0) throw std::invalid_argument("packing: grains must be >= 0");
-  if (n == 0) {
-    if (!box_given) throw std::invalid_argument("packing: give grains or a box");
-    // <r^2> of r uniform in 0.5[1-D, 1+D]: 0.25 + variance (0.5·2D)^2/12 = 0.25 + D^2/12.
-    const double mean_r2 = 0.25 + opt.dispersion * opt.dispersion / 12.0;
-    n = static_cast<int>(std::lround(opt.target_phi0 * opt.box_width * opt.box_height / (pi * mean_r2)));
-    if (n < 1) throw std::invalid_argument("packing: box too small for one grain");
-  }
-
+  validatePackingOptions(opt, box_given);
+  const int n = grainCount(opt, box_given);
   std::mt19937_64 rng(opt.seed);
   // 1. Radii.
-  std::vector<double> r0(n);
-  double sum_u = 0;
-  for (int i = 0; i < n; ++i) {
-    r0[i] = 0.5 * (1.0 + opt.dispersion * (2.0 * uniform01(rng) - 1.0));
-    sum_u += r0[i];
-  }
-  const double norm = 0.5 / (sum_u / n);
   double area = 0;
-  for (int i = 0; i < n; ++i) {
-    r0[i] *= norm;
-    area += pi * r0[i] * r0[i];
-  }
+  const std::vector<double> r0 = drawRadii(n, opt.dispersion, rng, area);
   // 2. Box.
   double w = opt.box_width, h = opt.box_height;
   if (!box_given) {
@@ -392,55 +464,12 @@ Packing generatePacking(const PackingOptions& opt) {
   const double mean_r = sys.meanR0();  // 0.5 up to rounding
   const double tol_abs = opt.overlap_tolerance * mean_r;
 
-  // 4./5. Grow the radii towards s = 1 (phi_target) by factors 1 + ds, minimising
-  // after each step until the largest overlap is <= aim. A step whose minimisation
-  // does not get there within the budget means the packing jammed: restore the last
-  // good state and halve ds; stop when s = 1 or ds < 1e-4 (the jamming point is
-  // then bracketed to 0.01% in radius). The aim is half the tolerance, so the
-  // reported overlap has a margin.
-  constexpr double kFirstStep = 0.1;  // radius growth of the first steps: 21% in fraction
-  constexpr double kMinStep = 1e-4;
-  constexpr long kBudget = 3000;       // FIRE steps allowed per growth step
-  const double aim = 0.5 * tol_abs;
-  double s = s_start;
-  sys.setScale(s);
-  sys.minimise(aim, 10 * kBudget);  // phi_start is far below jamming: this converges
-  auto saved = sys.positions();
-  for (double ds = kFirstStep; s < s_fit && ds >= kMinStep;) {
-    const double s_try = std::min(s_fit, s * (1 + ds));
-    sys.setScale(s_try);
-    if (sys.minimise(aim, kBudget) == SoftDisks::Outcome::kConverged) {
-      s = s_try;
-      saved = sys.positions();
-    } else {
-      ds *= 0.5;
-      sys.setPositions(saved);
-      sys.setScale(s);
-    }
-  }
+  // 4./5. Grow the radii towards s = 1 (phi_target). The aim is half the
+  // tolerance, so the reported overlap has a margin.
+  const double s = growToJamming(sys, s_start, s_fit, 0.5 * tol_abs);
 
   // 6. Scale back to the drawn radii (the box grows by 1/s).
-  Packing out;
-  out.box_width = w / s;
-  out.box_height = h / s;
-  std::vector<double> fx(sys.x()), fy(sys.y());
-  for (int i = 0; i < n; ++i) {
-    if (s != 1.0) {
-      fx[i] /= s;
-      fy[i] /= s;
-    }
-  }
-  for (int i = 0; i < n; ++i) {  // the 1/s scaling may round a disk an ulp into a wall
-    clampCoordinate(fx[i], r0[i], out.box_width);
-    clampCoordinate(fy[i], r0[i], out.box_height);
-  }
-  out.disks.resize(n);
-  for (int i = 0; i < n; ++i) out.disks[i] = {fx[i], fy[i], r0[i]};
-  out.phi0 = areaSum(out.disks) / (out.box_width * out.box_height);
-  out.seed = opt.seed;
-  out.dispersion = opt.dispersion;
-  out.algorithm = kPackingAlgorithm;
-  out.version = kPackingVersion;
+  Packing out = scaledBack(sys, r0, w, h, s, opt);
   out.max_overlap = maxRelativeOverlap(out.disks, out.box_width, out.box_height);
   out.hexatic = hexaticOrder(out.disks, out.box_width, out.box_height);
   return out;
@@ -547,6 +576,103 @@ bool parseU64(std::string_view s, std::uint64_t& v) {
   return res.ec == std::errc() && res.ptr == t.data() + t.size();
 }
 
+
+// What the '# key = value' comments have given so far.
+struct PackingHeader {
+  std::map<std::string, long> key_line;  // key -> line it was given on
+  long n_declared = -1, n_line = 0;
+};
+
+// One value of a '# key = value' comment into p (unknown keys: ignored, forward compatible).
+void readHeaderValue(const std::string& path, long line_no, const std::string& key, const std::string& value,
+                     Packing& p, PackingHeader& h) {
+  auto number = [&](double& out) {
+    if (!parseDouble(value, out)) fail(path, line_no, "'" + key + "' is not a finite number: '" + value + "'");
+  };
+  if (key == "box_width" || key == "box_height") {
+    double v;
+    number(v);
+    // Upper bound: coordinates / dx must fit an int when meshed (found by fuzzing:
+    // tests/fuzz/regressions/fuzz_packing/).
+    if (v <= 0 || v > 1e6) fail(path, line_no, "'" + key + "' must be in (0, 1e6] (mean diameters)");
+    (key == "box_width" ? p.box_width : p.box_height) = v;
+  } else if (key == "phi0") {
+    number(p.phi0);
+    if (p.phi0 <= 0 || p.phi0 > 1) fail(path, line_no, "'phi0' must be in (0, 1]");
+  } else if (key == "seed") {
+    if (!parseU64(value, p.seed)) fail(path, line_no, "'seed' is not an unsigned integer: '" + value + "'");
+  } else if (key == "N") {
+    long long v;
+    if (!parseInt(value, v) || v < 0) fail(path, line_no, "'N' is not a count: '" + value + "'");
+    h.n_declared = static_cast<long>(v);
+    h.n_line = line_no;
+  } else if (key == "dispersion") {
+    number(p.dispersion);
+  } else if (key == "max_overlap") {
+    number(p.max_overlap);
+  } else if (key == "hexatic") {
+    number(p.hexatic);
+  } else if (key == "algorithm") {
+    p.algorithm = value;
+  } else if (key == "version") {
+    if (value != kPackingVersion)
+      fail(path, line_no, "unsupported version '" + value + "' (expected '" + kPackingVersion + "')");
+    p.version = value;
+  }
+}
+
+// A '# key = value' line: each key once.
+void readHeaderComment(const std::string& path, long line_no, const std::string& line, Packing& p, PackingHeader& h) {
+  const auto eq = line.find('=');
+  if (eq == std::string::npos) fail(path, line_no, "comment is not '# key = value'");
+  const std::string key = trim(std::string_view(line).substr(1, eq - 1));
+  const std::string value = trim(std::string_view(line).substr(eq + 1));
+  if (key.empty()) fail(path, line_no, "empty key in comment");
+  if (h.key_line.count(key)) fail(path, line_no, "duplicate key '" + key + "'");
+  h.key_line[key] = line_no;
+  readHeaderValue(path, line_no, key, value, p, h);
+}
+
+// The line after the comments: the column header, once the required keys are given.
+void readColumnHeader(const std::string& path, long line_no, const std::string& line, const PackingHeader& h) {
+  if (trim(line) != "id,x,y,r") fail(path, line_no, "expected the header 'id,x,y,r'");
+  for (const char* k : {"box_width", "box_height", "phi0"})
+    if (!h.key_line.count(k)) fail(path, line_no, std::string("missing required comment '# ") + k + " = ...'");
+}
+
+// A disk row id,x,y,r: ids in sequence, the disk inside the box.
+Disk readDiskRow(const std::string& path, long line_no, const std::string& line, const Packing& p) {
+  std::array<std::string_view, 4> field;
+  std::size_t count = 0, pos = 0;
+  const std::string_view sv(line);
+  while (true) {
+    const std::size_t c = sv.find(',', pos);
+    const std::string_view part = sv.substr(pos, c == std::string_view::npos ? std::string_view::npos : c - pos);
+    if (count < 4) field[count] = part;
+    ++count;
+    if (c == std::string_view::npos) break;
+    pos = c + 1;
+  }
+  if (count != 4) fail(path, line_no, "expected 4 columns id,x,y,r, found " + std::to_string(count));
+  long long id;
+  if (!parseInt(field[0], id)) fail(path, line_no, "id is not an integer: '" + std::string(field[0]) + "'");
+  if (id != static_cast<long long>(p.disks.size()))
+    fail(path, line_no,
+         "id " + std::to_string(id) + " out of sequence (expected " + std::to_string(p.disks.size()) + ")");
+  Disk d{};
+  const char* names[3] = {"x", "y", "r"};
+  double* dst[3] = {&d.x, &d.y, &d.r};
+  for (int k = 0; k < 3; ++k)
+    if (!parseDouble(field[k + 1], *dst[k]))
+      fail(path, line_no, std::string(names[k]) + " is not a finite number: '" + std::string(field[k + 1]) + "'");
+  if (d.r <= 0) fail(path, line_no, "radius must be > 0");
+  if (d.r > std::max(p.box_width, p.box_height))
+    fail(path, line_no, "radius " + std::string(field[3]) + " is larger than the box; allowed 0 < r <= max(box_width, box_height)");
+  if (d.x < 0 || d.x > p.box_width || d.y < 0 || d.y > p.box_height)
+    fail(path, line_no, "disk centre outside the box");
+  return d;
+}
+
 }  // namespace
 
 void writePacking(const Packing& p, const std::string& path) {
@@ -584,99 +710,26 @@ Packing readPacking(const std::string& path) {
   std::ifstream f(path, std::ios::binary);
   if (!f) throw PackingError(path + ":0: cannot open file");
   Packing p;
-  std::map<std::string, long> key_line;  // key -> line it was given on
+  PackingHeader h;
   long line_no = 0;
-  long n_declared = -1, n_line = 0;
   bool header = false;
   std::string line;
   while (std::getline(f, line)) {
     ++line_no;
     if (!line.empty() && line.back() == '\r') line.pop_back();
-    if (!header) {
-      if (!line.empty() && line[0] == '#') {
-        const auto eq = line.find('=');
-        if (eq == std::string::npos) fail(path, line_no, "comment is not '# key = value'");
-        const std::string key = trim(std::string_view(line).substr(1, eq - 1));
-        const std::string value = trim(std::string_view(line).substr(eq + 1));
-        if (key.empty()) fail(path, line_no, "empty key in comment");
-        if (key_line.count(key)) fail(path, line_no, "duplicate key '" + key + "'");
-        key_line[key] = line_no;
-        auto number = [&](double& out) {
-          if (!parseDouble(value, out)) fail(path, line_no, "'" + key + "' is not a finite number: '" + value + "'");
-        };
-        if (key == "box_width" || key == "box_height") {
-          double v;
-          number(v);
-          // Upper bound: coordinates / dx must fit an int when meshed (found by fuzzing:
-          // tests/fuzz/regressions/fuzz_packing/).
-          if (v <= 0 || v > 1e6) fail(path, line_no, "'" + key + "' must be in (0, 1e6] (mean diameters)");
-          (key == "box_width" ? p.box_width : p.box_height) = v;
-        } else if (key == "phi0") {
-          number(p.phi0);
-          if (p.phi0 <= 0 || p.phi0 > 1) fail(path, line_no, "'phi0' must be in (0, 1]");
-        } else if (key == "seed") {
-          if (!parseU64(value, p.seed)) fail(path, line_no, "'seed' is not an unsigned integer: '" + value + "'");
-        } else if (key == "N") {
-          long long v;
-          if (!parseInt(value, v) || v < 0) fail(path, line_no, "'N' is not a count: '" + value + "'");
-          n_declared = static_cast<long>(v);
-          n_line = line_no;
-        } else if (key == "dispersion") {
-          number(p.dispersion);
-        } else if (key == "max_overlap") {
-          number(p.max_overlap);
-        } else if (key == "hexatic") {
-          number(p.hexatic);
-        } else if (key == "algorithm") {
-          p.algorithm = value;
-        } else if (key == "version") {
-          if (value != kPackingVersion)
-            fail(path, line_no, "unsupported version '" + value + "' (expected '" + kPackingVersion + "')");
-          p.version = value;
-        }  // other keys: ignored (forward compatible)
-        continue;
-      }
-      if (trim(line) != "id,x,y,r") fail(path, line_no, "expected the header 'id,x,y,r'");
-      for (const char* k : {"box_width", "box_height", "phi0"})
-        if (!key_line.count(k)) fail(path, line_no, std::string("missing required comment '# ") + k + " = ...'");
+    if (header) {
+      p.disks.push_back(readDiskRow(path, line_no, line, p));
+    } else if (!line.empty() && line[0] == '#') {
+      readHeaderComment(path, line_no, line, p, h);
+    } else {
+      readColumnHeader(path, line_no, line, h);
       header = true;
-      continue;
     }
-    // A disk row: id,x,y,r.
-    std::array<std::string_view, 4> field;
-    std::size_t count = 0, pos = 0;
-    const std::string_view sv(line);
-    while (true) {
-      const std::size_t c = sv.find(',', pos);
-      const std::string_view part = sv.substr(pos, c == std::string_view::npos ? std::string_view::npos : c - pos);
-      if (count < 4) field[count] = part;
-      ++count;
-      if (c == std::string_view::npos) break;
-      pos = c + 1;
-    }
-    if (count != 4) fail(path, line_no, "expected 4 columns id,x,y,r, found " + std::to_string(count));
-    long long id;
-    if (!parseInt(field[0], id)) fail(path, line_no, "id is not an integer: '" + std::string(field[0]) + "'");
-    if (id != static_cast<long long>(p.disks.size()))
-      fail(path, line_no,
-           "id " + std::to_string(id) + " out of sequence (expected " + std::to_string(p.disks.size()) + ")");
-    Disk d{};
-    const char* names[3] = {"x", "y", "r"};
-    double* dst[3] = {&d.x, &d.y, &d.r};
-    for (int k = 0; k < 3; ++k)
-      if (!parseDouble(field[k + 1], *dst[k]))
-        fail(path, line_no, std::string(names[k]) + " is not a finite number: '" + std::string(field[k + 1]) + "'");
-    if (d.r <= 0) fail(path, line_no, "radius must be > 0");
-    if (d.r > std::max(p.box_width, p.box_height))
-      fail(path, line_no, "radius " + std::string(field[3]) + " is larger than the box; allowed 0 < r <= max(box_width, box_height)");
-    if (d.x < 0 || d.x > p.box_width || d.y < 0 || d.y > p.box_height)
-      fail(path, line_no, "disk centre outside the box");
-    p.disks.push_back(d);
   }
   if (!header) fail(path, line_no + 1, "missing header 'id,x,y,r'");
-  if (n_declared >= 0 && n_declared != static_cast<long>(p.disks.size()))
-    fail(path, n_line,
-         "N = " + std::to_string(n_declared) + " but the file has " + std::to_string(p.disks.size()) + " disk rows");
+  if (h.n_declared >= 0 && h.n_declared != static_cast<long>(p.disks.size()))
+    fail(path, h.n_line,
+         "N = " + std::to_string(h.n_declared) + " but the file has " + std::to_string(p.disks.size()) + " disk rows");
   return p;
 }
 
