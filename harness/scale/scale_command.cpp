@@ -39,21 +39,12 @@ struct KernelOptions {
   std::string json;
 };
 
-// The measured problem: a homogeneous matrix plate of nx x ny nodes (dx = 1/16,
-// m = 3: 28 neighbours), every bond intact, stretched to 30% of s0 and set
-// vibrating (a deterministic displacement field), integrated without breaking:
-// the cost of a step is then the same at every step and on every rank count.
-template <class Layout>
-nlohmann::ordered_json runKernel(const KernelOptions& o, DomainComm& comm) {
-  const double dx = 1.0 / 16.0;
-  const HorizonStencil h(o.horizon, dx);
-  const Subdomain global = Subdomain::whole(o.nx, o.ny, h.ghostWidth(), dx);
-  const Subdomain sd = comm.subdomain();
-  MaterialModel materials;
-  materials.matrix = {1.0, 1.0e-4, 1.0};
-  materials.grain = materials.matrix;
-  const BondPhysics physics(materials, dx, h.horizon());
-  const double s0 = physics.constants(BondClass::Matrix).s0;
+// The grid spacing of the measured plate (16 nodes per unit length).
+constexpr double kScaleDx = 1.0 / 16.0;
+
+// Every node matrix, stretched to 30% of s0 and set vibrating (a deterministic
+// displacement field), ghosts inside the plate included.
+NodeFields vibratingPlate(const Subdomain& sd, double s0, double dx) {
   NodeFields nodes(sd.paddedSize());
   for (int ly = -sd.ghost; ly < sd.ny + sd.ghost; ++ly)
     for (int lx = -sd.ghost; lx < sd.nx + sd.ghost; ++lx) {
@@ -64,9 +55,13 @@ nlohmann::ordered_json runKernel(const KernelOptions& o, DomainComm& comm) {
       nodes.ux[i] = 0.3 * s0 * (x + 0.1 * dx * std::sin(7.0 * x + 3.0 * y));
       nodes.uy[i] = 0.3 * s0 * (y + 0.1 * dx * std::cos(5.0 * x - 2.0 * y));
     }
-  const Notch notch{};
-  const Layout layout(LayoutInputs{sd, h, nodes, notch});
-  BondState state = makeInitialBondState(layout, nodes, notch);
+  return nodes;
+}
+
+// The intact bonds owned by this rank.
+template <class Layout>
+std::int64_t ownedIntactBonds(const Layout& layout, const Subdomain& sd, const HorizonStencil& h,
+                              const BondState& state) {
   std::int64_t bonds = 0;
   for (int ly = 0; ly < sd.ny; ++ly)
     for (int lx = 0; lx < sd.nx; ++lx)
@@ -74,12 +69,24 @@ nlohmann::ordered_json runKernel(const KernelOptions& o, DomainComm& comm) {
         const std::size_t slot = layout.slotOf(sd.index(lx, ly), f);
         bonds += slot != kNoSlot && state.intact(slot);
       }
-  bonds = sumInt64(comm, bonds);
+  return bonds;
+}
+
+// The measured steps: the kernel's component timers, the per-step reduction's
+// time, the wall time, and the bonds broken (all ranks).
+struct StepTimings {
+  StepTimers timers;
+  double reduce = 0, wall = 0;
+  std::int64_t broken = 0;
+};
+
+template <class Layout>
+StepTimings timeSteps(const KernelOptions& o, DomainComm& comm, const Layout& layout, const BondPhysics& physics,
+                      NodeFields& nodes, BondState& state, const OverlapBoxes& boxes) {
   const double dt = 0.7 * comm.minDouble(criticalTimeStep(layout, physics, nodes, state));
-  const OverlapBoxes boxes = overlapBoxes(sd, comm.hasNeighbour());
   CommHalo halo{comm, nodes};
   const VerletParameters p{dt, 0.0};
-  std::int64_t broken = 0;
+  StepTimings r;
   auto step = [&](StepTimers* t) {
     BreakCounts c = advanceOneStepOverlapped(layout, physics, nodes, state, p, boxes, halo, t);
     // The solver's per-step reduction: break counts and the reaction's ExactSum digits.
@@ -88,19 +95,51 @@ nlohmann::ordered_json runKernel(const KernelOptions& o, DomainComm& comm) {
     for (int k = 0; k < kBondClassCount; ++k)
       std::copy(c.by_class_shell[k].begin(), c.by_class_shell[k].end(), buf.begin() + k * kMaxShells);
     comm.sumInt64(buf.data(), buf.size());
-    for (std::size_t q = 0; q < static_cast<std::size_t>(kBondClassCount) * kMaxShells; ++q) broken += buf[q];
+    for (std::size_t q = 0; q < static_cast<std::size_t>(kBondClassCount) * kMaxShells; ++q) r.broken += buf[q];
     return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   };
   for (int n = 0; n < o.warmup; ++n) step(nullptr);
   comm.barrier();
-  StepTimers t;
-  double reduce = 0;
   const auto start = std::chrono::steady_clock::now();
-  for (int n = 0; n < o.steps; ++n) reduce += step(&t);
+  for (int n = 0; n < o.steps; ++n) r.reduce += step(&r.timers);
   comm.barrier();
-  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  const double per = 1.0 / o.steps;
-  // The slowest rank sets the pace: each component is the max over ranks.
+  r.wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  return r;
+}
+
+// Seconds per step of each component, the max over ranks (the slowest rank sets the pace).
+nlohmann::ordered_json secondsPerStep(DomainComm& comm, const StepTimings& r, int steps) {
+  const double per = 1.0 / steps;
+  nlohmann::ordered_json s;
+  s["total"] = comm.maxDouble(r.wall * per);
+  s["interior"] = comm.maxDouble(r.timers.interior * per);
+  s["halo_wait"] = comm.maxDouble(r.timers.halo_wait * per);
+  s["boundary"] = comm.maxDouble(r.timers.boundary * per);
+  s["integrate"] = comm.maxDouble(r.timers.integrate * per);
+  s["reduce"] = comm.maxDouble(r.reduce * per);
+  return s;
+}
+
+// The measured problem: a homogeneous matrix plate of nx x ny nodes (dx = 1/16,
+// m = 3: 28 neighbours), every bond intact, stretched to 30% of s0 and set
+// vibrating, integrated without breaking: the cost of a step is then the same at
+// every step and on every rank count.
+template <class Layout>
+nlohmann::ordered_json runKernel(const KernelOptions& o, DomainComm& comm) {
+  const double dx = kScaleDx;
+  const HorizonStencil h(o.horizon, dx);
+  const Subdomain sd = comm.subdomain();
+  MaterialModel materials;
+  materials.matrix = {1.0, 1.0e-4, 1.0};
+  materials.grain = materials.matrix;
+  const BondPhysics physics(materials, dx, h.horizon());
+  NodeFields nodes = vibratingPlate(sd, physics.constants(BondClass::Matrix).s0, dx);
+  const Notch notch{};
+  const Layout layout(LayoutInputs{sd, h, nodes, notch});
+  BondState state = makeInitialBondState(layout, nodes, notch);
+  const std::int64_t bonds = sumInt64(comm, ownedIntactBonds(layout, sd, h, state));
+  const OverlapBoxes boxes = overlapBoxes(sd, comm.hasNeighbour());
+  const StepTimings timings = timeSteps(o, comm, layout, physics, nodes, state, boxes);
   nlohmann::ordered_json j;
   j["ranks"] = comm.size();
   j["threads"] = omp_get_max_threads();
@@ -113,14 +152,8 @@ nlohmann::ordered_json runKernel(const KernelOptions& o, DomainComm& comm) {
   j["layout"] = std::string(Layout::kName);
   j["horizon_m"] = o.horizon;
   j["steps"] = o.steps;
-  j["broken_bonds"] = broken;  // 0: the measured steps must not break anything
-  nlohmann::ordered_json s;
-  s["total"] = comm.maxDouble(wall * per);
-  s["interior"] = comm.maxDouble(t.interior * per);
-  s["halo_wait"] = comm.maxDouble(t.halo_wait * per);
-  s["boundary"] = comm.maxDouble(t.boundary * per);
-  s["integrate"] = comm.maxDouble(t.integrate * per);
-  s["reduce"] = comm.maxDouble(reduce * per);
+  j["broken_bonds"] = timings.broken;  // 0: the measured steps must not break anything
+  const nlohmann::ordered_json s = secondsPerStep(comm, timings, o.steps);
   j["seconds_per_step"] = s;
   j["halo_bytes_per_step"] = sumInt64(comm, static_cast<std::int64_t>(comm.haloBytesPerStep()));
   j["halo_bytes_per_step_max_rank"] = comm.maxInt64(static_cast<std::int64_t>(comm.haloBytesPerStep()));
@@ -135,12 +168,11 @@ nlohmann::ordered_json runKernel(const KernelOptions& o, DomainComm& comm) {
     j["mpi_latency_s"] = pp.latency;
     j["mpi_bandwidth_Bps"] = pp.bandwidth;
   }
-  (void)global;
   return j;
 }
 
 int scaleKernel(const KernelOptions& o) {
-  const double dx = 1.0 / 16.0;
+  const double dx = kScaleDx;
   auto comm = makeDomainComm(o.nx, o.ny, HorizonStencil(o.horizon, dx).ghostWidth(), dx);
   const nlohmann::ordered_json j =
       withLayout(o.layout, [&](auto layout) { return runKernel<typename decltype(layout)::type>(o, *comm); });
