@@ -212,8 +212,13 @@ std::string serializeCheckpoint(const CheckpointData& d) {
   return s;
 }
 
-CheckpointData parseCheckpoint(std::string_view b, const std::string& name) {
-  using P = CheckpointProblem;
+namespace {
+
+using P = CheckpointProblem;
+
+// The envelope: magic, header size, version, the declared total size, the
+// trailing FNV-1a of everything before it, and the (zero) header flags.
+void checkEnvelope(std::string_view b, const std::string& name) {
   const std::size_t size = b.size();
   if (size < 8 || std::memcmp(b.data(), kMagic, 8) != 0) {
     if (size < 8 && (size == 0 || std::memcmp(b.data(), kMagic, size) == 0))
@@ -244,8 +249,10 @@ CheckpointData parseCheckpoint(std::string_view b, const std::string& name) {
     throw CheckpointError(name, P::kChecksum, m.str());
   }
   if (readLe(b, 12, 4) != 0) throw CheckpointError(name, P::kMalformed, "unknown flags in the header");
+}
 
-  CheckpointData d;
+// The scene hash and the grid of the header, in range.
+void readGridHeader(std::string_view b, const std::string& name, CheckpointData& d) {
   d.scene_hash = readLe(b, 24, 8);
   d.nx = static_cast<std::int32_t>(readLe(b, 32, 4));
   d.ny = static_cast<std::int32_t>(readLe(b, 36, 4));
@@ -255,7 +262,10 @@ CheckpointData parseCheckpoint(std::string_view b, const std::string& name) {
     throw CheckpointError(name, P::kMalformed,
                           "grid " + std::to_string(d.nx) + " x " + std::to_string(d.ny) + ", F = " +
                               std::to_string(d.forward_count) + " is out of range");
-  Reader r(b, kHeaderSize, size - 8, name);
+}
+
+// The node fields, damage and bond bits of d's grid.
+void readNodesAndBonds(Reader& r, const std::string& name, CheckpointData& d) {
   const std::size_t n = d.nodeCount();
   // 6 doubles + 1 u16 per node + the bond words: refuse before allocating anything.
   const std::size_t words = bondWordCount(n, d.forward_count);
@@ -274,6 +284,23 @@ CheckpointData parseCheckpoint(std::string_view b, const std::string& name) {
   const std::size_t total_bits = n * static_cast<std::size_t>(d.forward_count);
   if (total_bits % 64 && (d.bond_bits.back() >> (total_bits % 64)) != 0)
     throw CheckpointError(name, P::kMalformed, "bond state has bits set past the last bond");
+}
+
+// One solver value: type 0 double, 1 int64, 2 bytes.
+SolverValue readSolverValue(Reader& r, const std::string& name, const std::string& key) {
+  const std::uint8_t type = r.u8("solver value type");
+  if (type == 0) return r.f64("solver value");
+  if (type == 1) return static_cast<std::int64_t>(r.u64("solver value"));
+  if (type == 2) {
+    const std::uint64_t blen = r.u64("solver bytes length");
+    r.need(blen, "solver bytes");
+    return std::string(r.bytes(static_cast<std::size_t>(blen), "solver bytes"));
+  }
+  throw CheckpointError(name, P::kMalformed, "solver key '" + key + "' has unknown type " + std::to_string(type));
+}
+
+// The solver entries: printable keys in strictly increasing order.
+void readSolverEntries(Reader& r, const std::string& name, CheckpointData& d) {
   const std::uint32_t count = r.u32("solver entry count");
   // Smallest entry: 4 (length) + 1 (key) + 1 (type) + 8 (value).
   if (count > r.left() / 14)
@@ -287,21 +314,21 @@ CheckpointData parseCheckpoint(std::string_view b, const std::string& name) {
     if (!validKey(key)) throw CheckpointError(name, P::kMalformed, "solver key " + std::to_string(e) + " is not printable");
     if (e > 0 && !(previous < key))
       throw CheckpointError(name, P::kMalformed, "solver key '" + key + "' is out of order or repeated");
-    const std::uint8_t type = r.u8("solver value type");
-    SolverValue value;
-    if (type == 0)
-      value = r.f64("solver value");
-    else if (type == 1)
-      value = static_cast<std::int64_t>(r.u64("solver value"));
-    else if (type == 2) {
-      const std::uint64_t blen = r.u64("solver bytes length");
-      r.need(blen, "solver bytes");
-      value = std::string(r.bytes(static_cast<std::size_t>(blen), "solver bytes"));
-    } else
-      throw CheckpointError(name, P::kMalformed, "solver key '" + key + "' has unknown type " + std::to_string(type));
+    SolverValue value = readSolverValue(r, name, key);
     d.solver.emplace(key, std::move(value));
     previous = std::move(key);
   }
+}
+
+}  // namespace
+
+CheckpointData parseCheckpoint(std::string_view b, const std::string& name) {
+  checkEnvelope(b, name);
+  CheckpointData d;
+  readGridHeader(b, name, d);
+  Reader r(b, kHeaderSize, b.size() - 8, name);
+  readNodesAndBonds(r, name, d);
+  readSolverEntries(r, name, d);
   if (r.left() != 0)
     throw CheckpointError(name, P::kMalformed, std::to_string(r.left()) + " unread bytes after the solver entries");
   return d;
