@@ -171,13 +171,45 @@ MPI_Comm commOf(const void* c) { return *static_cast<const MPI_Comm*>(c); }
 #endif
 }  // namespace
 
-FieldsWriter::FieldsWriter(const std::string& out_dir, const StaticFields& fields, const FieldsBlock& b) try
-    : out_dir_(out_dir), nx_(fields.nx), ny_(fields.ny), dx_(fields.dx), units_(fields.units),
-      initial_bonds_(fields.initial_bonds), comm_(b.mpi_comm) {
-  H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);  // failures are reported as FileError, once
-  last_hdf5_errno = 0;
+namespace {
+
+// The grid and unit attributes of the file.
+void writeFileAttributes(hid_t file, int nx, int ny, double dx, const FieldUnits& units) {
+  writeStringAttribute(file, "format", kFormat);
+  writeScalarAttribute<std::int32_t>(file, "nx", H5T_STD_I32LE, H5T_NATIVE_INT32, nx);
+  writeScalarAttribute<std::int32_t>(file, "ny", H5T_STD_I32LE, H5T_NATIVE_INT32, ny);
+  writeScalarAttribute<double>(file, "dx", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, dx);
+  writeStringAttribute(file, "unit_system", units.system);
+  writeStringAttribute(file, "length_units", units.length);
+  writeStringAttribute(file, "time_units", units.time);
+  writeStringAttribute(file, "phase_legend", phaseLegend());
+}
+
+// The nodes of a block of the grid in block row-major order: positions (x, y, 0)
+// at cell centres, and global indices iy*nx + ix.
+struct BlockNodes {
+  std::vector<double> coordinates;
+  std::vector<std::int64_t> index;
+};
+
+BlockNodes blockNodes(int bx0, int by0, int bnx, int bny, int nx, double dx) {
+  const std::size_t mine = static_cast<std::size_t>(bnx) * static_cast<std::size_t>(bny);
+  BlockNodes nodes{std::vector<double>(mine * 3), std::vector<std::int64_t>(mine)};
+  std::size_t r = 0;
+  for (int ly = 0; ly < bny; ++ly)
+    for (int lx = 0; lx < bnx; ++lx, ++r) {
+      nodes.coordinates[3 * r] = (static_cast<double>(bx0 + lx) + 0.5) * dx;
+      nodes.coordinates[3 * r + 1] = (static_cast<double>(by0 + ly) + 0.5) * dx;
+      nodes.coordinates[3 * r + 2] = 0.0;
+      nodes.index[r] = static_cast<std::int64_t>(by0 + ly) * nx + bx0 + lx;
+    }
+  return nodes;
+}
+
+}  // namespace
+
+void FieldsWriter::setBlock(const StaticFields& fields, const FieldsBlock& b) {
   if (fields.nx <= 0 || fields.ny <= 0) throw std::invalid_argument("FieldsWriter: grid must be at least 1 x 1");
-  const std::size_t n = static_cast<std::size_t>(fields.nx) * static_cast<std::size_t>(fields.ny);
   bx0_ = comm_ ? b.x0 : 0;
   by0_ = comm_ ? b.y0 : 0;
   bnx_ = comm_ ? b.nx : fields.nx;
@@ -200,7 +232,9 @@ FieldsWriter::FieldsWriter(const std::string& out_dir, const StaticFields& field
 #else
   if (comm_) throw std::logic_error("FieldsWriter: this HDF5 has no parallel support (H5_HAVE_PARALLEL)");
 #endif
+}
 
+void FieldsWriter::createPartialFile() {
   std::error_code ec;
   if (root_) {
     std::filesystem::create_directories(out_dir_, ec);
@@ -210,7 +244,6 @@ FieldsWriter::FieldsWriter(const std::string& out_dir, const StaticFields& field
 #ifdef H5_HAVE_PARALLEL
   if (comm_) MPI_Barrier(commOf(comm_));
 #endif
-
   const std::string partial = (std::filesystem::path(out_dir_) / kPartialName).string();
   {
     // Default library version bounds keep the superblock without "file is open" flags, so
@@ -233,56 +266,51 @@ FieldsWriter::FieldsWriter(const std::string& out_dir, const StaticFields& field
     last_hdf5_errno = errno;
     throw std::runtime_error("HDF5: cannot create the file");
   }
+}
 
-  try {
-    const hid_t file = file_id_;
-    H5Id xfer(H5Pcreate(H5P_DATASET_XFER), H5Pclose, "H5Pcreate xfer");
+void FieldsWriter::writeStaticFields(const StaticFields& fields) {
+  const hid_t file = file_id_;
+  const std::size_t n = static_cast<std::size_t>(fields.nx) * static_cast<std::size_t>(fields.ny);
+  H5Id xfer(H5Pcreate(H5P_DATASET_XFER), H5Pclose, "H5Pcreate xfer");
 #ifdef H5_HAVE_PARALLEL
-    if (comm_) check(H5Pset_dxpl_mpio(xfer, H5FD_MPIO_COLLECTIVE), "H5Pset_dxpl_mpio");
+  if (comm_) check(H5Pset_dxpl_mpio(xfer, H5FD_MPIO_COLLECTIVE), "H5Pset_dxpl_mpio");
 #endif
-    RowBlock block{static_cast<hsize_t>(first_row_), static_cast<hsize_t>(row_count_)};
-    if (comm_) block = RowBlock{static_cast<hsize_t>(first_row_), static_cast<hsize_t>(bny_),
-                                static_cast<hsize_t>(bnx_), static_cast<hsize_t>(nx_)};
-    writeStringAttribute(file, "format", kFormat);
-    writeScalarAttribute<std::int32_t>(file, "nx", H5T_STD_I32LE, H5T_NATIVE_INT32, nx_);
-    writeScalarAttribute<std::int32_t>(file, "ny", H5T_STD_I32LE, H5T_NATIVE_INT32, ny_);
-    writeScalarAttribute<double>(file, "dx", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, dx_);
-    writeStringAttribute(file, "unit_system", units_.system);
-    writeStringAttribute(file, "length_units", units_.length);
-    writeStringAttribute(file, "time_units", units_.time);
-    writeStringAttribute(file, "phase_legend", phaseLegend());
+  RowBlock block{static_cast<hsize_t>(first_row_), static_cast<hsize_t>(row_count_)};
+  if (comm_) block = RowBlock{static_cast<hsize_t>(first_row_), static_cast<hsize_t>(bny_),
+                              static_cast<hsize_t>(bnx_), static_cast<hsize_t>(nx_)};
+  writeFileAttributes(file, nx_, ny_, dx_, units_);
+  const BlockNodes nodes = blockNodes(bx0_, by0_, bnx_, bny_, nx_, dx_);
+  H5Id coords(createRows(file, "coordinates", H5T_IEEE_F64LE, n, 3), H5Dclose, "coordinates");
+  writeRows(coords, H5T_NATIVE_DOUBLE, 3, block, nodes.coordinates.data(), xfer, "coordinates");
+  describe(coords, units_.length, "node positions (x, y, 0): node (ix, iy) = index iy*nx + ix at ((ix+0.5) dx, (iy+0.5) dx)");
+  H5Id index(createRows(file, "node_index", H5T_STD_I64LE, n, 1), H5Dclose, "node_index");
+  writeRows(index, H5T_NATIVE_INT64, 1, block, nodes.index.data(), xfer, "node_index");
+  describe(index, "1", "0 .. N-1: one vertex cell per node (the XDMF Polyvertex topology)");
+  H5Id phase(createRows(file, "phase", H5T_STD_U8LE, n, 0), H5Dclose, "phase");
+  writeRows(phase, H5T_NATIVE_UINT8, 0, block, fields.phase.data(), xfer, "phase");
+  describe(phase, "1", "material of the node: " + phaseLegend());
+  writeStringAttribute(phase, "legend", phaseLegend());
+  writeScalarAttribute<std::uint8_t>(phase, "matrix", H5T_STD_U8LE, H5T_NATIVE_UINT8, kPhaseMatrix);
+  writeScalarAttribute<std::uint8_t>(phase, "grain", H5T_STD_U8LE, H5T_NATIVE_UINT8, kPhaseGrain);
+  writeScalarAttribute<std::uint8_t>(phase, "void", H5T_STD_U8LE, H5T_NATIVE_UINT8, kPhaseVoid);
+  H5Id grain(createRows(file, "grain_id", H5T_STD_I32LE, n, 0), H5Dclose, "grain_id");
+  writeRows(grain, H5T_NATIVE_INT32, 0, block, fields.grain.data(), xfer, "grain_id");
+  describe(grain, "1", "grain of the node (0, 1, ...); -1 for matrix and void nodes");
+  H5Id bonds(createRows(file, "initial_bonds", H5T_STD_U16LE, n, 0), H5Dclose, "initial_bonds");
+  writeRows(bonds, H5T_NATIVE_UINT16, 0, block, fields.initial_bonds.data(), xfer, "initial_bonds");
+  describe(bonds, "bonds", "intact bonds of the node at the start (after the notch cut); the denominator of damage_fraction");
+  check(H5Fflush(file, H5F_SCOPE_GLOBAL), "H5Fflush");
+}
 
-    // This process's nodes of each static field, in block row-major order.
-    std::vector<double> coordinates(mine * 3);
-    std::vector<std::int64_t> node_index(mine);
-    std::size_t r = 0;
-    for (int ly = 0; ly < bny_; ++ly)
-      for (int lx = 0; lx < bnx_; ++lx, ++r) {
-        coordinates[3 * r] = (static_cast<double>(bx0_ + lx) + 0.5) * dx_;
-        coordinates[3 * r + 1] = (static_cast<double>(by0_ + ly) + 0.5) * dx_;
-        coordinates[3 * r + 2] = 0.0;
-        node_index[r] = static_cast<std::int64_t>(by0_ + ly) * nx_ + bx0_ + lx;
-      }
-    H5Id coords(createRows(file, "coordinates", H5T_IEEE_F64LE, n, 3), H5Dclose, "coordinates");
-    writeRows(coords, H5T_NATIVE_DOUBLE, 3, block, coordinates.data(), xfer, "coordinates");
-    describe(coords, units_.length, "node positions (x, y, 0): node (ix, iy) = index iy*nx + ix at ((ix+0.5) dx, (iy+0.5) dx)");
-    H5Id index(createRows(file, "node_index", H5T_STD_I64LE, n, 1), H5Dclose, "node_index");
-    writeRows(index, H5T_NATIVE_INT64, 1, block, node_index.data(), xfer, "node_index");
-    describe(index, "1", "0 .. N-1: one vertex cell per node (the XDMF Polyvertex topology)");
-    H5Id phase(createRows(file, "phase", H5T_STD_U8LE, n, 0), H5Dclose, "phase");
-    writeRows(phase, H5T_NATIVE_UINT8, 0, block, fields.phase.data(), xfer, "phase");
-    describe(phase, "1", "material of the node: " + phaseLegend());
-    writeStringAttribute(phase, "legend", phaseLegend());
-    writeScalarAttribute<std::uint8_t>(phase, "matrix", H5T_STD_U8LE, H5T_NATIVE_UINT8, kPhaseMatrix);
-    writeScalarAttribute<std::uint8_t>(phase, "grain", H5T_STD_U8LE, H5T_NATIVE_UINT8, kPhaseGrain);
-    writeScalarAttribute<std::uint8_t>(phase, "void", H5T_STD_U8LE, H5T_NATIVE_UINT8, kPhaseVoid);
-    H5Id grain(createRows(file, "grain_id", H5T_STD_I32LE, n, 0), H5Dclose, "grain_id");
-    writeRows(grain, H5T_NATIVE_INT32, 0, block, fields.grain.data(), xfer, "grain_id");
-    describe(grain, "1", "grain of the node (0, 1, ...); -1 for matrix and void nodes");
-    H5Id bonds(createRows(file, "initial_bonds", H5T_STD_U16LE, n, 0), H5Dclose, "initial_bonds");
-    writeRows(bonds, H5T_NATIVE_UINT16, 0, block, fields.initial_bonds.data(), xfer, "initial_bonds");
-    describe(bonds, "bonds", "intact bonds of the node at the start (after the notch cut); the denominator of damage_fraction");
-    check(H5Fflush(file, H5F_SCOPE_GLOBAL), "H5Fflush");
+FieldsWriter::FieldsWriter(const std::string& out_dir, const StaticFields& fields, const FieldsBlock& b) try
+    : out_dir_(out_dir), nx_(fields.nx), ny_(fields.ny), dx_(fields.dx), units_(fields.units),
+      initial_bonds_(fields.initial_bonds), comm_(b.mpi_comm) {
+  H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);  // failures are reported as FileError, once
+  last_hdf5_errno = 0;
+  setBlock(fields, b);
+  createPartialFile();
+  try {
+    writeStaticFields(fields);
     if (root_) writeXmf(kPartialName);
   } catch (...) {
     closeFile();

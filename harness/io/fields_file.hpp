@@ -159,6 +159,11 @@ class FieldsWriter {
   };
   void writeXmf(const std::string& h5_name) const;
   void closeFile() noexcept;
+  // Constructor steps: this process's block and MPI rank, the .partial file
+  // created (collectively), the static fields written into it.
+  void setBlock(const StaticFields& fields, const FieldsBlock& b);
+  void createPartialFile();
+  void writeStaticFields(const StaticFields& fields);
 
   std::string out_dir_;
   int nx_ = 0, ny_ = 0;
