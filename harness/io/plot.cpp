@@ -216,11 +216,23 @@ std::string formatTick(double v, const AxisTicks& axis) {
 
 }  // namespace
 
-void renderLinePlot(const std::string& png_path, const std::vector<Series>& series, const std::string& title,
-                    const std::string& x_label, const std::string& y_label, int width, int height) {
-  width = std::max(width, 160);
-  height = std::max(height, 120);
+namespace {
 
+// The axes of a line plot and the pixel box they map into.
+struct PlotFrame {
+  AxisTicks xa, ya;
+  std::vector<std::string> y_labels;
+  int pw = 0, ph = 0, x0 = 0, y0 = 0, x1 = 0, y1 = 0;  // x0..x1, y0..y1: the inclusive plot box
+
+  // Data inside the axis range maps into the box; the clamp only matters for values niceAxis
+  // clipped (|v| > 1e300), and keeps drawLine's per-pixel loop from running to infinity.
+  double px(double v) const { return std::clamp(x0 + (v - xa.lo) / (xa.hi - xa.lo) * (pw - 1), x0 - 4.0, x1 + 4.0); }
+  double py(double v) const { return std::clamp(y1 - (v - ya.lo) / (ya.hi - ya.lo) * (ph - 1), y0 - 4.0, y1 + 4.0); }
+};
+
+// Axes over the finite points of every series (0..1 when there are none); the
+// left margin fits the y tick labels.
+PlotFrame plotFrame(const std::vector<Series>& series, int width, int height) {
   double x_min = std::numeric_limits<double>::infinity(), x_max = -x_min, y_min = x_min, y_max = -x_min;
   for (const Series& s : series) {
     const std::size_t n = std::min(s.x.size(), s.y.size());
@@ -233,84 +245,99 @@ void renderLinePlot(const std::string& png_path, const std::vector<Series>& seri
     }
   }
   const bool any_point = std::isfinite(x_min);
-  const AxisTicks xa = any_point ? niceAxis(x_min, x_max, std::max(2, width / 110)) : niceAxis(0, 1);
-  const AxisTicks ya = any_point ? niceAxis(y_min, y_max, std::max(2, height / 80)) : niceAxis(0, 1);
-
-  std::vector<std::string> y_labels;
+  PlotFrame f;
+  f.xa = any_point ? niceAxis(x_min, x_max, std::max(2, width / 110)) : niceAxis(0, 1);
+  f.ya = any_point ? niceAxis(y_min, y_max, std::max(2, height / 80)) : niceAxis(0, 1);
   int y_label_w = 0;
-  for (double v : ya.values) {
-    y_labels.push_back(formatTick(v, ya));
-    y_label_w = std::max(y_label_w, textWidth(y_labels.back()));
+  for (double v : f.ya.values) {
+    f.y_labels.push_back(formatTick(v, f.ya));
+    y_label_w = std::max(y_label_w, textWidth(f.y_labels.back()));
   }
   const int left = std::min(width / 2, 14 + y_label_w + 10), right = 24, top = 52, bottom = 48;
-  const int pw = std::max(2, width - left - right), ph = std::max(2, height - top - bottom);
-  const int x0 = left, y0 = top, x1 = left + pw - 1, y1 = top + ph - 1;  // inclusive plot box
-  // Data inside the axis range maps into the box; the clamp only matters for values niceAxis
-  // clipped (|v| > 1e300), and keeps drawLine's per-pixel loop from running to infinity.
-  auto px = [&](double v) { return std::clamp(x0 + (v - xa.lo) / (xa.hi - xa.lo) * (pw - 1), x0 - 4.0, x1 + 4.0); };
-  auto py = [&](double v) { return std::clamp(y1 - (v - ya.lo) / (ya.hi - ya.lo) * (ph - 1), y0 - 4.0, y1 + 4.0); };
+  f.pw = std::max(2, width - left - right);
+  f.ph = std::max(2, height - top - bottom);
+  f.x0 = left;
+  f.y0 = top;
+  f.x1 = left + f.pw - 1;
+  f.y1 = top + f.ph - 1;
+  return f;
+}
 
-  Image img(width, height, kWhite);
-  // Grid lines and ticks first, data on top, box last.
-  for (std::size_t i = 0; i < xa.values.size(); ++i) {
-    const int x = static_cast<int>(std::lround(px(xa.values[i])));
-    img.fillRect(x, y0, x + 1, y1 + 1, kGridLine);
-    img.fillRect(x, y1 + 1, x + 1, y1 + 6, kBlack);
-    const std::string label = formatTick(xa.values[i], xa);
-    img.drawText(x - textWidth(label) / 2, y1 + 9, label, kText);
+// Grid lines, ticks and tick labels.
+void drawGrid(Image& img, const PlotFrame& f) {
+  for (std::size_t i = 0; i < f.xa.values.size(); ++i) {
+    const int x = static_cast<int>(std::lround(f.px(f.xa.values[i])));
+    img.fillRect(x, f.y0, x + 1, f.y1 + 1, kGridLine);
+    img.fillRect(x, f.y1 + 1, x + 1, f.y1 + 6, kBlack);
+    const std::string label = formatTick(f.xa.values[i], f.xa);
+    img.drawText(x - textWidth(label) / 2, f.y1 + 9, label, kText);
   }
-  for (std::size_t i = 0; i < ya.values.size(); ++i) {
-    const int y = static_cast<int>(std::lround(py(ya.values[i])));
-    img.fillRect(x0, y, x1 + 1, y + 1, kGridLine);
-    img.fillRect(x0 - 5, y, x0, y + 1, kBlack);
-    img.drawText(x0 - 8 - textWidth(y_labels[i]), y - 3, y_labels[i], kText);
+  for (std::size_t i = 0; i < f.ya.values.size(); ++i) {
+    const int y = static_cast<int>(std::lround(f.py(f.ya.values[i])));
+    img.fillRect(f.x0, y, f.x1 + 1, y + 1, kGridLine);
+    img.fillRect(f.x0 - 5, y, f.x0, y + 1, kBlack);
+    img.drawText(f.x0 - 8 - textWidth(f.y_labels[i]), y - 3, f.y_labels[i], kText);
   }
+}
 
-  for (const Series& s : series) {
-    const std::size_t n = std::min(s.x.size(), s.y.size());
-    auto finite = [&](std::size_t i) { return i < n && std::isfinite(s.x[i]) && std::isfinite(s.y[i]); };
-    for (std::size_t i = 0; i < n; ++i) {
-      if (!finite(i)) continue;
-      const double ax = px(s.x[i]), ay = py(s.y[i]);
-      if (s.line && finite(i + 1)) {
-        // 2 px wide: the line itself and a copy one pixel right and down.
-        const double bx = px(s.x[i + 1]), by = py(s.y[i + 1]);
-        img.drawLine(ax, ay, bx, by, s.color);
-        img.drawLine(ax + 1, ay, bx + 1, by, s.color);
-        img.drawLine(ax, ay + 1, bx, by + 1, s.color);
-      }
-      const bool isolated = !(i > 0 && finite(i - 1)) && !finite(i + 1);
-      if (s.markers)
-        img.fillDisk(ax + 0.5, ay + 0.5, 3.5, s.color);
-      else if (isolated)  // a lone point would otherwise be invisible
-        img.fillDisk(ax + 0.5, ay + 0.5, 2.0, s.color);
+void drawSeries(Image& img, const PlotFrame& f, const Series& s) {
+  const std::size_t n = std::min(s.x.size(), s.y.size());
+  auto finite = [&](std::size_t i) { return i < n && std::isfinite(s.x[i]) && std::isfinite(s.y[i]); };
+  for (std::size_t i = 0; i < n; ++i) {
+    if (!finite(i)) continue;
+    const double ax = f.px(s.x[i]), ay = f.py(s.y[i]);
+    if (s.line && finite(i + 1)) {
+      // 2 px wide: the line itself and a copy one pixel right and down.
+      const double bx = f.px(s.x[i + 1]), by = f.py(s.y[i + 1]);
+      img.drawLine(ax, ay, bx, by, s.color);
+      img.drawLine(ax + 1, ay, bx + 1, by, s.color);
+      img.drawLine(ax, ay + 1, bx, by + 1, s.color);
     }
+    const bool isolated = !(i > 0 && finite(i - 1)) && !finite(i + 1);
+    if (s.markers)
+      img.fillDisk(ax + 0.5, ay + 0.5, 3.5, s.color);
+    else if (isolated)  // a lone point would otherwise be invisible
+      img.fillDisk(ax + 0.5, ay + 0.5, 2.0, s.color);
   }
-  drawRectOutline(img, x0, y0, x1, y1, kBlack);
+}
 
-  // Legend, top-right inside the box, for series that have a label.
+// Legend, top-right inside the box, for series that have a label.
+void drawLegend(Image& img, const PlotFrame& f, const std::vector<Series>& series) {
   int entries = 0, legend_w = 0;
   for (const Series& s : series)
     if (!s.label.empty()) ++entries, legend_w = std::max(legend_w, textWidth(s.label));
-  if (entries > 0) {
-    const int w = legend_w + 44, h = entries * 14 + 8;
-    const int lx = std::max(x0 + 2, x1 - 8 - w), ly = y0 + 8;
-    img.fillRect(lx, ly, lx + w, ly + h, kWhite);
-    drawRectOutline(img, lx, ly, lx + w - 1, ly + h - 1, {150, 150, 150});
-    int row = 0;
-    for (const Series& s : series) {
-      if (s.label.empty()) continue;
-      const int y = ly + 4 + row * 14;
-      img.fillRect(lx + 6, y + 4, lx + 30, y + 6, s.color);
-      if (s.markers) img.fillDisk(lx + 18, y + 5, 3.5, s.color);
-      img.drawText(lx + 36, y + 1, s.label, kText);
-      ++row;
-    }
+  if (entries == 0) return;
+  const int w = legend_w + 44, h = entries * 14 + 8;
+  const int lx = std::max(f.x0 + 2, f.x1 - 8 - w), ly = f.y0 + 8;
+  img.fillRect(lx, ly, lx + w, ly + h, kWhite);
+  drawRectOutline(img, lx, ly, lx + w - 1, ly + h - 1, {150, 150, 150});
+  int row = 0;
+  for (const Series& s : series) {
+    if (s.label.empty()) continue;
+    const int y = ly + 4 + row * 14;
+    img.fillRect(lx + 6, y + 4, lx + 30, y + 6, s.color);
+    if (s.markers) img.fillDisk(lx + 18, y + 5, 3.5, s.color);
+    img.drawText(lx + 36, y + 1, s.label, kText);
+    ++row;
   }
+}
 
+}  // namespace
+
+void renderLinePlot(const std::string& png_path, const std::vector<Series>& series, const std::string& title,
+                    const std::string& x_label, const std::string& y_label, int width, int height) {
+  width = std::max(width, 160);
+  height = std::max(height, 120);
+  const PlotFrame f = plotFrame(series, width, height);
+  Image img(width, height, kWhite);
+  // Grid lines and ticks first, data on top, box last.
+  drawGrid(img, f);
+  for (const Series& s : series) drawSeries(img, f, s);
+  drawRectOutline(img, f.x0, f.y0, f.x1, f.y1, kBlack);
+  drawLegend(img, f, series);
   img.drawText(std::max(2, (width - textWidth(title, 2)) / 2), 10, title, kText, 2);
-  img.drawText(x0, y0 - 14, y_label, kText);  // stb_easy_font cannot rotate: y label above the axis
-  img.drawText(x0 + (pw - textWidth(x_label)) / 2, y1 + 26, x_label, kText);
+  img.drawText(f.x0, f.y0 - 14, y_label, kText);  // stb_easy_font cannot rotate: y label above the axis
+  img.drawText(f.x0 + (f.pw - textWidth(x_label)) / 2, f.y1 + 26, x_label, kText);
   img.writePng(png_path);
 }
 
