@@ -210,123 +210,16 @@ class EventSolver {
               const EventOptions* options = nullptr)
       : layout_(layout), physics_(physics), scene_(scene), sample_(sample), dc_(dc), nodes_(nodes), state_(state),
         obs_(observer), sd_(layout.subdomain()), opt_(options ? *options : eventOptionsOf(scene)) {
-    const HorizonStencil& h = layout_.horizon();
-    const int nf = h.forwardCount(), nk = h.size();
     unit_strain_ = dc_.strain_m;
-    // Nodes and degrees of freedom in global order: x always (frictionless
-    // grips), y unless prescribed.
-    node_of_.assign(sd_.paddedSize(), -1);
-    for (int ly = 0; ly < sd_.ny; ++ly)
-      for (int lx = 0; lx < sd_.nx; ++lx) {
-        const std::size_t i = sd_.index(lx, ly);
-        if (nodes_.phase[i] == kPhaseVoid) continue;
-        node_of_[i] = static_cast<std::int32_t>(padded_.size());
-        padded_.push_back(i);
-      }
-    // Unknowns numbered in a nested-dissection order of the grid (separators of
-    // ceil(m) rows or columns, which no bond crosses, numbered after the two
-    // halves they separate): a fill-reducing order of its own (the "given"
-    // ordering of sparse_ldl_factor.hpp) and a local one for the PCG paths. A
-    // fixed function of the grid, so the same for every layout and thread count.
-    std::vector<NodeDofs> dofs(padded_.size());
-    {
-      std::int32_t next = 0;
-      const int g = std::max(1, h.ghostWidth());
-      auto number = [&](int lx, int ly) {
-        const std::size_t i = sd_.index(lx, ly);
-        const std::int32_t n = node_of_[i];
-        if (n < 0) return;
-        dofs[n].x = next++;
-        if (nodes_.constraint[i] == kFree) dofs[n].y = next++;
-      };
-      std::function<void(int, int, int, int)> dissect = [&](int x0, int x1, int y0, int y1) {
-        const int w = x1 - x0, hgt = y1 - y0;
-        if (w <= 0 || hgt <= 0) return;
-        if (w * hgt <= 8 * g * g || (w <= 2 * g + 1 && hgt <= 2 * g + 1)) {
-          for (int ly = y0; ly < y1; ++ly)
-            for (int lx = x0; lx < x1; ++lx) number(lx, ly);
-          return;
-        }
-        if (w >= hgt) {
-          const int mid = x0 + (w - g) / 2;
-          dissect(x0, mid, y0, y1);
-          dissect(mid + g, x1, y0, y1);
-          for (int ly = y0; ly < y1; ++ly)
-            for (int lx = mid; lx < mid + g; ++lx) number(lx, ly);
-        } else {
-          const int mid = y0 + (hgt - g) / 2;
-          dissect(x0, x1, y0, mid);
-          dissect(x0, x1, mid + g, y1);
-          for (int ly = mid; ly < mid + g; ++ly)
-            for (int lx = x0; lx < x1; ++lx) number(lx, ly);
-        }
-      };
-      dissect(0, sd_.nx, 0, sd_.ny);
-    }
-    // Bonds in canonical order: owner in global order, then forward offset.
-    const double yc = 0.5 * sample_.height;
-    std::vector<LinearBond> lin;
-    std::vector<std::int32_t> node_bonds(padded_.size() * nk, -1);
-    for (std::size_t n = 0; n < padded_.size(); ++n) {
-      const std::size_t i = padded_[n];
-      for (int f = 0; f < nf; ++f) {
-        const std::size_t slot = layout_.slotOf(i, f);
-        if (slot == kNoSlot || !state_.intact(slot)) continue;
-        const int k = h.canonicalOfForward(f);
-        const std::size_t j = static_cast<std::size_t>(static_cast<std::ptrdiff_t>(i) + sd_.delta(h.offset(k)));
-        if (!sd_.isOwned(j) || node_of_[j] < 0)
-          throw std::invalid_argument("event solver: a bond leaves the subdomain (one subdomain only)");
-        Bond b;
-        b.i = i;
-        b.j = j;
-        b.slot = slot;
-        b.k = k;
-        b.cls = static_cast<std::uint8_t>(
-            BondPhysics::classify(nodes_.phase[i], nodes_.grain[i], nodes_.phase[j], nodes_.grain[j]));
-        b.s0 = physics_.constants(static_cast<BondClass>(b.cls)).s0;
-        b.owner = sd_.globalIndex(i);
-        const std::int32_t id = static_cast<std::int32_t>(bonds_.size());
-        bonds_.push_back(b);
-        LinearBond lb;
-        const NodeDofs& di = dofs[node_of_[i]];
-        const NodeDofs& dj = dofs[node_of_[j]];
-        lb.dof[0] = di.x;
-        lb.dof[1] = di.y;
-        lb.dof[2] = dj.x;
-        lb.dof[3] = dj.y;
-        lb.node_i = node_of_[i];
-        lb.node_j = node_of_[j];
-        const double kb = physics_.constants(static_cast<BondClass>(b.cls)).k;
-        const double inv = h.invLength(k), c = kb * inv * inv * inv;
-        lb.nx = h.xiX(k) * inv;
-        lb.ny = h.xiY(k) * inv;
-        lb.d = kb * inv;
-        lb.bxx = c * h.xiX(k) * h.xiX(k);
-        lb.bxy = c * h.xiX(k) * h.xiY(k);
-        lb.byy = c * h.xiY(k) * h.xiY(k);
-        lin.push_back(lb);
-        node_bonds[static_cast<std::size_t>(node_of_[i]) * nk + k] = id;
-        node_bonds[static_cast<std::size_t>(node_of_[j]) * nk + h.opposite(k)] = id;
-      }
-    }
+    numberNodes();
+    std::vector<NodeDofs> dofs = nestedDissectionDofs();
+    std::vector<std::int32_t> node_bonds;
+    std::vector<LinearBond> lin = collectBonds(dofs, node_bonds);
     dofs_ = dofs;
     node_bonds_ = node_bonds;
-    system_ = std::make_unique<EventLinearSystem>(std::move(lin), std::move(dofs), std::move(node_bonds), nk,
-                                                  opt_.linear);
-    // The prescribed field for lambda = 1 (grip y only).
-    up_x_.assign(sd_.paddedSize(), 0.0);
-    up_y_.assign(sd_.paddedSize(), 0.0);
-    for (std::size_t n = 0; n < padded_.size(); ++n) {
-      const std::size_t i = padded_[n];
-      if (nodes_.constraint[i] != kFree) up_y_[i] = unit_strain_ * (sd_.positionY(sd_.localY(i)) - yc);
-    }
-    u1_x_ = up_x_;
-    u1_y_ = up_y_;
-    sx_.assign(sd_.paddedSize(), 0.0);
-    sy_.assign(sd_.paddedSize(), 0.0);
-    fx_.assign(sd_.paddedSize(), 0.0);
-    fy_.assign(sd_.paddedSize(), 0.0);
-    x_.assign(system_->dofCount(), 0.0);
+    system_ = std::make_unique<EventLinearSystem>(std::move(lin), std::move(dofs), std::move(node_bonds),
+                                                  layout_.horizon().size(), opt_.linear);
+    allocateFields();
     matrix_free_ = [this](const double* x, double* y) { applyMatrixFree(x, y); };
   }
 
@@ -342,57 +235,14 @@ class EventSolver {
       const Critical c = mostCritical();
       const double sigma1 = unitReaction();
       const double lambda = c.q > 0.0 ? 1.0 / c.q : std::numeric_limits<double>::infinity();
-      const double capacity = std::isfinite(lambda) ? lambda * sigma1 : 0.0;
       last_lambda_ = lambda;
-      if (out_.peak_stress > 0.0 && capacity <= 0.01 * out_.peak_stress) {
-        // Load-carrying capacity lost (a residual ligament, or nothing in tension):
-        // the final state is shown at its own critical point (the most it carries).
-        const double lf = std::isfinite(lambda) ? lambda : 0.0;
-        setDisplacement(lf);
-        stress_ = capacity;
-        out_.full_failure = true;
-        out_.stop_reason = "full failure: the load capacity fell below 1% of the peak (a residual ligament remains)";
-        record(lf * unit_strain_, stress_, "final");
-        break;
-      }
-      if (c.bond < 0) {
-        out_.stop_reason = "no intact bond is stretched";
-        break;
-      }
-      if (out_.steps >= scene_.solver.max_steps) {
-        out_.stop_reason = "solver.max_steps (events) reached before full failure";
-        break;
-      }
-      if (lambda * unit_strain_ > scene_.loading.max_strain) {
-        out_.stop_reason = "loading.max_strain reached before full failure";
-        break;
-      }
+      if (stopsBeforeEvent(c, lambda, sigma1)) break;
       const bool avalanche = lambda <= applied_lambda_;
       if (!avalanche) applied_lambda_ = lambda;
       if (avalanche && !in_avalanche) ++out_.snapbacks;
       in_avalanche = avalanche;
       const double strain = lambda * unit_strain_, stress = lambda * sigma1;
-      if (stress > out_.peak_stress) {
-        out_.peak_stress = stress;
-        out_.strain_at_peak = strain;
-      }
-      setDisplacement(lambda);
-      stress_ = stress;
-      EventRecord e;
-      e.lambda = lambda;
-      e.strain = strain;
-      e.stress = stress;
-      e.owner = bonds_[c.bond].owner;
-      e.k = bonds_[c.bond].k;
-      e.avalanche = avalanche;
-      e.cg_iterations = last_cg_.iterations;
-      e.residual = last_cg_.relative_residual;
-      events_.push_back(e);
-      breakBond(c.bond);
-      ++out_.steps;
-      record(strain, stress, avalanche ? "snapback" : "break");
-      maybeSnapshot();
-      progress(strain);
+      breakAt(c, lambda, strain, stress, avalanche);
       // SIGINT / SIGTERM (harness/io/stop_signal.hpp), polled once per event (one
       // rank only: no collective needed). No checkpoint: --restart is snap-back only.
       if (stopRequested()) {
@@ -403,14 +253,7 @@ class EventSolver {
         break;
       }
       if (!gripsStillConnectedAfter(c.bond)) {
-        record(strain, stress, "disconnected");
-        solveUnit();
-        const double sigma_final = unitReaction();
-        setDisplacement(applied_lambda_);
-        stress_ = applied_lambda_ * sigma_final;
-        out_.full_failure = true;
-        out_.stop_reason = "full failure: grips disconnected";
-        record(applied_lambda_ * unit_strain_, stress_, "final");
+        finishDisconnected(strain, stress);
         break;
       }
     }
@@ -512,6 +355,209 @@ class EventSolver {
     double q = -std::numeric_limits<double>::infinity();
     std::int32_t bond = -1;
   };
+
+  // The load capacity below 1% of the peak (a residual ligament, or nothing in
+  // tension) after the peak: the final state is shown at its own critical point
+  // (the most it carries).
+  static constexpr double kLostCapacityFraction = 0.01;
+
+  // Why the run ends before the event at load factor lambda, if it does: lost
+  // capacity (full failure), no stretched bond, or a step or strain limit.
+  bool stopsBeforeEvent(const Critical& c, double lambda, double sigma1) {
+    const double capacity = std::isfinite(lambda) ? lambda * sigma1 : 0.0;
+    if (out_.peak_stress > 0.0 && capacity <= kLostCapacityFraction * out_.peak_stress) {
+      const double lf = std::isfinite(lambda) ? lambda : 0.0;
+      setDisplacement(lf);
+      stress_ = capacity;
+      out_.full_failure = true;
+      out_.stop_reason = "full failure: the load capacity fell below 1% of the peak (a residual ligament remains)";
+      record(lf * unit_strain_, stress_, "final");
+      return true;
+    }
+    if (c.bond < 0) {
+      out_.stop_reason = "no intact bond is stretched";
+      return true;
+    }
+    if (out_.steps >= scene_.solver.max_steps) {
+      out_.stop_reason = "solver.max_steps (events) reached before full failure";
+      return true;
+    }
+    if (lambda * unit_strain_ > scene_.loading.max_strain) {
+      out_.stop_reason = "loading.max_strain reached before full failure";
+      return true;
+    }
+    return false;
+  }
+
+  // The event: the sample at load factor lambda, its most critical bond broken,
+  // the history row, snapshot and progress.
+  void breakAt(const Critical& c, double lambda, double strain, double stress, bool avalanche) {
+    if (stress > out_.peak_stress) {
+      out_.peak_stress = stress;
+      out_.strain_at_peak = strain;
+    }
+    setDisplacement(lambda);
+    stress_ = stress;
+    EventRecord e;
+    e.lambda = lambda;
+    e.strain = strain;
+    e.stress = stress;
+    e.owner = bonds_[c.bond].owner;
+    e.k = bonds_[c.bond].k;
+    e.avalanche = avalanche;
+    e.cg_iterations = last_cg_.iterations;
+    e.residual = last_cg_.relative_residual;
+    events_.push_back(e);
+    breakBond(c.bond);
+    ++out_.steps;
+    record(strain, stress, avalanche ? "snapback" : "break");
+    maybeSnapshot();
+    progress(strain);
+  }
+
+  // The grips no longer connected: the final state at the applied load.
+  void finishDisconnected(double strain, double stress) {
+    record(strain, stress, "disconnected");
+    solveUnit();
+    const double sigma_final = unitReaction();
+    setDisplacement(applied_lambda_);
+    stress_ = applied_lambda_ * sigma_final;
+    out_.full_failure = true;
+    out_.stop_reason = "full failure: grips disconnected";
+    record(applied_lambda_ * unit_strain_, stress_, "final");
+  }
+
+  // Nodes in global order (void nodes left out): padded_ and its inverse node_of_.
+  void numberNodes() {
+    node_of_.assign(sd_.paddedSize(), -1);
+    for (int ly = 0; ly < sd_.ny; ++ly)
+      for (int lx = 0; lx < sd_.nx; ++lx) {
+        const std::size_t i = sd_.index(lx, ly);
+        if (nodes_.phase[i] == kPhaseVoid) continue;
+        node_of_[i] = static_cast<std::int32_t>(padded_.size());
+        padded_.push_back(i);
+      }
+  }
+
+  // Degrees of freedom: x always (frictionless grips), y unless prescribed.
+  // Unknowns numbered in a nested-dissection order of the grid (separators of
+  // ceil(m) rows or columns, which no bond crosses, numbered after the two
+  // halves they separate): a fill-reducing order of its own (the "given"
+  // ordering of sparse_ldl_factor.hpp) and a local one for the PCG paths. A
+  // fixed function of the grid, so the same for every layout and thread count.
+  std::vector<NodeDofs> nestedDissectionDofs() const {
+    std::vector<NodeDofs> dofs(padded_.size());
+    std::int32_t next = 0;
+    const int g = std::max(1, layout_.horizon().ghostWidth());
+    auto number = [&](int lx, int ly) {
+      const std::size_t i = sd_.index(lx, ly);
+      const std::int32_t n = node_of_[i];
+      if (n < 0) return;
+      dofs[n].x = next++;
+      if (nodes_.constraint[i] == kFree) dofs[n].y = next++;
+    };
+    auto numberBox = [&](int x0, int x1, int y0, int y1) {
+      for (int ly = y0; ly < y1; ++ly)
+        for (int lx = x0; lx < x1; ++lx) number(lx, ly);
+    };
+    std::function<void(int, int, int, int)> dissect = [&](int x0, int x1, int y0, int y1) {
+      const int w = x1 - x0, hgt = y1 - y0;
+      if (w <= 0 || hgt <= 0) return;
+      if (w * hgt <= 8 * g * g || (w <= 2 * g + 1 && hgt <= 2 * g + 1)) {
+        numberBox(x0, x1, y0, y1);
+      } else if (w >= hgt) {
+        const int mid = x0 + (w - g) / 2;
+        dissect(x0, mid, y0, y1);
+        dissect(mid + g, x1, y0, y1);
+        numberBox(mid, mid + g, y0, y1);
+      } else {
+        const int mid = y0 + (hgt - g) / 2;
+        dissect(x0, x1, y0, mid);
+        dissect(x0, x1, mid + g, y1);
+        numberBox(x0, x1, mid, mid + g);
+      }
+    };
+    dissect(0, sd_.nx, 0, sd_.ny);
+    return dofs;
+  }
+
+  // The linearised bond of b for the assembled system: its dofs and B = c·xi⊗xi.
+  LinearBond linearBond(const Bond& b, const std::vector<NodeDofs>& dofs) const {
+    const HorizonStencil& h = layout_.horizon();
+    LinearBond lb;
+    const NodeDofs& di = dofs[node_of_[b.i]];
+    const NodeDofs& dj = dofs[node_of_[b.j]];
+    lb.dof[0] = di.x;
+    lb.dof[1] = di.y;
+    lb.dof[2] = dj.x;
+    lb.dof[3] = dj.y;
+    lb.node_i = node_of_[b.i];
+    lb.node_j = node_of_[b.j];
+    const double kb = physics_.constants(static_cast<BondClass>(b.cls)).k;
+    const int k = b.k;
+    const double inv = h.invLength(k), c = kb * inv * inv * inv;
+    lb.nx = h.xiX(k) * inv;
+    lb.ny = h.xiY(k) * inv;
+    lb.d = kb * inv;
+    lb.bxx = c * h.xiX(k) * h.xiX(k);
+    lb.bxy = c * h.xiX(k) * h.xiY(k);
+    lb.byy = c * h.xiY(k) * h.xiY(k);
+    return lb;
+  }
+
+  // The intact bonds in canonical order (owner in global order, then forward
+  // offset) into bonds_, their linearised forms, and each node's bond per
+  // canonical offset in node_bonds (-1: none).
+  std::vector<LinearBond> collectBonds(const std::vector<NodeDofs>& dofs, std::vector<std::int32_t>& node_bonds) {
+    const HorizonStencil& h = layout_.horizon();
+    const int nf = h.forwardCount(), nk = h.size();
+    std::vector<LinearBond> lin;
+    node_bonds.assign(padded_.size() * nk, -1);
+    for (std::size_t n = 0; n < padded_.size(); ++n) {
+      const std::size_t i = padded_[n];
+      for (int f = 0; f < nf; ++f) {
+        const std::size_t slot = layout_.slotOf(i, f);
+        if (slot == kNoSlot || !state_.intact(slot)) continue;
+        const int k = h.canonicalOfForward(f);
+        const std::size_t j = static_cast<std::size_t>(static_cast<std::ptrdiff_t>(i) + sd_.delta(h.offset(k)));
+        if (!sd_.isOwned(j) || node_of_[j] < 0)
+          throw std::invalid_argument("event solver: a bond leaves the subdomain (one subdomain only)");
+        Bond b;
+        b.i = i;
+        b.j = j;
+        b.slot = slot;
+        b.k = k;
+        b.cls = static_cast<std::uint8_t>(
+            BondPhysics::classify(nodes_.phase[i], nodes_.grain[i], nodes_.phase[j], nodes_.grain[j]));
+        b.s0 = physics_.constants(static_cast<BondClass>(b.cls)).s0;
+        b.owner = sd_.globalIndex(i);
+        const std::int32_t id = static_cast<std::int32_t>(bonds_.size());
+        bonds_.push_back(b);
+        lin.push_back(linearBond(b, dofs));
+        node_bonds[static_cast<std::size_t>(node_of_[i]) * nk + k] = id;
+        node_bonds[static_cast<std::size_t>(node_of_[j]) * nk + h.opposite(k)] = id;
+      }
+    }
+    return lin;
+  }
+
+  // The prescribed field for lambda = 1 (grip y only) and the zeroed work fields.
+  void allocateFields() {
+    const double yc = 0.5 * sample_.height;
+    up_x_.assign(sd_.paddedSize(), 0.0);
+    up_y_.assign(sd_.paddedSize(), 0.0);
+    for (std::size_t n = 0; n < padded_.size(); ++n) {
+      const std::size_t i = padded_[n];
+      if (nodes_.constraint[i] != kFree) up_y_[i] = unit_strain_ * (sd_.positionY(sd_.localY(i)) - yc);
+    }
+    u1_x_ = up_x_;
+    u1_y_ = up_y_;
+    sx_.assign(sd_.paddedSize(), 0.0);
+    sy_.assign(sd_.paddedSize(), 0.0);
+    fx_.assign(sd_.paddedSize(), 0.0);
+    fy_.assign(sd_.paddedSize(), 0.0);
+    x_.assign(system_->dofCount(), 0.0);
+  }
 
   void scatter(const double* x, std::vector<double>& ux, std::vector<double>& uy, const std::vector<double>* px,
                const std::vector<double>* py) {
