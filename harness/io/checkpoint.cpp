@@ -40,6 +40,7 @@ class Writer {
   void i32(std::int32_t v) { le(static_cast<std::uint32_t>(v), 4); }
   void f64(double v) { le(std::bit_cast<std::uint64_t>(v), 8); }
   void bytes(std::string_view b) { s_.append(b); }
+  void reserve(std::size_t n) { s_.reserve(n); }
   std::string& str() { return s_; }
 
  private:
@@ -165,7 +166,14 @@ std::string serializeCheckpoint(const CheckpointData& d) {
   if (d.damage.size() != n) throw std::invalid_argument("checkpoint: damage does not hold nx*ny values");
   if (d.bond_bits.size() != bondWordCount(n, d.forward_count))
     throw std::invalid_argument("checkpoint: bond bits do not hold nx*ny*F bits");
+  // The file's exact size up front: a checkpoint is the largest buffer of a run
+  // (docs/reliability.md, "Memory"), and growing it by doubling would hold up to
+  // twice its size at once.
+  std::size_t size = sizeof kMagic + 4 + 4 + 8 + 8 + 4 * 4 + n * (6 * 8 + 2) + d.bond_bits.size() * 8 + 4 + 8;
+  for (const auto& [key, value] : d.solver)
+    size += 4 + key.size() + 1 + (std::holds_alternative<std::string>(value) ? 8 + std::get<std::string>(value).size() : 8);
   Writer w;
+  w.reserve(size);
   w.bytes(std::string_view(kMagic, sizeof kMagic));
   w.u32(kCheckpointVersion);
   w.u32(0);
@@ -209,7 +217,7 @@ std::string serializeCheckpoint(const CheckpointData& d) {
   for (int i = 0; i < 8; ++i) s[16 + i] = static_cast<char>((total >> (8 * i)) & 0xff);
   const std::uint64_t h = fnv1a(s);
   for (int i = 0; i < 8; ++i) s.push_back(static_cast<char>((h >> (8 * i)) & 0xff));
-  return s;
+  return std::move(s);  // s names the writer's buffer: moved out, not copied
 }
 
 CheckpointData parseCheckpoint(std::string_view b, const std::string& name) {
