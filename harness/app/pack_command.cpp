@@ -7,7 +7,9 @@
 #include <memory>
 #include <string>
 
+#include "harness/run/run_memory.hpp"
 #include "harness/sample/packing.hpp"
+#include "harness/scene/scene.hpp"
 
 namespace perigrain {
 
@@ -48,6 +50,11 @@ void runPack(const PackArgs& a) {
     badValue("--dispersion must be in [0, 0.5) (got " + num(a.dispersion) + ")");
   if (!(a.aspect > 0)) badValue("--aspect must be > 0 (got " + num(a.aspect) + ")");
   if (!(a.phi0 >= 0.5 && a.phi0 <= 0.88)) badValue("--phi0 must be in [0.5, 0.88] (got " + num(a.phi0) + ")");
+  try {
+    refuseIfPackMemoryExceeds(a.grains, availableMemoryBytes());
+  } catch (const SceneError& e) {
+    badValue(e.detail);
+  }
 
   PackingOptions opt;
   opt.grains = a.grains;

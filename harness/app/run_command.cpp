@@ -3,6 +3,7 @@
 #include "harness/app/run_command.hpp"
 
 #include <fmt/format.h>
+#include <malloc.h>
 
 #include <cstdio>
 #include <cstdlib>
@@ -48,6 +49,12 @@ void addRunCommand(CLI::App& app) {
     }
     o->out_given = out_opt->count() > 0;
     o->figures = !*no_figures;
+    // Buffers from 256 KiB up (the gathers of snapshots and checkpoints) go back to
+    // the system when freed. glibc's default threshold rises to the largest block
+    // freed so far (up to 32 MiB), after which such buffers come from the heap and
+    // their pages stay resident: a 1024 x 1024-node run then peaked at 239 MB
+    // instead of 201 MB, above the estimate it prints (harness/run/run_memory.hpp).
+    mallopt(M_MMAP_THRESHOLD, 256 * 1024);
     int code;
     try {
       code = runScene(*o);

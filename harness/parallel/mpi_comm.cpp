@@ -198,6 +198,16 @@ int worldSize() {
   return s;
 }
 
+int worldRanksOnThisHost() {
+  if (worldSize() <= 1) return 1;
+  MPI_Comm host = MPI_COMM_NULL;
+  MPI_Comm_split_type(MPI_COMM_WORLD, MPI_COMM_TYPE_SHARED, 0, MPI_INFO_NULL, &host);
+  int s = 1;
+  MPI_Comm_size(host, &s);
+  MPI_Comm_free(&host);
+  return s;
+}
+
 void abortAllRanks(int code) {
   if (mpiActive() && worldSize() > 1) MPI_Abort(MPI_COMM_WORLD, code);
   std::exit(code);

@@ -91,6 +91,9 @@ class MpiSession {
 bool mpiActive();
 int worldRank();  // 0 without MPI
 int worldSize();  // 1 without MPI
+// Ranks of the world that share this rank's host (its memory); 1 without MPI.
+// Collective over the world.
+int worldRanksOnThisHost();
 [[noreturn]] void abortAllRanks(int code);  // MPI_Abort when active, std::exit otherwise
 
 // The communicator for an nx x ny grid: MPI (2D Cartesian, MPI_Dims_create) when

@@ -26,6 +26,7 @@
 #include "harness/parallel/gather.hpp"
 #include "harness/parallel/mpi_comm.hpp"
 #include "harness/run/output_dir.hpp"
+#include "harness/run/run_memory.hpp"
 #include "harness/run/run_outputs.hpp"
 #include "harness/run/units.hpp"
 #include "harness/sample/sample.hpp"
@@ -64,7 +65,7 @@ std::size_t countBonds(const AnyLayout& any, const Sample& s, const BondState& s
 }
 
 void printConstants(const Scene& scene, const Sample& s, const DerivedConstants& dc, const BondPhysics& physics,
-                    std::size_t bonds, double bytes, double dt_crit) {
+                    std::size_t bonds, double dt_crit) {
   fmt::print("scene            {}\n", scene.source);
   fmt::print("grid             {} x {} nodes, dx = {:.6g}, horizon m = {} (h = {:.6g}), {} neighbours\n", s.sd.nx,
              s.sd.ny, s.sd.dx, scene.sample.horizon, dc.horizon, s.horizon.size());
@@ -86,7 +87,6 @@ void printConstants(const Scene& scene, const Sample& s, const DerivedConstants&
   fmt::print("damping          gamma = {:.6g} (zeta = {} of omega_1 = {:.6g})\n", dc.gamma, scene.solver.damping,
              dc.lowest_omega);
   for (const auto& l : accuracyPresetLines(scene, /*solver_units=*/true)) fmt::print("accuracy         {}\n", l);
-  fmt::print("memory           {:.1f} MiB ({:.1f} bytes per node)\n", bytes * s.sd.ownedCount() / (1 << 20), bytes);
 }
 
 // `--restart DIR`: the run in DIR continues with DIR's own resolved scene; only the
@@ -183,6 +183,9 @@ class RunDriver {
                               checkpoints);
   }
   int outputFailed(const FileError& e);
+  double memoryEstimateBytes() const {
+    return static_cast<double>(event_memory_ ? event_memory_->total() : run_memory_.total());
+  }
 
   const RunOptions& o_;
   const bool restart_;
@@ -191,7 +194,7 @@ class RunDriver {
   Scene user_scene_, scene_;  // as written, and in solver units
   UnitScales units_;
   bool event_ = false;
-  std::int64_t available_ = -1;  // MemAvailable (event solver only)
+  std::int64_t available_ = -1;  // MemAvailable at the start
   std::optional<Sample> sample_storage_;  // the whole grid, on every rank
   Sample* whole_ = nullptr;
   std::unique_ptr<DomainComm> comm_;
@@ -212,6 +215,8 @@ class RunDriver {
   std::size_t bonds_ = 0;
   double bytes_per_node_ = 0;
   std::optional<EventMemoryEstimate> event_memory_;
+  RunMemoryEstimate run_memory_;  // snap-back runs
+  std::int64_t peak_resident_ = -1;  // VmHWM, the largest over ranks
   double dt_crit_ = 0;
   std::vector<std::string> warnings_;
   int run_threads_ = 1;
@@ -228,7 +233,7 @@ class RunDriver {
 
 
 // The scene as written (with --set and --layout) and in solver units; a scene far
-// too large for the event solver is refused before it is meshed.
+// too large for the memory is refused before it is meshed.
 void RunDriver::prepareScene() {
   const std::string scene_path = restart_ ? restartScenePath(o_) : o_.scene_path;
   user_scene_ = scene_path.empty() ? defaultScene(o_.sets) : loadScene(scene_path, o_.sets);
@@ -236,13 +241,19 @@ void RunDriver::prepareScene() {
   units_ = unitScales(user_scene_);
   scene_ = toSolverUnits(user_scene_);
   event_ = scene_.solver.method == "event";
-  if (!event_) return;
+  available_ = availableMemoryBytes();
+  if (!event_) {
+    // The history is sized by max_steps here (no time step yet); prepareLayout
+    // checks again with the time step.
+    run_memory_ = estimateRunMemory(scene_, worldSize(), worldRanksOnThisHost(), omp_get_max_threads(), 0.0);
+    refuseIfRunMemoryExceeds(run_memory_, available_, scene_.source);
+    return;
+  }
   // The event loop runs on EventOptions::threads (one). Set before the first
   // parallel region, so that OpenMP's pool is no larger than the loop's teams: an
   // idle larger pool made every region of the one-thread loop cost milliseconds
   // on shared cores (docs/performance.md, "Event solver").
   omp_set_num_threads(eventOptionsOf(scene_).threads);
-  available_ = memAvailableBytes();
   refuseIfEventMemoryExceeds(
       eventMemoryModel(std::lround(scene_.sample.width * scene_.sample.nodes_per_diameter),
                        std::lround(scene_.sample.height * scene_.sample.nodes_per_diameter), scene_.sample.horizon,
@@ -311,12 +322,20 @@ void RunDriver::prepareLayout() {
   // quasi-static by construction, so rate, kappa and damping do not apply to it.
   if (!event_) warnings_ = sceneRegimeWarnings(scene_, dc_);
   run_threads_ = omp_get_max_threads();
+  if (!event_) {
+    run_memory_ = estimateRunMemory(scene_, comm.size(), run_memory_.ranks_on_host, run_threads_,
+                                    scene_.solver.dt_factor * dt_crit_);
+    refuseIfRunMemoryExceeds(run_memory_, available_, scene_.source);
+  }
 }
 
 int RunDriver::printCheck() const {
   if (comm_->rank() != 0) return kExitOk;
-  printConstants(scene_, *whole_, dc_, *physics_, bonds_, bytes_per_node_, dt_crit_);
-  if (event_memory_) fmt::print("event solver     {}\n", describeEventMemory(*event_memory_, available_));
+  printConstants(scene_, *whole_, dc_, *physics_, bonds_, dt_crit_);
+  if (event_memory_)
+    fmt::print("event solver     {}\n", describeEventMemory(*event_memory_, available_));
+  else
+    fmt::print("memory           {}\n", describeRunMemory(run_memory_, available_));
   const OutputSize out = outputSizeOf(scene_);
   fmt::print("outputs          about {:.1f} MB on disk ({:.1f} MB at most, while checkpoints are kept)\n",
              out.final_bytes / 1e6, out.peak_bytes / 1e6);
@@ -331,9 +350,12 @@ void RunDriver::announce() const {
   const std::string ranks = comm.size() > 1 ? fmt::format("{} ranks ({} x {}) x ", comm.size(),
                                                           comm.decomposition().px, comm.decomposition().py)
                                             : std::string();
-  fmt::print(stderr, "perigrain run: {} x {} nodes, {} bonds, {} grains (phi = {:.3f}), layout {}, {}{} threads -> {}\n",
+  fmt::print(stderr,
+             "perigrain run: {} x {} nodes, {} bonds, {} grains (phi = {:.3f}), layout {}, {}{} threads, peak memory "
+             "about {:.0f} MB{} -> {}\n",
              whole_->sd.nx, whole_->sd.ny, bonds_, whole_->grain_count, whole_->meshed_phi, scene_.solver.layout, ranks,
-             run_threads_, restart_ ? o_.restart : o_.out_dir);
+             run_threads_, memoryEstimateBytes() / 1e6, comm.size() > 1 ? " per rank" : "",
+             restart_ ? o_.restart : o_.out_dir);
 }
 
 // Rank 0 locks --out (a second concurrent run is refused) and, unless --restart
@@ -519,6 +541,7 @@ int RunDriver::finish() {
   const GrainDamage damage = grainDamage(local, comm);
   outputs_->finish(local.nodes, out.steps, out.time, out.strain);
   std::visit([&](const auto& l) { writeBrokenBonds(dir_, l, local, state_, comm); }, *layout_);
+  peak_resident_ = comm.maxInt64(peakResidentBytes());  // after the last gather: the figures are drawn apart
   const int finish_code = out.stop_signal ? 128 + out.stop_signal : (out.full_failure ? kExitOk : kExitNotFinished);
   if (comm.rank() != 0) return result_.code == kExitUnstable ? result_.code : finish_code;
   // A run that ended (not stopped by a signal, not unstable) needs its checkpoints no
@@ -623,6 +646,10 @@ void RunDriver::writeSummary(const GrainDamage& damage, std::uint64_t checksum) 
   j["stop_signal"] = out.stop_signal;  // 2 (SIGINT) / 15 (SIGTERM) when stopped early, else 0
   j["restarted_from_step"] = restarted_from_ >= 0 ? nlohmann::json(restarted_from_) : nlohmann::json(nullptr);
   j["threads"] = run_threads_;
+  // The estimate `run --check` prints and the measured peak resident set (VmHWM)
+  // of the largest rank, in MB (1e6 bytes).
+  j["memory_estimate_mb"] = std::round(memoryEstimateBytes() / 1e5) / 10;
+  j["peak_memory_mb"] = peak_resident_ >= 0 ? nlohmann::json(std::round(peak_resident_ / 1e5) / 10) : nlohmann::json(nullptr);
   j["state_checksum"] = fmt::format("{:016x}", checksum);
   writeFileAtomic((dir_ / "summary.json").string(), j.dump(2) + "\n");
 }

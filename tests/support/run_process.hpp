@@ -4,6 +4,7 @@
 #pragma once
 #include <fcntl.h>
 #include <signal.h>
+#include <sys/resource.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -29,6 +30,7 @@ struct ProcResult {
   int exit_code = -1;  // WEXITSTATUS, or -1 if the process did not exit normally
   int term_signal = 0; // the signal that killed it (a crash), 0 if none
   bool timed_out = false;
+  long max_rss_kib = -1; // the process's peak resident set (wait4's ru_maxrss), -1 if not known
   std::string out, err;
   double seconds = 0;
   std::string describe() const {
@@ -135,11 +137,15 @@ inline ProcResult runProgram(const std::string& program, const std::vector<std::
   }
   ProcResult r;
   int status = 0;
+  struct rusage usage{};
   std::optional<std::chrono::steady_clock::time_point> seen;
   bool signalled = false;
   while (true) {
-    const pid_t w = waitpid(pid, &status, WNOHANG);
-    if (w == pid) break;
+    const pid_t w = wait4(pid, &status, WNOHANG, &usage);
+    if (w == pid) {
+      r.max_rss_kib = usage.ru_maxrss;
+      break;
+    }
     if (stop.signal && !signalled) {
       if (!seen && fs::exists(stop.when_exists)) seen = std::chrono::steady_clock::now();
       if (seen && std::chrono::steady_clock::now() - *seen > std::chrono::duration<double>(stop.delay_s)) {
