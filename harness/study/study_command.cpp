@@ -12,6 +12,7 @@
 #include <csignal>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -196,9 +197,12 @@ pid_t spawnRun(const StudyOptions& o, const std::vector<std::string>& args, int 
   return pid;
 }
 
-// Runs every unfinished run of the study; returns the number of failed runs (no summary).
+// Runs every unfinished run of the study; returns the number of failed runs (no
+// summary). `killed`: runs ended by a signal the study did not send (SIGKILL by a
+// user or the OOM killer): not failures of the run, so not marked failed; the
+// next call continues them from their checkpoints.
 int executeRuns(const StudyOptions& o, const Study& s, const std::vector<StudyRun>& runs, const Paths& P,
-                bool& interrupted) {
+                bool& interrupted, int& killed) {
   const int cores = std::max(1u, std::thread::hardware_concurrency());
   const int jobs = std::max(1, o.jobs);
   const int ranks = std::max(1, o.mpi);
@@ -287,6 +291,12 @@ int executeRuns(const StudyOptions& o, const Study& s, const std::vector<StudyRu
       if (code != 0 && !o.quiet)
         fmt::print(stderr, "{}study: run {} exited with code {} (summary written; see {})\n", tty ? "\n" : "", r.id,
                    code, P.log(r.id).string());
+    } else if (WIFSIGNALED(status)) {
+      ++killed;
+      if (!o.quiet)
+        fmt::print(stderr, "{}study: run {} was killed by signal {} ({}) before it finished; the next call continues it "
+                           "from its checkpoint; log: {}\n",
+                   tty ? "\n" : "", r.id, WTERMSIG(status), strsignal(WTERMSIG(status)), P.log(r.id).string());
     } else {
       ++failed;
       writeFileAtomic(P.failedMark(r.id).string(),
@@ -313,7 +323,8 @@ int executeRuns(const StudyOptions& o, const Study& s, const std::vector<StudyRu
   }
   restoreStopSignalHandlers();
   if (!o.quiet && !interrupted)
-    fmt::print(stderr, "study: {} runs in {} ({} failed)\n", done, hms(elapsed()), failed);
+    fmt::print(stderr, "study: {} runs in {} ({} failed{})\n", done, hms(elapsed()), failed,
+               killed > 0 ? fmt::format(", {} killed", killed) : std::string());
   return failed + failed_before;
 }
 
@@ -715,12 +726,19 @@ int runStudy(const StudyOptions& o) {
     return 0;
   }
   bool interrupted = false;
-  const int failed = executeRuns(o, s, runs, P, interrupted);
+  int killed = 0;
+  const int failed = executeRuns(o, s, runs, P, interrupted, killed);
   if (interrupted) return 5;  // not 130: main maps codes above 100 to 2 (bad input)
   const int post_errors = aggregate(P.root, o.quiet);
   if (!o.no_figures) makeFigures(P.root, o.quiet);
   if (failed > 0) fmt::print(stderr, "study: {} runs failed (see {}/runs/*.failed)\n", failed, P.root.string());
-  return failed > 0 || post_errors > 0 ? 1 : 0;
+  if (failed > 0 || post_errors > 0) return 1;
+  if (killed > 0) {
+    fmt::print(stderr, "study: {} runs were killed before they finished; run the same command again to continue "
+                       "them\n", killed);
+    return 5;  // interrupted: the aggregate above lacks them
+  }
+  return 0;
 }
 
 }  // namespace
