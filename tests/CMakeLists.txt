@@ -55,7 +55,7 @@ target_link_libraries(test_event_compare PRIVATE perigrain_harness GTest::gtest_
 target_compile_definitions(test_event_compare PRIVATE PERIGRAIN_EVENT_COMPARE PERIGRAIN_BIN="$<TARGET_FILE:perigrain>")
 gtest_discover_tests(test_event_compare DISCOVERY_TIMEOUT 60
   PROPERTIES TIMEOUT 7200 LABELS slow ENVIRONMENT "PERIGRAIN_COMPARE_SMALL=1")
-foreach(t test_bad_input test_crash_safety test_faults test_memory)
+foreach(t test_bad_input test_crash_safety test_faults test_memory test_study_soak)
   add_executable(${t} ${t}.cpp)
   target_link_libraries(${t} PRIVATE GTest::gtest_main nlohmann_json::nlohmann_json hdf5::hdf5)
   target_compile_definitions(${t} PRIVATE PERIGRAIN_BIN="$<TARGET_FILE:perigrain>")
@@ -66,6 +66,9 @@ gtest_discover_tests(test_bad_input DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 gtest_discover_tests(test_faults DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 # The memory estimate against the measured peak resident set; the refusals.
 gtest_discover_tests(test_memory DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+# A study whose runs are SIGKILLed at random, resumed to the undisturbed aggregate: slow.
+target_compile_definitions(test_study_soak PRIVATE PERIGRAIN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+gtest_discover_tests(test_study_soak DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 1800 LABELS slow)
 gtest_discover_tests(test_crash_safety DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900 LABELS slow)
 # --- parametric study: parser/presets fast; the smoke preset end to end (seconds) ---
 perigrain_test(test_study test_study.cpp)
