@@ -29,9 +29,9 @@ constexpr double kNodeFieldBytes = 6 * 8 + 1 + 4 + 2 + 1;
 // A history.csv row (12 numbers in full precision and the event name).
 constexpr double kHistoryRowBytes = 200;
 // `perigrain pack`'s own peak resident set without HDF5 files open.
-constexpr double kPackProcessBytes = 16.0 * kMiB;
+constexpr double kPackProcessBytes = 14.0 * kMiB;
 // A packing's disk: position, radius, velocity, force, FIRE's state, cell lists.
-constexpr double kPackBytesPerDisk = 200;
+constexpr double kPackBytesPerDisk = 220;
 // Broken bonds of a sample broken in two, per node of the grid (a crack one
 // horizon wide across the width: well under one bond per node), as text.
 constexpr double kBrokenBondTextPerNode = 0.5 * 20;
