@@ -592,9 +592,12 @@ int gripRows(const std::string& check_out) {
 }
 
 // Stdout of --check without its first line ("scene <source>"), i.e. the values.
+// What `run --check` derives from the scene: its output after the "scene" line, with
+// the machine's MemAvailable (which changes between two calls) cut from the memory line.
 std::string checkValues(const std::string& out) {
   const auto nl = out.find('\n');
-  return nl == std::string::npos ? std::string{} : out.substr(nl + 1);
+  if (nl == std::string::npos) return {};
+  return std::regex_replace(out.substr(nl + 1), std::regex("; MemAvailable [^\n]*"), "");
 }
 
 // Secant stiffness of an elastic jump's row against the row before it: equal but for
