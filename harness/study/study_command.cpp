@@ -12,6 +12,7 @@
 #include <csignal>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -200,6 +201,10 @@ pid_t spawnRun(const StudyOptions& o, const std::vector<std::string>& args, int 
 struct RunCounts {
   std::size_t total = 0, to_run = 0;
   int skipped = 0, failed_before = 0, done = 0, failed = 0;
+  // Ended by a signal the study did not send (SIGKILL by a user or the OOM
+  // killer): not failures of the run, so not marked failed; the next call
+  // continues them from their checkpoints.
+  int killed = 0;
 };
 
 // The runs to start: not finished, and not failed before unless --retry-failed
@@ -277,13 +282,23 @@ class ProgressLine {
 };
 
 // A run that has exited: done when it left a finished summary (exit 0, full
-// failure, or 3/4 with a summary: the aggregation reads which), else failed and marked.
-void recordExit(const StudyOptions& o, const Paths& P, const std::string& id, int code, bool tty, RunCounts& c) {
+// failure, or 3/4 with a summary: the aggregation reads which), killed (see
+// RunCounts) when a signal ended it, else failed and marked.
+void recordExit(const StudyOptions& o, const Paths& P, const std::string& id, int status, bool tty, RunCounts& c) {
+  const int code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
   if (P.finished(id)) {
     ++c.done;
     if (code != 0 && !o.quiet)
       fmt::print(stderr, "{}study: run {} exited with code {} (summary written; see {})\n", tty ? "\n" : "", id, code,
                  P.log(id).string());
+    return;
+  }
+  if (WIFSIGNALED(status)) {
+    ++c.killed;
+    if (!o.quiet)
+      fmt::print(stderr, "{}study: run {} was killed by signal {} ({}) before it finished; the next call continues it "
+                         "from its checkpoint; log: {}\n",
+                 tty ? "\n" : "", id, WTERMSIG(status), strsignal(WTERMSIG(status)), P.log(id).string());
     return;
   }
   ++c.failed;
@@ -304,9 +319,10 @@ void stopRuns(const StudyOptions& o, const std::vector<Child>& running) {
                running.size());
 }
 
-// Runs every unfinished run of the study; returns the number of failed runs (no summary).
+// Runs every unfinished run of the study; returns the number of failed runs (no
+// summary); `killed`: see RunCounts.
 int executeRuns(const StudyOptions& o, const Study& s, const std::vector<StudyRun>& runs, const Paths& P,
-                bool& interrupted) {
+                bool& interrupted, int& killed) {
   const int jobs = std::max(1, o.jobs);
   const int threads = threadsPerRun(o);
   RunCounts c;
@@ -338,10 +354,9 @@ int executeRuns(const StudyOptions& o, const Study& s, const std::vector<StudyRu
     const auto it = std::find_if(running.begin(), running.end(), [&](const Child& ch) { return ch.pid == pid; });
     if (it == running.end()) continue;
     const StudyRun& r = runs[it->run];
-    const int code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
     running.erase(it);
     if (stopRequested()) break;
-    recordExit(o, P, r.id, code, progress.tty(), c);
+    recordExit(o, P, r.id, status, progress.tty(), c);
     progress.print(c, running.size(), true);
   }
   if (stopRequested()) {
@@ -353,7 +368,9 @@ int executeRuns(const StudyOptions& o, const Study& s, const std::vector<StudyRu
   }
   restoreStopSignalHandlers();
   if (!o.quiet && !interrupted)
-    fmt::print(stderr, "study: {} runs in {} ({} failed)\n", c.done, hms(progress.elapsed()), c.failed);
+    fmt::print(stderr, "study: {} runs in {} ({} failed{})\n", c.done, hms(progress.elapsed()), c.failed,
+               c.killed > 0 ? fmt::format(", {} killed", c.killed) : std::string());
+  killed = c.killed;
   return c.failed + c.failed_before;
 }
 
@@ -815,12 +832,19 @@ int runStudy(const StudyOptions& o) {
     return 0;
   }
   bool interrupted = false;
-  const int failed = executeRuns(o, s, runs, P, interrupted);
+  int killed = 0;
+  const int failed = executeRuns(o, s, runs, P, interrupted, killed);
   if (interrupted) return 5;  // not 130: main maps codes above 100 to 2 (bad input)
   const int post_errors = aggregate(P.root, o.quiet);
   if (!o.no_figures) makeFigures(P.root, o.quiet);
   if (failed > 0) fmt::print(stderr, "study: {} runs failed (see {}/runs/*.failed)\n", failed, P.root.string());
-  return failed > 0 || post_errors > 0 ? 1 : 0;
+  if (failed > 0 || post_errors > 0) return 1;
+  if (killed > 0) {
+    fmt::print(stderr, "study: {} runs were killed before they finished; run the same command again to continue "
+                       "them\n", killed);
+    return 5;  // interrupted: the aggregate above lacks them
+  }
+  return 0;
 }
 
 // The keys of [study]: name, scene (relative to the study file), set.
