@@ -75,19 +75,23 @@ std::vector<ZooScene> zoo() {
 struct HistoryFindings {
   int equilibria = 0, bad_equilibria = 0;
   std::vector<double> energy_per_relaxation;  // kappa units
+  std::vector<double> steps_per_relaxation;   // from the first cut to the equilibrium that ends it
 };
 
 HistoryFindings readFindings(const fs::path& dir, double tolerance, double kappa) {
   HistoryFindings f;
   const HistoryTable h = readHistoryTable(dir / "history.csv");
   const int ev = h.column("event"), st = h.column("stress_over_sigma_m"), res = h.column("residual"),
-            en = h.column("released_energy");
-  if (ev < 0 || st < 0 || res < 0 || en < 0) return f;
+            en = h.column("released_energy"), sp = h.column("step");
+  if (ev < 0 || st < 0 || res < 0 || en < 0 || sp < 0) return f;
   bool snapback_since = false;
-  double energy_at_end = 0;
+  double energy_at_end = 0, first_cut_step = 0;
   for (const auto& row : h.rows) {
-    if (static_cast<int>(row.size()) <= std::max({ev, st, res, en})) continue;
-    if (row[ev] == "snapback") snapback_since = true;
+    if (static_cast<int>(row.size()) <= std::max({ev, st, res, en, sp})) continue;
+    if (row[ev] == "snapback" && !snapback_since) {
+      snapback_since = true;
+      first_cut_step = std::stod(row[sp]);
+    }
     if (row[ev] != "equilibrium") continue;
     ++f.equilibria;
     const bool ok = !row[res].empty() && std::stod(row[res]) <= tolerance && std::stod(row[st]) >= 0.0;
@@ -95,6 +99,7 @@ HistoryFindings readFindings(const fs::path& dir, double tolerance, double kappa
     if (!snapback_since) continue;  // an equilibrium that ends no relaxation
     const double e = std::stod(row[en]);
     f.energy_per_relaxation.push_back((e - energy_at_end) / kappa);
+    f.steps_per_relaxation.push_back(std::stod(row[sp]) - first_cut_step);
     energy_at_end = e;
     snapback_since = false;
   }
@@ -137,6 +142,8 @@ ordered_json zooEntry(const ZooScene& z, const DriverRun& r) {
       f.energy_per_relaxation.empty() ? std::nan("")
                                       : *std::max_element(f.energy_per_relaxation.begin(), f.energy_per_relaxation.end());
   j["fraction_within_kappa_band"] = fractionWithin(f.energy_per_relaxation, kKappaLow, kKappaHigh);
+  j["steps_per_relaxation_median"] = median(f.steps_per_relaxation);
+  j["max_equilibrium_imbalance"] = s.value("max_equilibrium_imbalance", std::nan(""));
   j["peak_stress_over_sigma_m"] = s.value("peak_stress_over_sigma_m", 0.0);
   j["grain_damage_d"] = s.value("grain_damage_d", 0.0);
   j["wall_seconds"] = s.value("wall_seconds", 0.0);
@@ -149,8 +156,11 @@ ordered_json zooEntry(const ZooScene& z, const DriverRun& r) {
 
 ordered_json runZoo(const QuasiStaticOptions& o, const std::string& exe, const fs::path& out) {
   std::vector<ZooScene> scenes;
-  for (const auto& z : zoo())
-    if (!o.quick || z.quick) scenes.push_back(z);
+  for (auto z : zoo())
+    if (!o.quick || z.quick) {
+      z.sets.insert(z.sets.end(), o.sets.begin(), o.sets.end());
+      scenes.push_back(std::move(z));
+    }
   std::vector<ordered_json> entries(scenes.size());
   inParallel(scenes.size(), o.jobs, [&](std::size_t i) {
     const DriverRun r =
@@ -190,6 +200,7 @@ ordered_json runValidation(const QuasiStaticOptions& o, const std::string& exe, 
   ro.out = o.reference;
   ro.reuse = true;
   ro.jobs = o.jobs;
+  ro.small_only = true;  // the validation compares the small cases
   runReference(ro);
   std::ifstream in(fs::path(o.reference) / "reference.json");
   const auto refs = ordered_json::parse(in, nullptr, false);
@@ -207,6 +218,7 @@ ordered_json runValidation(const QuasiStaticOptions& o, const std::string& exe, 
     for (const auto& s : jobs[i].ref.at("sets"))
       if (s.get<std::string>() != "solver.method=event") sets.push_back(s.get<std::string>());
     sets.push_back("solver.accuracy=" + jobs[i].preset);
+    sets.insert(sets.end(), o.sets.begin(), o.sets.end());
     const std::string name = jobs[i].ref.at("name").get<std::string>() + "_" + jobs[i].preset;
     const DriverRun r = runDriverCase(exe, out / "validation" / name, sets, out / "logs" / (name + ".log"), o.reuse);
     entries[i] = validationEntry(jobs[i].ref, jobs[i].preset, r, o.reference);
@@ -215,14 +227,16 @@ ordered_json runValidation(const QuasiStaticOptions& o, const std::string& exe, 
 }
 
 void printTables(const ordered_json& zoo_entries, const ordered_json& validation) {
-  fmt::print("| zoo scene | nodes | steps | crossed at | after/before | equilibria (bad) | relaxations | E/relaxation "
-             "median (kappa) | in [0.5, 2] kappa | pass |\n|---|---|---|---|---|---|---|---|---|---|\n");
+  fmt::print("| zoo scene | nodes | steps | crossed at | after/before | equilibria (bad) | largest imbalance | "
+             "relaxations | steps per relaxation (median) | E/relaxation median (kappa) | in [0.5, 2] kappa | pass "
+             "|\n|---|---|---|---|---|---|---|---|---|---|---|---|\n");
   for (const auto& z : zoo_entries)
-    fmt::print("| {} | {} | {} | {} | {:.2f} | {} ({}) | {} | {:.2f} | {:.0f}% | {} |\n", z["name"].get<std::string>(),
-               z["nodes"].get<std::int64_t>(), z["steps"].get<std::int64_t>(),
+    fmt::print("| {} | {} | {} | {} | {:.2f} | {} ({}) | {:.1f}% | {} | {:.0f} | {:.2f} | {:.0f}% | {} |\n",
+               z["name"].get<std::string>(), z["nodes"].get<std::int64_t>(), z["steps"].get<std::int64_t>(),
                z["crack_crossed_step"].get<std::int64_t>(), z["steps_after_over_before_crossing"].get<double>(),
-               z["equilibria"].get<int>(), z["bad_equilibria"].get<int>(), z["relaxations"].get<std::size_t>(),
-               z["energy_per_relaxation_median_kappa"].get<double>(),
+               z["equilibria"].get<int>(), z["bad_equilibria"].get<int>(),
+               100 * z["max_equilibrium_imbalance"].get<double>(), z["relaxations"].get<std::size_t>(),
+               z["steps_per_relaxation_median"].get<double>(), z["energy_per_relaxation_median_kappa"].get<double>(),
                100 * z["fraction_within_kappa_band"].get<double>(), z["pass"].get<bool>() ? "yes" : "**no**");
   if (validation.empty()) return;
   fmt::print("\n| reference scene | preset | peak vs exact | d - d_exact | broken-bond overlap (Jaccard) | kernel "

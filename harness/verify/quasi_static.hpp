@@ -14,6 +14,7 @@
 // every zoo scene passes, 1 otherwise; the validation is measured, not passed/failed.
 #pragma once
 #include <string>
+#include <vector>
 
 namespace perigrain {
 
@@ -24,6 +25,7 @@ struct QuasiStaticOptions {
   bool validate = true;   // run the validation against the event solver
   bool reuse = false;
   int jobs = 2;
+  std::vector<std::string> sets;  // scene overrides (KEY=VALUE) for every zoo and validation run
 };
 
 int runQuasiStatic(const QuasiStaticOptions& options);

@@ -111,7 +111,8 @@ int runReference(const ReferenceOptions& o) {
   fs::create_directories(out / "runs");
   fs::create_directories(out / "logs");
   const std::string exe = selfExe();
-  const std::vector<ReferenceCase> suite = referenceSuite();
+  std::vector<ReferenceCase> suite = referenceSuite();
+  if (o.small_only) std::erase_if(suite, [](const ReferenceCase& c) { return c.large; });
   std::vector<RunRecord> records(suite.size());
   std::fprintf(stderr, "perigrain verify --reference: %zu event-solver runs -> %s\n", suite.size(), out.c_str());
   // The small cases `jobs` at a time, in suite order; then the large ones alone.

@@ -29,6 +29,7 @@ struct ReferenceOptions {
   std::string out = "out/reference";
   bool reuse = false;  // a finished run of the same resolved scene is read, not rerun
   int jobs = 2;        // small runs at a time, one thread each
+  bool small_only = false;  // the small cases only (what the snap-back validation compares against)
 };
 
 int runReference(const ReferenceOptions& options);

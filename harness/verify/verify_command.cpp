@@ -1419,6 +1419,7 @@ struct VerifyOptions {
   std::string reference_dir = "out/reference";
   std::string only;
   int jobs = 2;
+  std::vector<std::string> sets;
 };
 
 void addVerifyOptions(CLI::App* v, VerifyOptions& o) {
@@ -1443,6 +1444,9 @@ void addVerifyOptions(CLI::App* v, VerifyOptions& o) {
               "(same physics) instead of running it again");
   v->add_option("--out", o.out, "Output directory (verify.json, accuracy_*.png, runs/)")->capture_default_str();
   v->add_option("--only", o.only, "Run one section: elasticity, fracture_energy, lefm, composites, stability, snapback");
+  v->add_option("--set", o.sets,
+                "--quasi-static: KEY=VALUE scene override for every zoo and validation run (repeatable), e.g. "
+                "solver.relaxation=adr");
 }
 
 // Runs one mode of verify: an exception is reported and exits 1, a non-zero code exits with it.
@@ -1465,6 +1469,16 @@ void checkVerifyOptions(const VerifyOptions& o) {
                          "(--quick goes alone or with --quasi-static)\n");
     throw CLI::RuntimeError(2);
   }
+  if (!o.sets.empty() && !o.quasi_static) {
+    std::fprintf(stderr, "perigrain verify: --set goes with --quasi-static only\n");
+    throw CLI::RuntimeError(2);
+  }
+  for (const auto& kv : o.sets)
+    if (kv.find('=') == std::string::npos || kv.front() == '=') {
+      std::fprintf(stderr, "perigrain verify: --set %s: expected KEY=VALUE (a scene key, as for perigrain run --set)\n",
+                   kv.c_str());
+      throw CLI::RuntimeError(2);
+    }
   if (!o.only.empty() && !o.quasi_static && !o.reference &&
       std::none_of(std::begin(kSections), std::end(kSections), [&](const char* n) { return o.only == n; })) {
     std::fprintf(stderr,
@@ -1493,6 +1507,7 @@ void addVerifyCommand(CLI::App& app) {
         q.quick = o->quick;
         q.reuse = o->reuse;
         q.jobs = o->jobs;
+        q.sets = o->sets;
         return runQuasiStatic(q);
       });
     } else if (o->reference) {
