@@ -120,6 +120,12 @@ add_test(NAME verify_quasi_static
          COMMAND $<TARGET_FILE:perigrain> verify --quasi-static --jobs 2 --out ${CMAKE_BINARY_DIR}/verify_quasi_static
                  --reference-dir ${CMAKE_BINARY_DIR}/verify_reference)
 set_tests_properties(verify_quasi_static PROPERTIES TIMEOUT 7200 LABELS slow ENVIRONMENT "OMP_NUM_THREADS=1")
+# The same with adaptive relaxation for the states held at a fixed strain.
+add_test(NAME verify_quasi_static_adr
+         COMMAND $<TARGET_FILE:perigrain> verify --quasi-static --jobs 2 --out ${CMAKE_BINARY_DIR}/verify_quasi_static_adr
+                 --reference-dir ${CMAKE_BINARY_DIR}/verify_reference --set solver.relaxation=adr)
+set_tests_properties(verify_quasi_static_adr PROPERTIES TIMEOUT 7200 LABELS slow ENVIRONMENT "OMP_NUM_THREADS=1"
+                     DEPENDS verify_quasi_static)
 perigrain_kernel_test(test_halo_pack test_halo_pack.cpp)
 perigrain_kernel_test(test_layout_registry test_layout_registry.cpp)
 # --- outputs as the field's tools read them (Python: /usr/bin/python3 with meshio,

@@ -245,6 +245,26 @@ void printTables(const ordered_json& zoo_entries, const ordered_json& validation
     fmt::print("| {} | {} | {:+.1f}% | {:+.3f} | {:.2f} | {} |\n", v["scene"].get<std::string>(),
                v["preset"].get<std::string>(), 100 * v["peak_rel_error"].get<double>(), v["d_error"].get<double>(),
                v["jaccard"].get<double>(), v["kernel_passes"].get<std::int64_t>());
+  fmt::print("\n| preset | scenes | peak vs exact: median of abs / range | d - d_exact: largest abs | Jaccard: median "
+             "/ smallest | kernel passes, all scenes |\n|---|---|---|---|---|---|\n");
+  for (const char* preset : {"fast", "default", "fine"}) {
+    std::vector<double> peak, d, jac;
+    std::int64_t passes = 0;
+    for (const auto& v : validation) {
+      if (v["preset"].get<std::string>() != preset) continue;
+      peak.push_back(v["peak_rel_error"].get<double>());
+      d.push_back(std::abs(v["d_error"].get<double>()));
+      jac.push_back(v["jaccard"].get<double>());
+      passes += v["kernel_passes"].get<std::int64_t>();
+    }
+    if (peak.empty()) continue;
+    std::vector<double> abs_peak(peak.size());
+    std::transform(peak.begin(), peak.end(), abs_peak.begin(), [](double x) { return std::abs(x); });
+    fmt::print("| {} | {} | {:.1f}% / {:+.1f}% to {:+.1f}% | {:.3f} | {:.2f} / {:.2f} | {} |\n", preset, peak.size(),
+               100 * median(abs_peak), 100 * *std::min_element(peak.begin(), peak.end()),
+               100 * *std::max_element(peak.begin(), peak.end()), *std::max_element(d.begin(), d.end()),
+               median(jac), *std::min_element(jac.begin(), jac.end()), passes);
+  }
 }
 
 }  // namespace

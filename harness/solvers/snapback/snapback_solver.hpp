@@ -541,7 +541,7 @@ class SnapBackSolver {
     s_.residual_before = s_.residual;
     s_.residual = residual();
     const bool quiet = out_.steps - s_.last_break_step >= kCheckInterval;
-    bool ok = quiet && s_.residual <= scene_.solver.equilibrium_tolerance && !(s_.strain > 0 && s_.stress < 0);
+    bool ok = quiet && s_.residual <= scene_.solver.equilibrium_tolerance && !pullsInwards();
     if (ok) {
       s_.imbalance = halfImbalance() / std::max(std::abs(s_.stress), kFailureStress * out_.peak_stress);
       if (adr_) ok = s_.imbalance <= kAdrImbalance;
@@ -551,6 +551,15 @@ class SnapBackSolver {
                                                  remainingMotionTime())) == 0;
     s_.equilibrium_hits = ok ? s_.equilibrium_hits + 1 : 0;
     return s_.equilibrium_hits >= kEquilibriumHits;
+  }
+
+  // Under a positive extension a grip reaction that pulls the grips inwards is a
+  // state in mid-oscillation, except one that carries less than kFailureStress of
+  // the peak beyond it: pieces at rest on a ligament or a hinge, whose rotation
+  // (the bonds are geometrically nonlinear) can leave a slight compression.
+  bool pullsInwards() const {
+    if (!(s_.strain > 0 && s_.stress < 0)) return false;
+    return !(s_.total_breaks > 0 && -s_.stress <= kFailureStress * out_.peak_stress);
   }
 
   // How much longer (in the integrator's time) the state is expected to move: the
