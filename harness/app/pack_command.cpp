@@ -7,6 +7,7 @@
 #include <memory>
 #include <string>
 
+#include "harness/io/process.hpp"
 #include "harness/run/run_memory.hpp"
 #include "harness/sample/packing.hpp"
 #include "harness/scene/scene.hpp"
@@ -67,7 +68,10 @@ void runPack(const PackArgs& a) {
     const Packing p = generatePacking(opt);
     const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     writePacking(p, a.out);
-    if (!a.png.empty()) drawPacking(p, p.disks, a.png);
+    // The picture with matplotlib (PNG and an SVG beside it); without it, the built-in plotter's PNG.
+    if (!a.png.empty() && !drawFigures("perigrain pack", "pack/packing_figure.py", {a.out, a.png},
+                                       "the built-in plotter draws " + a.png))
+      drawPacking(p, p.disks, a.png);
     if (!a.quiet)
       std::printf("pack: N=%zu box=%.4fx%.4f phi0=%.4f max_overlap=%.3g%% hexatic=%.3f seconds=%.3f -> %s\n",
                   p.disks.size(), p.box_width, p.box_height, p.phi0, 100 * p.max_overlap, p.hexatic, seconds,
@@ -91,7 +95,9 @@ void addPackCommand(CLI::App& app) {
       ->capture_default_str();
   sub->add_option("--aspect", args->aspect, "Box aspect ratio W/H (> 0)")->capture_default_str();
   sub->add_option("--phi0", args->phi0, "Target solid fraction in [0.5, 0.88]")->capture_default_str();
-  sub->add_option("--png", args->png, "Also draw the packing to this PNG");
+  sub->add_option("--png", args->png,
+                  "Also draw the packing to this PNG (with matplotlib: and an SVG beside it; share/perigrain/pack/"
+                  "packing_figure.py)");
   sub->add_flag("--quiet", args->quiet, "Do not print the summary line");
   sub->callback([args]() { runPack(*args); });
 }

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdarg>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -38,6 +39,17 @@ using nlohmann::ordered_json;
 using namespace perigrain::verify;
 
 namespace {
+
+// verify --quiet: no progress, no passing checks; failures, errors and the result stay.
+bool g_quiet = false;
+
+[[gnu::format(printf, 1, 2)]] void note(const char* format, ...) {
+  if (g_quiet) return;
+  va_list args;
+  va_start(args, format);
+  std::vfprintf(stderr, format, args);
+  va_end(args);
+}
 
 // ---------------------------------------------------------------- checks
 struct Check {
@@ -73,17 +85,38 @@ struct Ctx {
   std::mutex runs_mutex;  // runDriver may be called from two threads (verify --pareto)
   std::vector<std::string> figures;
 
+  std::chrono::steady_clock::time_point t0 = std::chrono::steady_clock::now();
+  // The progress of the current mode: its sections (quick, full) or runs (pareto).
+  int section = 0, sections = 0, runs_started = 0, runs_total = 0;
+
+  // One line per check: its number, the section it belongs to, the time since the start.
   void add(Check c) {
     evaluate(c);
-    std::fprintf(stderr, "  %-44s %s  measured %.6g  reference %.6g%s  (%s %.3g)\n", c.name.c_str(),
-                 c.pass ? "PASS" : "FAIL", c.measured, c.reference,
-                 std::isfinite(c.reference_hi) ? fmt::format("..{:.6g}", c.reference_hi).c_str() : "",
-                 c.kind.c_str(), c.tolerance);
+    if (!g_quiet || !c.pass)
+      std::fprintf(stderr, "  check %zu (section %d of %d, %s) %-44s %s  measured %.6g  reference %.6g%s  (%s %.3g)\n",
+                   checks.size() + 1, section, sections, elapsedText().c_str(), c.name.c_str(),
+                   c.pass ? "PASS" : "FAIL", c.measured, c.reference,
+                   std::isfinite(c.reference_hi) ? fmt::format("..{:.6g}", c.reference_hi).c_str() : "",
+                   c.kind.c_str(), c.tolerance);
     checks.push_back(std::move(c));
   }
-  std::string fig(const std::string& name) {
+  std::string elapsedText() const {
+    const long s = std::lround(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+    return s >= 60 ? fmt::format("elapsed {}m{:02d}s", s / 60, s % 60) : fmt::format("elapsed {}s", s);
+  }
+  // A chart of the run: its data goes into verify.json ("plots") for
+  // share/perigrain/verify/figures.py; the built-in plotter draws it only where
+  // that script cannot (drawVerifyFigures).
+  struct Plot {
+    std::string file;
+    std::vector<Series> series;
+    std::string title, x_label, y_label;
+  };
+  std::vector<Plot> plots;
+  void plot(const std::string& name, std::vector<Series> s, std::string title, std::string x_label,
+            std::string y_label) {
     figures.push_back(name);
-    return (out / name).string();
+    plots.push_back({name, std::move(s), std::move(title), std::move(x_label), std::move(y_label)});
   }
 };
 
@@ -162,8 +195,10 @@ RunResult runDriver(Ctx& ctx, const std::string& name, const std::vector<std::st
   if (readRunSummary(dir, r) && reused) r.exit_code = r.full_failure ? 0 : 4;
   const std::lock_guard<std::mutex> lock(ctx.runs_mutex);
   ctx.runs.push_back(runRecord(name, sets, layout, reused, r));
-  std::fprintf(stderr, "    run %-28s exit %d  peak %.4f  d %.4f  steps %lld  %.1f s\n", name.c_str(), r.exit_code,
-               r.peak, r.d, static_cast<long long>(r.steps), r.wall);
+  ++ctx.runs_started;
+  const std::string of = ctx.runs_total > 0 ? fmt::format(" {} of {}", ctx.runs_started, ctx.runs_total) : "";
+  note("    run%s %-28s exit %d  peak %.4f  d %.4f  steps %lld  %.1f s, %s\n", of.c_str(), name.c_str(), r.exit_code,
+       r.peak, r.d, static_cast<long long>(r.steps), r.wall, ctx.elapsedText().c_str());
   return r;
 }
 
@@ -343,12 +378,12 @@ ordered_json elasticitySeries(const WidthSweep& w, const HorizonSweep& h, const 
 }
 
 void plotElasticity(Ctx& ctx, const WidthSweep& w, const HorizonSweep& h) {
-  renderLinePlot(ctx.fig("accuracy_elastic_width.png"),
+  ctx.plot("accuracy_elastic_width.png",
                  {{w.h_over_H, w.e_rel, palette(0), "E_eff / E_x (lattice)", true},
                   {w.h_over_H, w.nu_rel, palette(1), "nu_eff / nu_x (lattice)", true}},
                  "Plate under uniaxial stress (periodic in x, free edges), m = 3", "h / H (horizon over plate width)",
                  "measured / exact lattice value");
-  renderLinePlot(ctx.fig("accuracy_elastic_m.png"),
+  ctx.plot("accuracy_elastic_m.png",
                  {{h.m, h.lattice_ex, palette(0), "lattice E_x / E", true},
                   {h.m, h.lattice_nu, palette(1), "lattice nu_x / (1/3)", true},
                   {h.m, h.anisotropy, palette(2), "anisotropy 2 C66/(C11-C12)", true},
@@ -357,7 +392,7 @@ void plotElasticity(Ctx& ctx, const WidthSweep& w, const HorizonSweep& h) {
 }
 
 void checkElasticity(Ctx& ctx) {
-  std::fprintf(stderr, "1. elasticity\n");
+  note("1. elasticity\n");
   const double E = 1.0;
   const CubicModuli lat = squareLatticeModuli(3.0, E), con = continuumModuli(E);
   checkBulkModuli(ctx, lat, E);
@@ -371,7 +406,7 @@ void checkElasticity(Ctx& ctx) {
 
 // ---------------------------------------------------------------- 2. fracture energy
 void checkFractureEnergy(Ctx& ctx, double& g_row_out) {
-  std::fprintf(stderr, "2. fracture energy\n");
+  note("2. fracture energy\n");
   const double row = lineFractureEnergyFactor(3.0, 0, 1), diag = lineFractureEnergyFactor(3.0, 1, 1);
   g_row_out = row;
   const std::string why =
@@ -391,7 +426,7 @@ void checkFractureEnergy(Ctx& ctx, double& g_row_out) {
     fd.push_back(lineFractureEnergyFactor(m, 1, 1));
   }
   ctx.series["fracture_energy"] = {{"m", ms}, {"row_over_G", fr}, {"diag45_over_G", fd}};
-  renderLinePlot(ctx.fig("accuracy_fracture_energy_m.png"),
+  ctx.plot("accuracy_fracture_energy_m.png",
                  {{ms, fr, palette(0), "crack along a grid row", true},
                   {ms, fd, palette(1), "crack at 45 degrees", true},
                   {ms, std::vector<double>(ms.size(), 1.0), palette(7), "continuum G", false}},
@@ -432,7 +467,7 @@ LefmPrediction lefmPrediction(double w, double h, int npd, double m, double a, d
   const double up = energyAt(a + da, nullptr), um = energyAt(a - da, nullptr);
   const double g = -(up - um) / (2 * da);
   if (std::getenv("PERIGRAIN_VERIFY_DEBUG"))
-    std::fprintf(stderr, "lefm a=%g sigma=%.6g U+=%.10g U-=%.10g G=%.6g\n", a, sigma, up, um, g);
+    note("lefm a=%g sigma=%.6g U+=%.10g U-=%.10g G=%.6g\n", a, sigma, up, um, g);
   const double gm = 1.0, em = 1.0;
   const double s0 = criticalStretch(em, 1.0, m * dx);  // G = 1 here; only ratios enter
   const double gc = g_line_factor * gm;
@@ -579,7 +614,7 @@ void checkLefmConvergence(Ctx& ctx, double g_row) {
     cs.push_back({hs, err_m, palette(1), "m = 2..5 at h = 3/16 (x = dx)", true});
   }
   ctx.series["lefm_convergence"] = conv;
-  renderLinePlot(ctx.fig("accuracy_lefm_convergence.png"), cs, "SENT a/W = 0.3: PD peak / LEFM - 1", "dx (mean diameters)",
+  ctx.plot("accuracy_lefm_convergence.png", cs, "SENT a/W = 0.3: PD peak / LEFM - 1", "dx (mean diameters)",
                  "relative error");
   ctx.add({"lefm.convergence_dx_constant_C", 1 + err_dx.back(), 1 + err_dx.front(), 0.05, "relative", NAN,
            fmt::format("measured/LEFM at the coarsest grid (nodes/D = {}); measured at the finest ({})", npds.front(),
@@ -589,12 +624,12 @@ void checkLefmConvergence(Ctx& ctx, double g_row) {
 }
 
 void checkLefm(Ctx& ctx, double g_row) {
-  std::fprintf(stderr, "3. LEFM (single-edge-notched tension)\n");
+  note("3. LEFM (single-edge-notched tension)\n");
   const int npd = ctx.full ? 16 : 12;
   const NotchSweep s = sweepNotchDepths(ctx, npd, g_row);
   ctx.series["lefm_initiation_constant_C"] = checkNotchShape(ctx, s);
   ctx.series["lefm"] = lefmSeries(s, npd);
-  renderLinePlot(ctx.fig("accuracy_lefm.png"),
+  ctx.plot("accuracy_lefm.png",
                  {{s.a_over_w, s.measured, palette(0), "PD peak stress (perigrain run)", true},
                   {s.a_over_w, s.predicted, palette(1), "LEFM, compliance of the clamped lattice", true},
                   {s.a_over_w, s.tada, palette(2), "LEFM, Tada F (pin-loaded)", true}},
@@ -737,13 +772,13 @@ void plotComposites(Ctx& ctx, const std::vector<CompositePoint>& pts, const std:
     ser.push_back({phis, hi, palette(ci), "", false});
     ++ci;
   }
-  renderLinePlot(ctx.fig("accuracy_composite.png"), ser,
+  ctx.plot("accuracy_composite.png", ser,
                  fmt::format("Disk composites, periodic {}x{} D cell, {} nodes/D: E_x vs 2D HS bounds (thin lines)", L, L, npd),
                  "fraction of bonds with the grain's E (phi_b)", "E_x (lattice units, Em = 1)");
 }
 
 void checkComposites(Ctx& ctx) {
-  std::fprintf(stderr, "4. composite stiffness\n");
+  note("4. composite stiffness\n");
   const double L = ctx.full ? 6.0 : 4.0;
   const int npd = 16;
   const CubicModuli lat = squareLatticeModuli(3.0, 1.0);
@@ -803,7 +838,7 @@ ordered_json checkVerletTraces(Ctx& ctx, const CellSpec& s, double predicted, do
                "integrator would exceed it"});
     }
   }
-  renderLinePlot(ctx.fig("accuracy_verlet.png"), ser,
+  ctx.plot("accuracy_verlet.png", ser,
                  fmt::format("Undamped Verlet, periodic 24x24, m = 3 (measured limit {:.3f} dt_SA)", measured), "step",
                  "log10 E(t)/E(0)");
   return traces;
@@ -834,7 +869,7 @@ DampingSweep checkDampingSweep(Ctx& ctx) {
 }
 
 void checkStability(Ctx& ctx) {
-  std::fprintf(stderr, "5. stability\n");
+  note("5. stability\n");
   CellSpec s = homogeneousCell(24, 24, kCellDx);
   s.periodic_x = s.periodic_y = true;
   // Exact Verlet limit: dt < 2/sqrt(lambda_max(M^-1 K)).
@@ -856,7 +891,7 @@ void checkStability(Ctx& ctx) {
                              {"steps_to_equilibrium", d.steps}};
   std::vector<double> lz;
   for (double z : d.fraction) lz.push_back(std::log10(z));
-  renderLinePlot(ctx.fig("accuracy_damping.png"), {{lz, d.steps, palette(0), "steps to KE < 1e-4 U", true}},
+  ctx.plot("accuracy_damping.png", {{lz, d.steps, palette(0), "steps to KE < 1e-4 U", true}},
                  "Damping sweep: 40x40 plate, grips, from the homogeneous-strain guess", "log10 damping / critical",
                  "steps");
 }
@@ -941,7 +976,7 @@ void checkSnapbackSent(Ctx& ctx) {
   ctx.series["snapback_sent"] = {{"reference_peak", ref.peak},           {"default_peak", def.peak},
                                  {"log10_kappa_fraction", by_kappa.log10_value}, {"kappa_peak_rel_err", by_kappa.rel_err},
                                  {"log10_strain_rate", by_rate.log10_value},     {"rate_peak_rel_err", by_rate.rel_err}};
-  renderLinePlot(ctx.fig("accuracy_kappa_rate.png"),
+  ctx.plot("accuracy_kappa_rate.png",
                  {{by_kappa.log10_value, by_kappa.rel_err, palette(0), "vs log10 kappa_fraction (rate 5e-6)", true},
                   {by_rate.log10_value, by_rate.rel_err, palette(1), "vs log10 strain_rate (kappa 0.0025)", true}},
                  "SENT a/W = 0.3, 48x48: peak stress / converged - 1", "log10 parameter", "relative error of the peak");
@@ -1004,18 +1039,18 @@ void checkSnapbackComposite(Ctx& ctx) {
   // Pareto front over kernel passes (the noise-free cost).
   std::vector<double> fx, fy;
   paretoFront(cost, err, fx, fy);
-  renderLinePlot(ctx.fig("accuracy_composite_sweep.png"),
+  ctx.plot("accuracy_composite_sweep.png",
                  {{cost, err, palette(0), "runs (kappa, rate, damping, layout)", true, false},
                   {fx, fy, palette(1), "Pareto front", true}},
                  "Default scene 4x4 D, 12 nodes/D: error vs cost", "log10 kernel passes",
                  "log10 max(|peak/peak_ref - 1|, |d - d_ref|)");
-  renderLinePlot(ctx.fig("accuracy_composite_sweep_wall.png"), {{wall, err, palette(0), "runs", true, false}},
+  ctx.plot("accuracy_composite_sweep_wall.png", {{wall, err, palette(0), "runs", true, false}},
                  "Same runs against wall time (1 thread, busy 2-vCPU VM: noisy)", "log10 wall seconds",
                  "log10 max(|peak/peak_ref - 1|, |d - d_ref|)");
 }
 
 void checkSnapback(Ctx& ctx) {
-  std::fprintf(stderr, "5b/6. snap-back sweeps and accuracy against cost\n");
+  note("5b/6. snap-back sweeps and accuracy against cost\n");
   checkSnapbackSent(ctx);
   if (ctx.full) checkSnapbackComposite(ctx);
 }
@@ -1234,7 +1269,7 @@ ordered_json pathsToEvent(const ParetoPoint& ref_b, const std::vector<ParetoPoin
   auto row = [&](const ParetoPoint& p, double to_event, double shared, double to_ref) {
     evj.push_back({{"name", p.name}, {"label", p.label}, {"damping", p.damping}, {"strain_rate", p.rate},
                    {"path_dist_event_dx", to_event}, {"path_shared", shared}, {"path_dist_reference_dx", to_ref}});
-    std::fprintf(stderr, "    path %-34s to the event solver's %6.2f dx, to the slow snap-back reference's %6.2f dx\n",
+    note("    path %-34s to the event solver's %6.2f dx, to the slow snap-back reference's %6.2f dx\n",
                  p.name.c_str(), to_event, to_ref);
   };
   row(ref_b, ref_to_event.mean_dx, ref_to_event.shared, 0.0);
@@ -1263,7 +1298,7 @@ void paretoChart(Ctx& ctx, const std::string& file, const std::vector<ParetoPoin
   std::vector<Series> s = {{cost, err, palette(0), "snap-back runs (rate, kappa, damping)", true, false},
                            {fx, fy, palette(1), "Pareto front", true}};
   if (!px.empty()) s.push_back({px, py, palette(2), "presets fast / default / fine", true, false});
-  renderLinePlot(ctx.fig(file), s, title, "log10 kernel passes", "log10 max(|peak/peak_ref - 1|, |d - d_ref|)");
+  ctx.plot(file, s, title, "log10 kernel passes", "log10 max(|peak/peak_ref - 1|, |d - d_ref|)");
 }
 
 void pathDistanceChart(Ctx& ctx, const std::vector<ParetoPoint>& a, const std::vector<ParetoPoint>& b) {
@@ -1278,7 +1313,7 @@ void pathDistanceChart(Ctx& ctx, const std::vector<ParetoPoint>& a, const std::v
       dx_.push_back(log10Passes(p.r));
       dy_.push_back(p.e_path);
     }
-  renderLinePlot(ctx.fig("accuracy_pareto_path.png"),
+  ctx.plot("accuracy_pareto_path.png",
                  {{cx, cy, palette(0), "4x4 D runs", true, false}, {dx_, dy_, palette(3), "8x8 D runs", true, false}},
                  "Crack-path distance to the reference (A and B)", "log10 kernel passes",
                  "mean |y_crack - y_crack,ref| (dx)");
@@ -1291,7 +1326,7 @@ void wallTimeChart(Ctx& ctx, const std::vector<ParetoPoint>& a) {
     (p.method == "event" ? ex : wx).push_back(std::log10(std::max(1e-3, p.r.wall)));
     (p.method == "event" ? ey : wy).push_back(log10Error(p));
   }
-  renderLinePlot(ctx.fig("accuracy_pareto_wall.png"),
+  ctx.plot("accuracy_pareto_wall.png",
                  {{wx, wy, palette(0), "snap-back runs", true, false},
                   {ex, ey, palette(3), "event solver (exact quasi-static)", true, false}},
                  "A against wall time (1 thread, loaded 2-vCPU VM)", "log10 wall seconds",
@@ -1311,7 +1346,7 @@ void wallTimeChart(Ctx& ctx, const std::vector<ParetoPoint>& a) {
 // Errors: |peak/peak_ref - 1|, |d - d_ref| and the crack-path distance (mean
 // |y_c - y_c,ref| in dx); cost: kernel passes (noise-free), wall seconds (noisy).
 void checkPareto(Ctx& ctx) {
-  std::fprintf(stderr, "7. accuracy presets: the accuracy-against-cost front\n");
+  note("7. accuracy presets: the accuracy-against-cost front\n");
   ParetoPoint ref_a = paretoReference("pareto_small", smallParetoScene(), kSmallRefRate, kSmallRefKappa);
   std::vector<ParetoPoint> a = smallParetoPoints();
   ParetoPoint ref_b = paretoReference("pareto_default", kDefaultParetoScene, kDefaultRefRate, kDefaultRefKappa);
@@ -1322,6 +1357,7 @@ void checkPareto(Ctx& ctx) {
   // event solver says which of the two is the quasi-static one. Not a candidate
   // (its cost is solves, not kernel passes).
   ParetoPoint ev_b = paretoPoint("pareto_default", kDefaultParetoScene, 0, 0, 0, "", "event");
+  ctx.runs_total = static_cast<int>(a.size() + b.size()) + 3;  // with the two references and ev_b
   std::thread part_b([&] {
     runPoint(ctx, ref_b);
     runPoints(ctx, b);
@@ -1362,6 +1398,36 @@ ordered_json checkJson(const Check& c) {
   return j;
 }
 
+// verify.json's "plots": every chart's series as the built-in plotter would draw
+// them (NaN breaks a line; JSON null), for share/perigrain/verify/figures.py.
+ordered_json plotsJson(const std::vector<Ctx::Plot>& plots) {
+  ordered_json out = ordered_json::array();
+  for (const auto& p : plots) {
+    ordered_json series = ordered_json::array();
+    for (const auto& s : p.series)
+      series.push_back({{"label", s.label},
+                        {"color", fmt::format("#{:02x}{:02x}{:02x}", s.color.r, s.color.g, s.color.b)},
+                        {"markers", s.markers},
+                        {"line", s.line},
+                        {"x", s.x},
+                        {"y", s.y}});
+    out.push_back({{"file", p.file}, {"title", p.title}, {"x_label", p.x_label}, {"y_label", p.y_label},
+                   {"series", series}});
+  }
+  return out;
+}
+
+// The charts with matplotlib (PNG + SVG) from verify.json; where that cannot run, the
+// built-in plotter's PNGs of the same series.
+void drawVerifyFigures(const Ctx& ctx) {
+  if (ctx.plots.empty()) return;
+  if (drawFigures("perigrain verify", "verify/figures.py", {(ctx.out / "verify.json").string()},
+                  "the built-in plotter draws the accuracy_*.png"))
+    return;
+  for (const auto& p : ctx.plots)
+    renderLinePlot((ctx.out / p.file).string(), p.series, p.title, p.x_label, p.y_label);
+}
+
 int runVerify(bool full, bool pareto, bool reuse, const std::string& out_dir, const std::string& only) {
   Ctx ctx;
   ctx.full = full;
@@ -1369,10 +1435,14 @@ int runVerify(bool full, bool pareto, bool reuse, const std::string& out_dir, co
   ctx.out = out_dir;
   ctx.exe = selfExe();
   fs::create_directories(ctx.out);
-  const auto t0 = std::chrono::steady_clock::now();
+  const auto t0 = ctx.t0;
   ordered_json timing;
+  ctx.sections = pareto ? 1 : only.empty() ? static_cast<int>(std::size(kSections)) : 1;
   auto timed = [&](const char* name, auto&& f) {
     if (!only.empty() && only != name) return;
+    ++ctx.section;
+    note("verify: section %d of %d (%s), %zu checks so far, %s\n", ctx.section, ctx.sections, name, ctx.checks.size(),
+         ctx.elapsedText().c_str());
     const auto t = std::chrono::steady_clock::now();
     f();
     timing[name] = secondsSince(t);
@@ -1407,14 +1477,17 @@ int runVerify(bool full, bool pareto, bool reuse, const std::string& out_dir, co
   j["series"] = ctx.series;
   j["runs"] = ctx.runs;
   j["figures"] = ctx.figures;
+  j["plots"] = plotsJson(ctx.plots);
   writeFileAtomic((ctx.out / "verify.json").string(), j.dump(2) + "\n");
+  drawVerifyFigures(ctx);
   std::fprintf(stderr, "perigrain verify (%s): %d of %zu checks failed, %.1f s; %s\n", mode, failed,
                ctx.checks.size(), secondsSince(t0), (ctx.out / "verify.json").c_str());
   return failed == 0 ? 0 : 1;
 }
 
 struct VerifyOptions {
-  bool quick = false, full = false, pareto = false, reference = false, quasi_static = false, reuse = false;
+  bool quick = false, full = false, pareto = false, reference = false, quasi_static = false, reuse = false,
+       quiet = false;
   std::string out = "out/verify";
   std::string reference_dir = "out/reference";
   std::string only;
@@ -1442,6 +1515,9 @@ void addVerifyOptions(CLI::App* v, VerifyOptions& o) {
   v->add_flag("--reuse", o.reuse,
               "Reuse a run under --out/runs/ whose scene.resolved.toml equals this build's for the same settings "
               "(same physics) instead of running it again");
+  v->add_flag("--quiet", o.quiet,
+              "--quick, --full, --pareto: no progress lines and no passing checks (failures, errors and the result "
+              "line stay)");
   v->add_option("--out", o.out, "Output directory (verify.json, accuracy_*.png, runs/)")->capture_default_str();
   v->add_option("--only", o.only, "Run one section: elasticity, fracture_energy, lefm, composites, stability, snapback");
   v->add_option("--set", o.sets,
@@ -1513,6 +1589,7 @@ void addVerifyCommand(CLI::App& app) {
     } else if (o->reference) {
       runMode([&] { return runReference({out_or("out/reference"), o->reuse, o->jobs}); });
     } else {
+      g_quiet = o->quiet;
       runMode([&] { return runVerify(o->full, o->pareto, o->reuse, o->out, o->only); });
     }
   });

@@ -1,0 +1,170 @@
+#!/usr/bin/python3
+"""The matplotlib figures of `perigrain verify` and `perigrain pack`, and the built-in
+plotter where the figure scripts cannot run.
+
+- verify's accuracy-against-cost charts (harness/verify/figures.py) on a verify.json
+  whose front is known: log axes, the front as a staircase line through exactly the
+  points no cheaper point beats, the presets and the event solver labelled;
+- `perigrain verify --only elasticity`: verify.json's "plots", PNG + SVG drawn by the
+  script, the per-section and per-check progress lines, --quiet; with no Python the
+  built-in plotter's PNGs and the line that says why;
+- `perigrain pack --png`: PNG + SVG with matplotlib, the built-in PNG without it.
+
+    test_figures.py PERIGRAIN_BIN WORK_DIR
+"""
+import importlib.util
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+from common import REPO, check, require
+
+require("numpy", "matplotlib")
+import matplotlib  # noqa: E402
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def verify_figures_module():
+    spec = importlib.util.spec_from_file_location("verify_figures", os.path.join(REPO, "harness", "verify",
+                                                                                  "figures.py"))
+    m = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(m)
+    return m
+
+
+def point(passes, e_peak, e_d, wall, method="snapback", preset="", path=1.0):
+    return {"method": method, "preset": preset, "kernel_passes": passes, "wall": wall, "peak_rel_err": e_peak,
+            "d_abs_err": e_d, "path_dist_dx": path, "peak": 0.2, "d": 0.8}
+
+
+def pareto_series():
+    """Candidates whose front is (1000, 0.3), (2000, 0.1), (5000, 0.02): (1500, 0.5) and
+    (3000, 0.2) are beaten by cheaper points; a failed run (null errors) is left out."""
+    small = [point(1000, 0.3, 0.01, 1.0), point(1500, 0.5, 0.0, 1.2), point(2000, 0.05, 0.1, 2.0),
+             point(3000, 0.2, 0.2, 2.5), point(5000, 0.02, 0.001, 4.0), point(800, None, None, 0.5),
+             point(11216, 0.001, 0.07, 25.0, method="event")]
+    default = [point(4000, 0.26, 0.01, 8.0), point(6000, 0.033, 0.007, 8.0), point(10000, 0.008, 0.012, 11.0),
+               point(5382, 0.166, 0.013, 6.0, preset="fast"), point(6602, 0.033, 0.007, 8.1, preset="default"),
+               point(9942, 0.008, 0.012, 10.8, preset="fine")]
+    ref = {"peak": 0.16, "d": 0.85, "kernel_passes": 48000, "wall": 88.0, "exit_code": 0, "sets": []}
+    return {"small": {"reference": dict(ref, peak=0.2), "points": small},
+            "default_scene": {"reference": ref, "points": default},
+            "default_scene_event": {"run": {"peak": 0.1622, "d": 0.801, "wall": 208.0, "exit_code": 0}, "paths": []},
+            "presets": []}
+
+
+def texts(ax):
+    return [t.get_text() for t in ax.texts]
+
+
+def check_pareto_charts(work):
+    vf = verify_figures_module()
+    s = pareto_series()
+    front = vf.pareto_front(vf.candidates(s["small"]["points"]), lambda p: p["kernel_passes"])
+    check(front == [(1000, 0.3), (2000, 0.1), (5000, 0.02)], f"the Pareto front: {front}")
+    figs = vf.pareto_charts(s, plt)
+    check(sorted(figs) == ["accuracy_pareto", "accuracy_pareto_default_scene", "accuracy_pareto_path",
+                           "accuracy_pareto_wall"], f"the charts: {sorted(figs)}")
+    wall_a, wall_b = figs["accuracy_pareto_wall"].axes[:2]
+    for ax in (wall_a, wall_b, figs["accuracy_pareto"].axes[0], figs["accuracy_pareto_default_scene"].axes[0]):
+        check(ax.get_xscale() == "log" and ax.get_yscale() == "log", f"{ax.get_title()}: log axes of error and cost")
+    check("event solver" in texts(wall_a) and "event solver" in texts(wall_b), "the event solver labelled")
+    check({"fast", "default", "fine"} <= set(texts(wall_b)), f"the presets labelled: {texts(wall_b)}")
+    check({"fast", "default", "fine"} <= set(texts(figs["accuracy_pareto_default_scene"].axes[0])),
+          "the presets labelled on the kernel-pass chart")
+    a = figs["accuracy_pareto"].axes[0]
+    line = [ln for ln in a.lines if ln.get_label() == "Pareto front"]
+    check(len(line) == 1, "the front is one line")
+    check(list(line[0].get_xdata()) == [1000, 2000, 5000] and list(line[0].get_ydata()) == [0.3, 0.1, 0.02],
+          "the front line goes through the front points")
+    check(line[0].get_drawstyle() == "steps-post", "the front is a staircase: at each cost the best error so far")
+    check("event solver" not in texts(a), "no event point on the kernel-pass chart (its cost is solves)")
+    # The event point of the default scene is scored against that scene's reference.
+    ev = vf.event_point(s, "default_scene")
+    check(abs(ev["peak_rel_err"] - abs(0.1622 / 0.16 - 1)) < 1e-12 and abs(ev["d_abs_err"] - 0.049) < 1e-12,
+          f"the default-scene event point: {ev}")
+    for f in figs.values():
+        plt.close(f)
+    # The script on a verify.json with only series.pareto (as older verify runs wrote).
+    d = os.path.join(work, "pareto")
+    os.makedirs(d)
+    with open(os.path.join(d, "verify.json"), "w") as f:
+        json.dump({"series": {"pareto": s}}, f)
+    p = subprocess.run([sys.executable, os.path.join(REPO, "harness", "verify", "figures.py"),
+                        os.path.join(d, "verify.json")], capture_output=True, text=True)
+    check(p.returncode == 0, f"figures.py: exit {p.returncode}\n{p.stderr}")
+    for name in figs:
+        for ext in ("png", "svg"):
+            check(os.path.getsize(os.path.join(d, f"{name}.{ext}")) > 1000, f"{name}.{ext} drawn")
+
+
+def run_verify(perigrain, out, extra=(), env=None):
+    cmd = [perigrain, "verify", "--quick", "--only", "elasticity", "--out", out, *extra]
+    e = dict(os.environ, OMP_NUM_THREADS="1", OMP_WAIT_POLICY="passive", **(env or {}))
+    p = subprocess.run(cmd, capture_output=True, text=True, env=e)
+    check(p.returncode == 0, f"{' '.join(cmd)}: exit {p.returncode}\n{p.stderr}")
+    return p.stderr
+
+
+def check_verify(perigrain, work):
+    out = os.path.join(work, "verify")
+    err = run_verify(perigrain, out)
+    j = json.load(open(os.path.join(out, "verify.json")))
+    files = [p["file"] for p in j["plots"]]
+    check(files == j["figures"] and "accuracy_elastic_width.png" in files, f"verify.json plots: {files}")
+    check(all(s["x"] and len(s["x"]) == len(s["y"]) for p in j["plots"] for s in p["series"]), "plot series")
+    for f in files:
+        base = os.path.join(out, f[:-4])
+        check(open(base + ".png", "rb").read(8) == PNG_MAGIC, f"{f} drawn")
+        check(os.path.getsize(base + ".svg") > 1000, f"{f[:-4]}.svg drawn by matplotlib")
+    check("verify: section 1 of 1 (elasticity), 0 checks so far, elapsed" in err, f"section progress line:\n{err}")
+    n = j["checks_total"]
+    check(n >= 2 and f"  check {n} (section 1 of 1, elapsed" in err, f"a progress line per check:\n{err}")
+    quiet = run_verify(perigrain, os.path.join(work, "verify_quiet"), ["--quiet"])
+    check("section 1 of 1" not in quiet and "  check " not in quiet, f"--quiet: no progress lines:\n{quiet}")
+    check(quiet.strip().startswith("perigrain verify (quick): 0 of"), f"--quiet keeps the result line:\n{quiet}")
+    # Without a Python that runs the script: the built-in plotter's PNGs, and why.
+    bare = os.path.join(work, "verify_builtin")
+    err = run_verify(perigrain, bare, ["--quiet"], {"PERIGRAIN_PYTHON": os.path.join(work, "no-such-python")})
+    check("the built-in plotter draws the accuracy_*.png" in err, f"the fallback says so:\n{err}")
+    for f in files:
+        check(open(os.path.join(bare, f), "rb").read(8) == PNG_MAGIC, f"built-in {f}")
+        check(not os.path.exists(os.path.join(bare, f[:-4] + ".svg")), f"no SVG from the built-in plotter: {f}")
+
+
+def check_pack(perigrain, work):
+    d = os.path.join(work, "pack")
+    os.makedirs(d)
+    for env, name in (({}, "m"), ({"PERIGRAIN_PYTHON": os.path.join(work, "no-such-python")}, "b")):
+        csv, png = os.path.join(d, f"{name}.csv"), os.path.join(d, f"{name}.png")
+        p = subprocess.run([perigrain, "pack", "--grains", "40", "--seed", "3", "--out", csv, "--png", png, "--quiet"],
+                           capture_output=True, text=True, env=dict(os.environ, **env))
+        check(p.returncode == 0, f"pack: exit {p.returncode}\n{p.stderr}")
+        check(open(png, "rb").read(8) == PNG_MAGIC, f"{png} drawn")
+        svg = os.path.join(d, f"{name}.svg")
+        if env:
+            check(not os.path.exists(svg) and "the built-in plotter draws" in p.stderr, f"built-in: {p.stderr}")
+        else:
+            check(os.path.getsize(svg) > 1000 and p.stderr == "", f"matplotlib PNG + SVG: {p.stderr}")
+            check(open(svg).read().count("<path") >= 40, "one path per disk (at least) in the SVG")
+
+
+def main():
+    perigrain, work = sys.argv[1], sys.argv[2]
+    shutil.rmtree(work, ignore_errors=True)
+    os.makedirs(work)
+    check_pareto_charts(work)
+    check_pack(perigrain, work)
+    check_verify(perigrain, work)
+    print("figures: verify's Pareto charts and section charts, pack's picture, and the built-in fallbacks")
+    shutil.rmtree(work)
+
+
+if __name__ == "__main__":
+    main()
