@@ -65,8 +65,17 @@ std::size_t countBonds(const AnyLayout& any, const Sample& s, const BondState& s
 }
 
 void printConstants(const Scene& scene, const Sample& s, const DerivedConstants& dc, const BondPhysics& physics,
-                    std::size_t bonds, double dt_crit) {
+                    std::size_t bonds, double dt_crit, const UnitScales& u, const Scene& as_written) {
+  const bool si = u.name == "SI";
+  // SI: the solver's values below, and the dimensional ones in the scene's units too.
+  auto in_si = [&](double v, double scale, const std::string& unit) {
+    return si ? fmt::format(" = {:.6g} {}", v * scale, unit) : std::string();
+  };
   fmt::print("scene            {}\n", scene.source);
+  if (si)
+    fmt::print("units            SI; the values below are in solver units: length D = {:.6g} m, modulus E_m = {:.6g} "
+               "Pa, time D*sqrt(rho_m/E_m) = {:.6g} s, energy per thickness E_m*D^2 = {:.6g} J/m\n",
+               u.length, u.stress, u.time, u.energy);
   fmt::print("grid             {} x {} nodes, dx = {:.6g}, horizon m = {} (h = {:.6g}), {} neighbours\n", s.sd.nx,
              s.sd.ny, s.sd.dx, scene.sample.horizon, dc.horizon, s.horizon.size());
   fmt::print("nodes            {}\nbonds            {}\n", s.sd.ownedCount(), bonds);
@@ -81,12 +90,15 @@ void printConstants(const Scene& scene, const Sample& s, const DerivedConstants&
   }
   fmt::print("matrix lattice   C1111 = {:.6g}  C1122 = {:.6g}  E_axial = {:.6g} (continuum E = {:.6g})\n",
              dc.matrix_lattice.c1111, dc.matrix_lattice.c1122, dc.matrix_lattice.youngAxial(), scene.materials.matrix.E);
-  fmt::print("sigma_m          {:.6g} (strain {:.6g})\nkappa            {:.6g}\n", dc.sigma_m, dc.strain_m, dc.kappa);
-  fmt::print("dt_crit          {:.6g}; dt = {:.6g} (dt_factor {})\n", dt_crit, scene.solver.dt_factor * dt_crit,
-             scene.solver.dt_factor);
+  fmt::print("sigma_m          {:.6g}{} (strain {:.6g})\nkappa            {:.6g}{}\n", dc.sigma_m,
+             in_si(dc.sigma_m, u.stress, "Pa"), dc.strain_m, dc.kappa, in_si(dc.kappa, u.energy, "J/m"));
+  fmt::print("dt_crit          {:.6g}; dt = {:.6g}{} (dt_factor {})\n", dt_crit, scene.solver.dt_factor * dt_crit,
+             in_si(scene.solver.dt_factor * dt_crit, u.time, "s"), scene.solver.dt_factor);
   fmt::print("damping          gamma = {:.6g} (zeta = {} of omega_1 = {:.6g})\n", dc.gamma, scene.solver.damping,
              dc.lowest_omega);
-  for (const auto& l : accuracyPresetLines(scene, /*solver_units=*/true)) fmt::print("accuracy         {}\n", l);
+  // SI: the preset's strain rate in 1/s, as the scene gives it.
+  for (const auto& l : si ? accuracyPresetLines(as_written, false) : accuracyPresetLines(scene, /*solver_units=*/true))
+    fmt::print("accuracy         {}\n", l);
 }
 
 // `--restart DIR`: the run in DIR continues with DIR's own resolved scene; only the
@@ -320,7 +332,7 @@ void RunDriver::prepareLayout() {
   // Regimes where the snap-back method is known to lose accuracy (thresholds
   // measured by `perigrain verify --full`, docs/accuracy.md); the event solver is
   // quasi-static by construction, so rate, kappa and damping do not apply to it.
-  if (!event_) warnings_ = sceneRegimeWarnings(scene_, dc_);
+  if (!event_) warnings_ = sceneRegimeWarnings(scene_, dc_, units_.time, units_.name == "SI" ? "1/s" : "");
   run_threads_ = omp_get_max_threads();
   if (!event_) {
     run_memory_ = estimateRunMemory(scene_, comm.size(), run_memory_.ranks_on_host, run_threads_,
@@ -331,7 +343,7 @@ void RunDriver::prepareLayout() {
 
 int RunDriver::printCheck() const {
   if (comm_->rank() != 0) return kExitOk;
-  printConstants(scene_, *whole_, dc_, *physics_, bonds_, dt_crit_);
+  printConstants(scene_, *whole_, dc_, *physics_, bonds_, dt_crit_, units_, user_scene_);
   if (event_memory_)
     fmt::print("event solver     {}\n", describeEventMemory(*event_memory_, available_));
   else
@@ -643,7 +655,8 @@ void RunDriver::writeSummary(const GrainDamage& damage, std::uint64_t checksum) 
   j["layout"] = scene_.solver.layout;
   j["ranks"] = comm_->size();
   j["warnings"] = warnings_;
-  j["accuracy"] = accuracyPresetLines(scene_, /*solver_units=*/true);  // what solver.accuracy picked
+  // What solver.accuracy picked, its strain rate in the scene's units (SI: 1/s).
+  j["accuracy"] = units.name == "SI" ? accuracyPresetLines(user_scene_, false) : accuracyPresetLines(scene_, true);
   j["stop_signal"] = out.stop_signal;  // 2 (SIGINT) / 15 (SIGTERM) when stopped early, else 0
   j["restarted_from_step"] = restarted_from_ >= 0 ? nlohmann::json(restarted_from_) : nlohmann::json(nullptr);
   j["threads"] = run_threads_;
@@ -666,14 +679,24 @@ void RunDriver::writeDiagnostic() const {
     diag["kind"] = w.kind;
     diag["step"] = w.step;
     diag["node"] = w.node;
-    diag["position"] = {w.x, w.y};
+    // In the scene's units (SI: metres, m/s, J/m) but the force, which stays in solver units.
+    const double L = units_.length, V = units_.length / units_.time, U = units_.energy;
+    diag["position"] = {w.x * L, w.y * L};
     auto finite = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(fmt::format("{}", v)); };
-    diag["displacement"] = {finite(w.state[0]), finite(w.state[1])};
-    diag["velocity"] = {finite(w.state[2]), finite(w.state[3])};
+    diag["displacement"] = {finite(w.state[0] * L), finite(w.state[1] * L)};
+    diag["velocity"] = {finite(w.state[2] * V), finite(w.state[3] * V)};
     diag["force"] = {finite(w.state[4]), finite(w.state[5])};
-    diag["kinetic_energy"] = finite(w.kinetic_energy);
-    diag["grip_work"] = finite(w.grip_work);
+    diag["kinetic_energy"] = finite(w.kinetic_energy * U);
+    diag["grip_work"] = finite(w.grip_work * U);
   }
+  const bool si = units_.name == "SI";
+  diag["units"] = {{"position", units_.length_name},
+                   {"displacement", units_.length_name},
+                   {"velocity", si ? "m/s" : "D/(D*sqrt(rho_m/E_m))"},
+                   {"force", "solver units (nondimensional), not converted"},
+                   {"kinetic_energy", units_.energy_name},
+                   {"grip_work", units_.energy_name},
+                   {"dt", units_.time_name}};
   diag["dt"] = out.dt * units_.time;
   diag["dt_over_dt_crit"] = out.dt_crit > 0 ? out.dt / out.dt_crit : 0.0;
   diag["dt_factor"] = scene_.solver.dt_factor;

@@ -6,7 +6,8 @@
 
 namespace perigrain {
 
-std::vector<std::string> sceneRegimeWarnings(const Scene& scene, const DerivedConstants& dc) {
+std::vector<std::string> sceneRegimeWarnings(const Scene& scene, const DerivedConstants& dc, double time_unit,
+                                             const std::string& rate_unit) {
   std::vector<std::string> w;
   const auto& sv = scene.solver;
   // Thresholds from `perigrain verify --full` (docs/accuracy.md, "Stability and the snap-back").
@@ -20,11 +21,14 @@ std::vector<std::string> sceneRegimeWarnings(const Scene& scene, const DerivedCo
   // before the run; notched samples peak at >~ 0.25 of the matrix strength.
   if (dc.lowest_omega > 0 && dc.strain_m > 0) {
     const double lag = scene.loading.strain_rate * (std::numbers::pi / dc.lowest_omega) / (0.25 * dc.strain_m);
+    // The rate as the scene gives it (SI: 1/s), not in solver units.
+    const double rate = scene.loading.strain_rate / time_unit;
+    const std::string unit = rate_unit.empty() ? "" : " " + rate_unit;
     if (lag > 0.02)
-      w.push_back(fmt::format("loading.strain_rate = {}: the sample lags the grips by ~{:.0f}% of the strain at the "
+      w.push_back(fmt::format("loading.strain_rate = {}{}: the sample lags the grips by ~{:.0f}% of the strain at the "
                               "peak (rate x H/c / (0.25 s0)); the peak stress overshoots by about that much; for 2% "
-                              "use strain_rate <= {:.2g}",
-                              scene.loading.strain_rate, 100 * lag, scene.loading.strain_rate * 0.02 / lag));
+                              "use strain_rate <= {:.2g}{}",
+                              rate, unit, 100 * lag, rate * 0.02 / lag, unit));
   }
   if (sv.damping < 0.3 || sv.damping > 3.0)
     w.push_back(fmt::format("solver.damping = {} is outside [0.3, 3] of critical: equilibria take several times more "

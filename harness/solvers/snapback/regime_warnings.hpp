@@ -14,6 +14,10 @@ namespace perigrain {
 // large, loading too fast, damping too weak or too strong, a dt factor near the
 // Verlet limit, too few nodes per notch length / horizon. Pure function: the
 // driver prints what it returns. Thresholds are the ones the verify sweeps found.
-std::vector<std::string> sceneRegimeWarnings(const Scene& scene, const DerivedConstants& dc);
+// `scene` is in solver units; a strain rate is named in the scene's own: per
+// `time_unit` (the solver's time unit in the scene's, seconds for SI) and with
+// `rate_unit` after it ("1/s"; empty when nondimensional).
+std::vector<std::string> sceneRegimeWarnings(const Scene& scene, const DerivedConstants& dc, double time_unit = 1.0,
+                                             const std::string& rate_unit = "");
 
 }  // namespace perigrain
