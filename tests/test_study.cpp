@@ -3,6 +3,7 @@
 // runs' own summary.json counts and against the damage field, resuming after a deleted
 // run and after a SIGTERM, failed runs recorded and not retried, runs that did not reach
 // full failure excluded, and the Slurm script.
+#include <fmt/format.h>
 #include <gtest/gtest.h>
 #include <signal.h>
 #include <sys/wait.h>
@@ -259,6 +260,29 @@ TEST(StudyEndToEnd, SmokeAggregatesAndResumes) {
   ASSERT_EQ(p.code, 0) << p.err;
   checkAggregate(out, 4);
   EXPECT_EQ(readCsv(out / "runs.csv").rows.size(), 4u);
+  // The progress line (stderr is a file here: one line per change): runs done,
+  // skipped, failed, running, elapsed and an ETA, "?" until a run has finished.
+  EXPECT_NE(p.err.find("study: 0/4 runs done (0 skipped, 0 failed), 2 running, elapsed 0s, ETA ?\n"),
+            std::string::npos) << p.err;
+  EXPECT_NE(p.err.find("study: 1/4 runs done (0 skipped, 0 failed), "), std::string::npos) << p.err;
+  EXPECT_NE(p.err.find("study: 4/4 runs done (0 skipped, 0 failed), 0 running, elapsed "), std::string::npos) << p.err;
+  EXPECT_NE(p.err.find(", ETA 0s\n"), std::string::npos) << p.err;
+
+  // A manifest as earlier versions wrote it (phi and psi to 17 digits) is the same
+  // study: it resumes instead of being refused. --quiet prints no progress.
+  {
+    std::string m = readFile(out / "manifest.csv");
+    int replaced = 0;
+    for (const std::string from : {",0.3,", "phi=0.3;"})
+      for (std::size_t at = m.find(from); at != std::string::npos; at = m.find(from, at + 1), ++replaced)
+        m.replace(at + from.size() - 4, 3, "0.29999999999999999");
+    EXPECT_EQ(replaced, 4) << m;  // the phi column and the set of the two phi = 0.3 runs
+    std::ofstream(out / "manifest.csv", std::ios::binary) << m;
+    p = runBin({"study", "--preset", "smoke", "--out", out.string(), "--no-figures", "--quiet"}, d / "err0.txt");
+    ASSERT_EQ(p.code, 0) << p.err;
+    EXPECT_EQ(p.err.find("runs done"), std::string::npos) << p.err;
+    EXPECT_EQ(p.err.find("holds another study"), std::string::npos) << p.err;
+  }
 
   // Resume: delete one run; only that one runs again.
   auto before = summaryTimes(out);
@@ -397,6 +421,82 @@ TEST(StudyEndToEnd, EmitSlurmWritesOneTaskPerRun) {
     EXPECT_EQ(args[args.size() - 2], "--quiet");  // ARGS[-2] in the script is the --out directory
   }
   EXPECT_FALSE(fs::exists(d / "s" / "runs" / "phi0.3_psi0.25_s1"));  // nothing ran
+  fs::remove_all(d);
+}
+
+// A script or argument file names no path of the machine it was written on but the
+// binary's: the study directory moved elsewhere is submitted from there (fake sbatch
+// and srun record what they are given), its array task runs the sample into that
+// directory, and every number is the shortest decimal of its double (0.3, not
+// 0.29999999999999999).
+TEST(StudyEndToEnd, EmitSlurmPathsAreRelativeToTheStudyDirectory) {
+  const fs::path d = tempDir("slurm_relative");
+  fs::create_directories(d / "scenes");
+  fs::create_directories(d / "studies");
+  {
+    std::ofstream(d / "scenes" / "tiny.toml") << "[sample]\nwidth = 3.0\nheight = 3.0\nnodes_per_diameter = 8\n"
+                                                 "notch_length = 0.5\n[output]\nsnapshots = 0\n";
+    std::ofstream(d / "studies" / "s.toml") << "[study]\nname = \"rel\"\nscene = \"../scenes/tiny.toml\"\n"
+                                               "[[grid]]\nphi = [0.3]\npsi = [0.1, 4.0]\nseeds = [1]\n";
+  }
+  auto p = runBin({"study", (d / "studies" / "s.toml").string(), "--emit-slurm", "--out", (d / "s").string()},
+                  d / "err.txt");
+  ASSERT_EQ(p.code, 0) << p.err;
+  // The study directory moves; nothing in slurm/ may still point at the old place.
+  fs::rename(d / "s", d / "moved");
+  const fs::path root = d / "moved";
+  const std::string old_place = (d / "s").string();
+  for (const auto& e : fs::recursive_directory_iterator(root / "slurm")) {
+    if (!e.is_regular_file()) continue;
+    const std::string text = readFile(e.path());
+    EXPECT_EQ(text.find(old_place), std::string::npos) << e.path() << ":\n" << text;
+    // The one absolute path: the binary (a line's first '/' begins it).
+    for (const auto& line : split(text, '\n'))
+      for (std::size_t at = line.find(" /"); at != std::string::npos; at = line.find(" /", at + 1))
+        EXPECT_EQ(line.compare(at + 1, std::string(PERIGRAIN_BIN).size(), PERIGRAIN_BIN), 0)
+            << e.path() << ": " << line;
+  }
+  const auto args = split(readFile(root / "slurm" / "tasks" / "0.args"), '\n');
+  ASSERT_GE(args.size(), 4u);
+  EXPECT_EQ(args[1], "../scenes/tiny.toml");  // the scene, relative to the study directory
+  EXPECT_EQ(args[args.size() - 3], "runs/phi0.3_psi0.1_s1");
+  std::set<std::string> sets;
+  for (std::size_t i = 0; i + 1 < args.size(); ++i)
+    if (args[i] == "--set") sets.insert(args[i + 1]);
+  EXPECT_TRUE(sets.count("sample.grains.phi=0.3")) << readFile(root / "slurm" / "tasks" / "0.args");
+  EXPECT_TRUE(sets.count("materials.psi=0.1")) << readFile(root / "slurm" / "tasks" / "0.args");
+  for (const auto& kv : sets) {
+    const std::string v = kv.substr(kv.find('=') + 1);
+    EXPECT_EQ(fmt::format("{}", std::stod(v)), v) << kv << " is not the shortest decimal of its value";
+  }
+  const auto manifest = split(readFile(root / "slurm" / "manifest.tsv"), '\n');
+  ASSERT_GE(manifest.size(), 3u);
+  EXPECT_EQ(manifest[1], "0\tphi0.3_psi0.1_s1\t0.3\t0.1\t1\truns/phi0.3_psi0.1_s1");
+  // Fake sbatch and srun: sbatch records its working directory and arguments.
+  const fs::path bin = d / "fakebin";
+  fs::create_directories(bin);
+  std::ofstream(bin / "sbatch") << "#!/bin/bash\necho \"$PWD $*\" >> " << (d / "sbatch.log").string()
+                                << "\necho 42\n";
+  std::ofstream(bin / "srun") << "#!/bin/bash\nexec \"$@\"\n";
+  for (const char* f : {"sbatch", "srun"}) fs::permissions(bin / f, fs::perms::owner_all, fs::perm_options::add);
+  const std::string path = "PATH='" + bin.string() + "':\"$PATH\" ";
+  ASSERT_EQ(std::system(("cd / && " + path + "bash '" + (root / "slurm" / "submit.sh").string() + "'").c_str()), 0);
+  const auto submitted = split(readFile(d / "sbatch.log"), '\n');
+  ASSERT_GE(submitted.size(), 2u);
+  EXPECT_EQ(submitted[0], root.string() + " --parsable slurm/study.sbatch");
+  EXPECT_EQ(submitted[1], root.string() + " --dependency=afterok:42 slurm/aggregate.sbatch");
+  // The array task as Slurm starts it: in the submission directory.
+  const std::string task = "cd / && " + path + "SLURM_ARRAY_TASK_ID=0 SLURM_SUBMIT_DIR='" + root.string() +
+                           "' OMP_NUM_THREADS=1 bash '" + (root / "slurm" / "study.sbatch").string() + "' > '" +
+                           (d / "task.log").string() + "' 2>&1";
+  EXPECT_EQ(std::system(task.c_str()), 0) << readFile(d / "task.log");
+  EXPECT_TRUE(fs::exists(root / "runs" / "phi0.3_psi0.1_s1" / "summary.json")) << readFile(d / "task.log");
+  // Submitted from anywhere else, a task refuses to start.
+  const std::string astray = "cd / && " + path + "SLURM_ARRAY_TASK_ID=1 SLURM_SUBMIT_DIR=/ bash '" +
+                             (root / "slurm" / "study.sbatch").string() + "' > /dev/null 2>&1";
+  const int st = std::system(astray.c_str());
+  EXPECT_EQ(WIFEXITED(st) ? WEXITSTATUS(st) : -1, 2);
+  EXPECT_FALSE(fs::exists(root / "runs" / "phi0.3_psi4_s1" / "summary.json"));
   fs::remove_all(d);
 }
 

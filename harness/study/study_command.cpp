@@ -132,12 +132,21 @@ std::vector<std::string> runArgs(const Study& s, const StudyRun& r, const std::s
 
 // The manifest names every run and its arguments; a directory that holds another study's
 // manifest is refused (mixing two studies' runs would corrupt the aggregation).
-std::string manifestText(const Study& s, const std::vector<StudyRun>& runs) {
+// `seventeen_digits`: phi and psi as earlier versions wrote them (17 significant
+// digits), so that a study they started is still recognised as the same one.
+std::string manifestText(const Study& s, const std::vector<StudyRun>& runs, bool seventeen_digits = false) {
+  const auto num = seventeen_digits ? g17 : shortestText;
   std::string t = "id,phi,psi,seed,scene,sets\n";
   for (const auto& r : runs) {
     std::string sets;
-    for (const auto& x : r.sets) sets += (sets.empty() ? "" : ";") + x;
-    t += fmt::format("{},{},{},{},{},\"{}\"\n", r.id, g17(r.phi), g17(r.psi), r.seed, s.scene.empty() ? "<default>" : s.scene, sets);
+    for (const auto& x : r.sets) {
+      std::string v = x;
+      if (seventeen_digits && x == "sample.grains.phi=" + shortestText(r.phi)) v = "sample.grains.phi=" + g17(r.phi);
+      if (seventeen_digits && x == "materials.psi=" + shortestText(r.psi)) v = "materials.psi=" + g17(r.psi);
+      sets += (sets.empty() ? "" : ";") + v;
+    }
+    t += fmt::format("{},{},{},{},{},\"{}\"\n", r.id, num(r.phi), num(r.psi), r.seed,
+                     s.scene.empty() ? "<default>" : s.scene, sets);
   }
   return t;
 }
@@ -658,37 +667,58 @@ void makeFigures(const fs::path& root, bool quiet) {
 // and the outputs of a paper-size run.
 constexpr int kSlurmStopGraceSeconds = 300;
 
-// One .args file per array task (the run's arguments, one a line) and manifest.tsv.
-void writeSlurmTasks(const Study& s, const std::vector<StudyRun>& runs, const Paths& P, const fs::path& dir) {
+// The study's scene as the scripts name it: relative to the study directory, which
+// the scripts run in (an absolute path only where no relative one exists).
+Study slurmStudy(Study s, const Paths& P) {
+  if (s.scene.empty()) return s;
+  std::error_code ec;
+  const fs::path scene = fs::weakly_canonical(s.scene, ec), root = fs::weakly_canonical(fs::absolute(P.root), ec);
+  const fs::path rel = scene.lexically_relative(root);
+  if (!ec && !rel.empty()) s.scene = rel.string();
+  return s;
+}
+
+// One .args file per array task (the run's arguments, one a line) and manifest.tsv;
+// run directories relative to the study directory, numbers as the shortest decimals
+// that read back as the same doubles.
+void writeSlurmTasks(const Study& s, const std::vector<StudyRun>& runs, const fs::path& dir) {
   fs::create_directories(dir / "tasks");
   std::string manifest = "task\tid\tphi\tpsi\tseed\tout\n";
   for (std::size_t i = 0; i < runs.size(); ++i) {
     const auto& r = runs[i];
+    const std::string out = (fs::path("runs") / r.id).string();
     std::string args;
-    for (const auto& a : runArgs(s, r, fs::absolute(P.runDir(r.id)).string())) args += a + "\n";
+    for (const auto& a : runArgs(s, r, out)) args += a + "\n";
     writeFileAtomic((dir / "tasks" / fmt::format("{}.args", i)).string(), args);
-    manifest += fmt::format("{}\t{}\t{}\t{}\t{}\t{}\n", i, r.id, gShort(r.phi), gShort(r.psi), r.seed,
-                            fs::absolute(P.runDir(r.id)).string());
+    manifest += fmt::format("{}\t{}\t{}\t{}\t{}\t{}\n", i, r.id, shortestText(r.phi), shortestText(r.psi), r.seed, out);
   }
   writeFileAtomic((dir / "manifest.tsv").string(), manifest);
 }
 
+// The lines every script starts its work with: into the study directory (Slurm runs a
+// batch script in the directory it was submitted from), refusing any other.
+constexpr const char* kSlurmIntoStudyDir =
+    "cd \"${SLURM_SUBMIT_DIR:-.}\"\n"
+    "if [ ! -f manifest.csv ] || [ ! -d slurm/tasks ]; then\n"
+    "  echo \"$PWD is not the study directory: submit from it (slurm/submit.sh does)\" >&2; exit 2\n"
+    "fi\n";
+
 // study.sbatch: the job array, one task per run.
-std::string slurmArrayScript(const StudyOptions& o, const Study& s, std::size_t n, const std::string& dir,
-                             const std::string& root, const std::string& exe) {
+std::string slurmArrayScript(const StudyOptions& o, const Study& s, std::size_t n, const std::string& exe) {
   const int ranks = std::max(1, o.mpi);
   const int threads = std::max(1, o.threads);
   return fmt::format(
       "#!/bin/bash\n"
       "# PeriGrain study '{name}': {n} runs, one Slurm array task each (an MPI job of {ranks} ranks x {threads}\n"
-      "# OpenMP threads under srun). Submit:  sbatch {dir}/study.sbatch\n"
-      "# Then collect:  {exe} study --aggregate {root}\n"
+      "# OpenMP threads under srun). Paths are relative to the study directory (this file's parent):\n"
+      "# submit from there:  sbatch slurm/study.sbatch  (or slurm/submit.sh, which adds the aggregation).\n"
+      "# Then collect:  {exe} study --aggregate .\n"
       "# A task whose run already has a summary.json exits at once, so resubmitting is a resume.\n"
       "#SBATCH --job-name=perigrain-{name}\n"
       "#SBATCH --array=0-{last}{par}\n"
       "#SBATCH --ntasks={ranks}\n"
       "#SBATCH --cpus-per-task={threads}\n"
-      "#SBATCH --output={root}/logs/slurm-%A_%a.log\n"
+      "#SBATCH --output=logs/slurm-%A_%a.log\n"
       "#SBATCH --time={time}\n"
       "#SBATCH --mem={mem}\n"
       "# SIGTERM to the run {grace} s before the time limit: it checkpoints and stops (exit 143);\n"
@@ -698,7 +728,8 @@ std::string slurmArrayScript(const StudyOptions& o, const Study& s, std::size_t 
       "##SBATCH --partition=PARTITION\n"
       "##SBATCH --account=ACCOUNT\n"
       "set -euo pipefail\n"
-      "mapfile -t ARGS < {dir}/tasks/${{SLURM_ARRAY_TASK_ID}}.args\n"
+      "{into}"
+      "mapfile -t ARGS < slurm/tasks/${{SLURM_ARRAY_TASK_ID}}.args\n"
       "OUT=\"${{ARGS[-2]}}\"\n"
       "if [ -f \"$OUT/summary.json\" ] && ! grep -q '\"stop_signal\": [1-9]' \"$OUT/summary.json\"; then\n"
       "  echo \"$OUT finished before; skipping\"; exit 0\n"
@@ -712,53 +743,56 @@ std::string slurmArrayScript(const StudyOptions& o, const Study& s, std::size_t 
       "  srun {exe} \"${{ARGS[@]}}\"\n"
       "fi\n",
       fmt::arg("name", s.name), fmt::arg("n", n), fmt::arg("ranks", ranks), fmt::arg("threads", threads),
-      fmt::arg("dir", dir), fmt::arg("exe", exe), fmt::arg("root", root), fmt::arg("last", n - 1),
+      fmt::arg("exe", exe), fmt::arg("last", n - 1), fmt::arg("into", kSlurmIntoStudyDir),
       fmt::arg("time", o.slurm_time), fmt::arg("mem", o.slurm_mem), fmt::arg("grace", kSlurmStopGraceSeconds),
       fmt::arg("par", o.slurm_parallel > 0 ? fmt::format("%{}", o.slurm_parallel) : std::string()));
 }
 
 // aggregate.sbatch: the aggregation as a job of its own, after every array task has ended well.
-std::string slurmAggregateScript(const Study& s, const std::string& dir, const std::string& root,
-                                 const std::string& exe) {
+std::string slurmAggregateScript(const Study& s, const std::string& exe) {
   return fmt::format(
       "#!/bin/bash\n"
-      "# After the array of study.sbatch (submit both with {dir}/submit.sh).\n"
+      "# After the array of study.sbatch (submit both with slurm/submit.sh); run in the study directory.\n"
       "#SBATCH --job-name=perigrain-{name}-aggregate\n"
       "#SBATCH --ntasks=1\n"
       "#SBATCH --time=00:30:00\n"
-      "#SBATCH --output={root}/logs/slurm-aggregate-%j.log\n"
+      "#SBATCH --output=logs/slurm-aggregate-%j.log\n"
       "##SBATCH --partition=PARTITION\n"
       "##SBATCH --account=ACCOUNT\n"
       "set -euo pipefail\n"
-      "{exe} study --aggregate {root}\n",
-      fmt::arg("name", s.name), fmt::arg("dir", dir), fmt::arg("root", root), fmt::arg("exe", exe));
+      "{into}"
+      "{exe} study --aggregate .\n",
+      fmt::arg("name", s.name), fmt::arg("exe", exe), fmt::arg("into", kSlurmIntoStudyDir));
 }
 
-// submit.sh: the run array, then the aggregation once every task has ended well (afterok).
-std::string slurmSubmitScript(const std::string& dir) {
-  return fmt::format(
-      "#!/bin/bash\n"
-      "# Submits the run array, then the aggregation once every task has ended well (afterok).\n"
-      "set -euo pipefail\n"
-      "array=$(sbatch --parsable {dir}/study.sbatch)\n"
-      "sbatch --dependency=afterok:${{array%%;*}} {dir}/aggregate.sbatch\n",
-      fmt::arg("dir", dir));
+// submit.sh: the run array, then the aggregation once every task has ended well
+// (afterok), both submitted from the study directory wherever it now is.
+std::string slurmSubmitScript() {
+  return "#!/bin/bash\n"
+         "# Submits the run array, then the aggregation once every task has ended well (afterok),\n"
+         "# from the study directory (this script's parent), wherever it has been moved.\n"
+         "set -euo pipefail\n"
+         "cd \"$(dirname \"$0\")/..\"\n"
+         "array=$(sbatch --parsable slurm/study.sbatch)\n"
+         "sbatch --dependency=afterok:${array%%;*} slurm/aggregate.sbatch\n";
 }
 
-void emitSlurm(const StudyOptions& o, const Study& s, const std::vector<StudyRun>& runs, const Paths& P) {
+void emitSlurm(const StudyOptions& o, const Study& study, const std::vector<StudyRun>& runs, const Paths& P) {
   const fs::path dir = P.root / "slurm";
-  writeSlurmTasks(s, runs, P, dir);
+  const Study s = slurmStudy(study, P);
+  writeSlurmTasks(s, runs, dir);
   const std::string exe = selfExe();
-  const std::string root = fs::absolute(P.root).string(), abs_dir = fs::absolute(dir).string();
-  writeFileAtomic((dir / "study.sbatch").string(), slurmArrayScript(o, s, runs.size(), abs_dir, root, exe));
-  writeFileAtomic((dir / "aggregate.sbatch").string(), slurmAggregateScript(s, abs_dir, root, exe));
-  writeFileAtomic((dir / "submit.sh").string(), slurmSubmitScript(abs_dir));
+  writeFileAtomic((dir / "study.sbatch").string(), slurmArrayScript(o, s, runs.size(), exe));
+  writeFileAtomic((dir / "aggregate.sbatch").string(), slurmAggregateScript(s, exe));
+  writeFileAtomic((dir / "submit.sh").string(), slurmSubmitScript());
   for (const char* f : {"study.sbatch", "aggregate.sbatch", "submit.sh"})
     fs::permissions(dir / f, fs::perms::owner_exec | fs::perms::group_exec | fs::perms::others_exec,
                     fs::perm_options::add);
   if (!o.quiet)
-    fmt::print(stderr, "study: wrote {} ({} array tasks) and {}; after the jobs: {} study --aggregate {}\n",
-               (dir / "study.sbatch").string(), runs.size(), (dir / "manifest.tsv").string(), exe, root);
+    fmt::print(stderr, "study: wrote {} ({} array tasks) and {}; submit with {}; after the jobs, in {}: {} study "
+                       "--aggregate .\n",
+               (dir / "study.sbatch").string(), runs.size(), (dir / "manifest.tsv").string(),
+               (dir / "submit.sh").string(), P.root.string(), exe);
 }
 
 [[noreturn]] void badCli(const std::string& what) {
@@ -816,7 +850,8 @@ int runStudy(const StudyOptions& o) {
     std::sort(v.begin(), v.end());
     return v;
   };
-  if (fs::exists(P.root / "manifest.csv") && sortedLines(readText(P.root / "manifest.csv")) != sortedLines(manifest))
+  if (fs::exists(P.root / "manifest.csv") && sortedLines(readText(P.root / "manifest.csv")) != sortedLines(manifest) &&
+      sortedLines(readText(P.root / "manifest.csv")) != sortedLines(manifestText(s, runs, true)))
     badCli(fmt::format("{} holds another study (its manifest.csv lists other runs or settings); choose another "
                        "--out or delete that directory",
                        P.root.string()));
@@ -968,8 +1003,8 @@ std::vector<StudyRun> expandStudy(const Study& s) {
           r.seed = seed;
           r.sets = s.sets;
           r.sets.insert(r.sets.end(), g.sets.begin(), g.sets.end());
-          r.sets.push_back("sample.grains.phi=" + g17(phi));
-          r.sets.push_back("materials.psi=" + g17(psi));
+          r.sets.push_back("sample.grains.phi=" + shortestText(phi));
+          r.sets.push_back("materials.psi=" + shortestText(psi));
           r.sets.push_back(fmt::format("sample.grains.seed={}", seed));
           // Validate now: a bad key or range stops the study before anything runs.
           if (s.scene.empty())
