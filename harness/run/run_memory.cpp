@@ -56,69 +56,62 @@ std::int64_t saturated(double bytes) {
 
 }  // namespace
 
-RunMemoryEstimate estimateRunMemory(const Scene& scene, int ranks, int ranks_on_host, int threads, double dt) {
-  RunMemoryEstimate e;
-  ranks = std::max(1, ranks);
-  threads = std::max(1, threads);
-  e.ranks = ranks;
-  e.ranks_on_host = std::clamp(ranks_on_host, 1, ranks);
+namespace {
+
+// The grid and the block of the largest rank (the cuts run between rows on a tall grid).
+struct GridSizes {
+  double nx = 1, ny = 1, g = 0, F = 0, w = 0;  // w: 64-bit words of forward-bond bits per node
+  double N = 1, padded = 1;                    // nodes, with the ghost frame
+  double bx = 1, by = 1, n = 1, block_padded = 1;
+};
+
+GridSizes gridSizes(const Scene& scene, int ranks) {
+  GridSizes z;
   const double npd = scene.sample.nodes_per_diameter;
-  const double nx = std::max(1.0, std::round(scene.sample.width * npd));
-  const double ny = std::max(1.0, std::round(scene.sample.height * npd));
+  z.nx = std::max(1.0, std::round(scene.sample.width * npd));
+  z.ny = std::max(1.0, std::round(scene.sample.height * npd));
   const HorizonStencil h(scene.sample.horizon, 1.0);
-  const double g = h.ghostWidth(), F = h.forwardCount();
-  const double w = std::ceil(F / 64.0);  // 64-bit words of forward-bond bits per node
-  const double N = nx * ny, padded = (nx + 2 * g) * (ny + 2 * g);
-  // The block of the largest rank (the cuts run between rows on a tall grid).
+  z.g = h.ghostWidth();
+  z.F = h.forwardCount();
+  z.w = std::ceil(z.F / 64.0);
+  z.N = z.nx * z.ny;
+  z.padded = (z.nx + 2 * z.g) * (z.ny + 2 * z.g);
   double px = ranks / balancedPy(ranks), py = balancedPy(ranks);
-  if (ny >= nx) std::swap(px, py);
-  const double bx = std::ceil(nx / px), by = std::ceil(ny / py);
-  const double n = bx * by, block_padded = (bx + 2 * g) * (by + 2 * g);
-  e.nx = saturated(nx);
-  e.ny = saturated(ny);
-  e.nodes = saturated(N);
-  e.rank_nodes = saturated(n);
+  if (z.ny >= z.nx) std::swap(px, py);
+  z.bx = std::ceil(z.nx / px);
+  z.by = std::ceil(z.ny / py);
+  z.n = z.bx * z.by;
+  z.block_padded = (z.bx + 2 * z.g) * (z.by + 2 * z.g);
+  return z;
+}
 
-  e.process_bytes = saturated(kProcessBytes + (ranks > 1 ? kMpiProcessBytes : 0.0));
-  e.sample_bytes = saturated(kNodeFieldBytes * padded);
-  if (ranks > 1) e.block_bytes = saturated(kNodeFieldBytes * block_padded);
-  // Adaptive dynamic relaxation keeps 1/mass and the previous force per node.
-  if (scene.solver.relaxation == "adr") e.block_bytes += saturated(3 * 8 * block_padded);
+// Bond state: one bit per slot (the layouts' slotCount).
+double bondStateBits(const std::string& layout, const GridSizes& z) {
+  return layout == "mask" ? z.block_padded * std::ceil(z.F / 8.0) * 8 : z.block_padded * z.F;
+}
 
-  // Bond state: one bit per slot; the layouts' slots (layouts/*.hpp slotCount).
-  const std::string& layout = scene.solver.layout;
-  const double state_bits = layout == "mask" ? block_padded * std::ceil(F / 8.0) * 8 : block_padded * F;
-  double tables = 0;
-  if (layout == "csr") {
-    // Per owned node its CSR row (4 bytes), per bond end a partner, offset and slot
-    // (9 bytes, both ends of every bond), and per slot its sorted key (8 bytes).
-    tables = n * (4 + 2 * F * 9 + F * 8);
-  }
-  e.bond_bytes = saturated(state_bits / 8 + tables);
-  // The force sweep's ring per thread: fm, yx, yy of F forward bonds over the
-  // horizon's rows plus two, across its strip.
-  e.kernel_bytes = saturated(3 * 8 * F * (g + 2) * (bx + 2 * g * threads));
-  if (ranks > 1) {
-    // ux, uy of the ghost frame, sent and received: 2 fields x 2 directions.
-    e.halo_bytes = saturated(2 * 2 * 8 * (2 * g * (bx + by) + 4 * g * g));
-  }
-  // History: one row every output.history_every steps; the string doubles as it
-  // grows (old and new buffers at once).
+// History: one row every output.history_every steps; the string doubles as it
+// grows (old and new buffers at once): returns one buffer.
+double historyBytes(const Scene& scene, double dt) {
   double steps = static_cast<double>(scene.solver.max_steps);
   if (dt > 0 && scene.loading.strain_rate > 0)
     steps = std::min(steps, scene.loading.max_strain / (scene.loading.strain_rate * dt));
-  const double history = kHistoryRowBytes * (steps / std::max(1, scene.output.history_every) + 10);
-  e.history_bytes = saturated(2 * history);
+  return kHistoryRowBytes * (steps / std::max(1, scene.output.history_every) + 10);
+}
 
-  // Rank 0's transients, one at a time, everything gathered in global order
-  // (gatherOwned holds the rank's block, the received bytes and the result):
+// Rank 0's transients, one at a time, everything gathered in global order
+// (gatherOwned holds the rank's block, the received bytes and the result): sets
+// the largest of them.
+void setLargestTransient(const Scene& scene, const GridSizes& z, double state_bits, double history,
+                         RunMemoryEstimate& e) {
   const bool ckpt_on = scene.output.checkpoint_every > 0 || scene.output.checkpoint_minutes > 0;
   struct Transient {
     const char* name;
     double bytes;
   };
-  const double words_padded = 8 * w * block_padded;  // forwardBitWords
-  const double ckpt_file = N * (6 * 8 + 2) + std::ceil(N * F / 64) * 8 + history;
+  const double N = z.N, w = z.w;
+  const double words_padded = 8 * w * z.block_padded;  // forwardBitWords
+  const double ckpt_file = N * (6 * 8 + 2) + std::ceil(N * z.F / 64) * 8 + history;
   const Transient phases[] = {
       // u, v, f, n(x) and the bond bits gathered, and the file's bytes (serialised
       // whole before it is written).
@@ -142,6 +135,41 @@ RunMemoryEstimate estimateRunMemory(const Scene& scene, int ranks, int ranks_on_
       e.transient_bytes = saturated(t.bytes);
       e.transient_name = t.name;
     }
+}
+
+}  // namespace
+
+RunMemoryEstimate estimateRunMemory(const Scene& scene, int ranks, int ranks_on_host, int threads, double dt) {
+  RunMemoryEstimate e;
+  ranks = std::max(1, ranks);
+  threads = std::max(1, threads);
+  e.ranks = ranks;
+  e.ranks_on_host = std::clamp(ranks_on_host, 1, ranks);
+  const GridSizes z = gridSizes(scene, ranks);
+  e.nx = saturated(z.nx);
+  e.ny = saturated(z.ny);
+  e.nodes = saturated(z.N);
+  e.rank_nodes = saturated(z.n);
+
+  e.process_bytes = saturated(kProcessBytes + (ranks > 1 ? kMpiProcessBytes : 0.0));
+  e.sample_bytes = saturated(kNodeFieldBytes * z.padded);
+  if (ranks > 1) e.block_bytes = saturated(kNodeFieldBytes * z.block_padded);
+  // Adaptive dynamic relaxation keeps 1/mass and the previous force per node.
+  if (scene.solver.relaxation == "adr") e.block_bytes += saturated(3 * 8 * z.block_padded);
+
+  const double state_bits = bondStateBits(scene.solver.layout, z);
+  // CSR: per owned node its row (4 bytes), per bond end a partner, offset and slot
+  // (9 bytes, both ends of every bond), and per slot its sorted key (8 bytes).
+  const double tables = scene.solver.layout == "csr" ? z.n * (4 + 2 * z.F * 9 + z.F * 8) : 0.0;
+  e.bond_bytes = saturated(state_bits / 8 + tables);
+  // The force sweep's ring per thread: fm, yx, yy of F forward bonds over the
+  // horizon's rows plus two, across its strip.
+  e.kernel_bytes = saturated(3 * 8 * z.F * (z.g + 2) * (z.bx + 2 * z.g * threads));
+  // ux, uy of the ghost frame, sent and received: 2 fields x 2 directions.
+  if (ranks > 1) e.halo_bytes = saturated(2 * 2 * 8 * (2 * z.g * (z.bx + z.by) + 4 * z.g * z.g));
+  const double history = historyBytes(scene, dt);
+  e.history_bytes = saturated(2 * history);
+  setLargestTransient(scene, z, state_bits, history, e);
   return e;
 }
 
