@@ -26,7 +26,8 @@
 //    checks in a row, no bond broken meanwhile, no bond within
 //    kNearCriticalMargin of its critical stretch still stretching fast enough to
 //    reach it while the state settles (remainingMotionTime), a non-negative
-//    reaction, and with adaptive relaxation each half in force balance
+//    reaction (pullsInwards: beyond the peak a slight compression counts as at
+//    rest), and with adaptive relaxation each half in force balance
 //    (kAdrImbalance);
 //  - full failure: the grips are no longer connected through intact bonds
 //    (union-find) and the reaction then falls below kFailureStress of the peak,
