@@ -137,6 +137,47 @@ TEST(StudyPresets, PaperResolution) {
   EXPECT_EQ(scene.sample.nodes_per_diameter, 50);
 }
 
+TEST(StudyPresets, ConvergenceIsFivePointsAtFourResolutions) {
+  const auto s = perigrain::parseStudy(perigrain::studyPresetText("convergence"), "<preset convergence>");
+  const auto runs = perigrain::expandStudy(s);
+  std::map<std::pair<double, double>, std::map<int, std::set<std::int64_t>>> cells;
+  for (const auto& r : runs) {
+    const auto scene = perigrain::defaultScene(r.sets);
+    // Every run's scene is at the resolution its id names, on the same small sample.
+    EXPECT_EQ(scene.sample.nodes_per_diameter, r.nodes_per_diameter) << r.id;
+    EXPECT_NE(r.id.find("_npd" + std::to_string(r.nodes_per_diameter)), std::string::npos) << r.id;
+    EXPECT_EQ(scene.sample.width, 4.0);
+    EXPECT_EQ(scene.sample.horizon, 3.0);
+    cells[{r.phi, r.psi}][r.nodes_per_diameter].insert(r.seed);
+  }
+  const std::set<std::pair<double, double>> points{{0.3, 0.25}, {0.5, 1.0}, {0.5, 4.0}, {0.7, 3.0}, {0.7, 4.0}};
+  ASSERT_EQ(cells.size(), points.size());
+  for (const auto& [k, by_npd] : cells) {
+    EXPECT_TRUE(points.count(k)) << k.first << " " << k.second;
+    EXPECT_GE(by_npd.size(), 4u);
+    for (const auto& [npd, seeds] : by_npd) EXPECT_GE(seeds.size(), 3u) << npd;
+  }
+}
+
+TEST(StudyParse, NodesPerDiameterAxis) {
+  const auto s = perigrain::parseStudy("[study]\nset = [\"sample.nodes_per_diameter=20\"]\n[[grid]]\nphi = [0.5]\n"
+                                       "psi = [4.0]\nseeds = [1, 2]\nnodes_per_diameter = [8, 12]\n"
+                                       "[[grid]]\nphi = [0.3]\npsi = [1.0]\nseeds = [1]\n",
+                                       "s.toml");
+  const auto runs = perigrain::expandStudy(s);
+  std::vector<std::string> ids;
+  for (const auto& r : runs) ids.push_back(r.id);
+  // Seed-major, coarse to fine within a seed; a grid without the axis keeps its ids.
+  const std::vector<std::string> expected{"phi0.5_psi4_s1_npd8", "phi0.5_psi4_s1_npd12", "phi0.3_psi1_s1",
+                                          "phi0.5_psi4_s2_npd8", "phi0.5_psi4_s2_npd12"};
+  EXPECT_EQ(ids, expected);
+  // The axis overrides the study's own resolution; without it the study's set holds.
+  EXPECT_EQ(perigrain::defaultScene(runs[1].sets).sample.nodes_per_diameter, 12);
+  EXPECT_EQ(runs[1].nodes_per_diameter, 12);
+  EXPECT_EQ(perigrain::defaultScene(runs[2].sets).sample.nodes_per_diameter, 20);
+  EXPECT_EQ(runs[2].nodes_per_diameter, 0);
+}
+
 void expectStudyError(const std::string& text, int line, const std::string& key, const std::string& fragment) {
   try {
     (void)perigrain::expandStudy(perigrain::parseStudy(text, "s.toml"));
@@ -157,6 +198,10 @@ TEST(StudyParse, BadInputsNameLineAndKey) {
   expectStudyError("[[grid]]\nphi = [0.5]\npsi = [1.0]\n", 1, "grid", "needs phi, psi and seeds");
   expectStudyError("[[grid]]\nphi = [0.5]\npsi = [1.0]\nseeds = [1]\ncolour = 3\n", 5, "grid.colour", "allowed keys");
   expectStudyError("[study]\nname = \"x\"\n", 1, "grid", "at least one [[grid]]");
+  expectStudyError(grid + "nodes_per_diameter = [8, 2]\n", 5, "grid.nodes_per_diameter",
+                   "4 <= nodes_per_diameter <= 400");
+  expectStudyError(grid + "nodes_per_diameter = [12.5]\n", 5, "grid.nodes_per_diameter", "integers");
+  expectStudyError(grid + "nodes_per_diameter = []\n", 5, "grid.nodes_per_diameter", "non-empty");
   expectStudyError("[study]\nscene = \"no_such_scene.toml\"\n" + grid, 2, "study.scene", "no such file");
   // A bad override is found by the scene parser before anything runs.
   try {
@@ -177,7 +222,7 @@ TEST(StudyCli, BadInputExitsWithTwoAndWritesNothing) {
   EXPECT_FALSE(fs::exists(d / "o"));
   p = runBin({"study", "--preset", "nope", "--out", (d / "o").string()}, d / "err.txt");
   EXPECT_EQ(p.code, 2) << p.err;
-  EXPECT_NE(p.err.find("allowed: smoke, quick, medium, paper"), std::string::npos) << p.err;
+  EXPECT_NE(p.err.find("allowed: smoke, quick, medium, paper, convergence"), std::string::npos) << p.err;
   p = runBin({"study", "--preset", "smoke", "--jobs", "0", "--out", (d / "o").string()}, d / "err.txt");
   EXPECT_EQ(p.code, 2) << p.err;
   EXPECT_FALSE(fs::exists(d / "o"));
@@ -363,6 +408,43 @@ TEST(StudyEndToEnd, FailedRunsAreRecordedNotRetriedAndUnfinishedRunsExcluded) {
   const Csv runs = readCsv(d / "b" / "runs.csv");
   ASSERT_EQ(runs.rows.size(), 2u);
   EXPECT_EQ(runs.at(0, "status"), "not_full_failure");
+  fs::remove_all(d);
+}
+
+// A study over nodes_per_diameter: one aggregate row per (phi, psi, resolution), each the
+// runs at that resolution only.
+TEST(StudyEndToEnd, ResolutionAxisAggregatesPerResolution) {
+  const fs::path d = tempDir("npd");
+  const fs::path study = d / "conv.toml";
+  std::ofstream(study) << "[study]\nname = \"conv\"\nset = [\"sample.width=3.0\", \"sample.height=3.0\", "
+                          "\"sample.notch_length=0.5\", \"output.snapshots=0\"]\n"
+                          "[[grid]]\nphi = [0.5]\npsi = [0.25]\nseeds = [1, 2]\nnodes_per_diameter = [6, 8]\n";
+  auto p = runBin({"study", study.string(), "--jobs", "2", "--out", (d / "o").string(), "--no-figures"}, d / "err.txt");
+  ASSERT_EQ(p.code, 0) << p.err;
+  const std::string manifest = readFile(d / "o" / "manifest.csv");
+  EXPECT_EQ(manifest.rfind("id,phi,psi,seed,nodes_per_diameter,scene,sets\n", 0), 0u) << manifest;
+  const Csv runs = readCsv(d / "o" / "runs.csv");
+  ASSERT_EQ(runs.rows.size(), 4u);
+  ASSERT_EQ(runs.header.back(), "nodes_per_diameter");
+  const Csv agg = readCsv(d / "o" / "aggregate.csv");
+  ASSERT_EQ(agg.header.back(), "nodes_per_diameter");
+  ASSERT_EQ(agg.rows.size(), 2u);
+  for (std::size_t r = 0; r < 2; ++r) {
+    const int npd = std::stoi(agg.at(r, "nodes_per_diameter"));
+    EXPECT_EQ(npd, r == 0 ? 6 : 8);
+    EXPECT_EQ(agg.at(r, "samples"), "2");
+    std::int64_t ng = 0, nt = 0, nodes = 0;
+    for (std::int64_t seed : {1, 2}) {
+      const fs::path run = d / "o" / "runs" / ("phi0.5_psi0.25_s" + std::to_string(seed) + "_npd" + std::to_string(npd));
+      const json j = json::parse(readFile(run / "summary.json"));
+      ng += j["damage_grain_N_g"].get<std::int64_t>();
+      nt += j["damage_total_N_tot"].get<std::int64_t>();
+      nodes = j["nodes"].get<std::int64_t>();
+    }
+    EXPECT_EQ(nodes, (3 * npd) * (3 * npd)) << npd;  // the run was meshed at its resolution
+    ASSERT_GT(nt, 0);
+    EXPECT_DOUBLE_EQ(std::stod(agg.at(r, "d")), static_cast<double>(ng) / nt) << npd;
+  }
   fs::remove_all(d);
 }
 

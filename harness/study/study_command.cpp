@@ -21,6 +21,7 @@
 #include <sstream>
 #include <stdexcept>
 #include <thread>
+#include <tuple>
 
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
@@ -32,6 +33,7 @@
 #include "harness/io/process.hpp"
 #include "harness/io/stop_signal.hpp"
 #include "kernel/horizon.hpp"
+#include "study_preset_convergence.hpp"
 #include "study_preset_medium.hpp"
 #include "study_preset_paper.hpp"
 #include "study_preset_quick.hpp"
@@ -130,14 +132,23 @@ std::vector<std::string> runArgs(const Study& s, const StudyRun& r, const std::s
   return a;
 }
 
+bool hasResolutionAxis(const std::vector<StudyRun>& runs) {
+  return std::any_of(runs.begin(), runs.end(), [](const StudyRun& r) { return r.nodes_per_diameter > 0; });
+}
+
 // The manifest names every run and its arguments; a directory that holds another study's
-// manifest is refused (mixing two studies' runs would corrupt the aggregation).
+// manifest is refused (mixing two studies' runs would corrupt the aggregation). Only a
+// study with a nodes_per_diameter axis has that column, so that the manifests of studies
+// without one, and with them the resumption of their directories, stay as they were.
 std::string manifestText(const Study& s, const std::vector<StudyRun>& runs) {
-  std::string t = "id,phi,psi,seed,scene,sets\n";
+  const bool axis = hasResolutionAxis(runs);
+  std::string t = axis ? "id,phi,psi,seed,nodes_per_diameter,scene,sets\n" : "id,phi,psi,seed,scene,sets\n";
   for (const auto& r : runs) {
     std::string sets;
     for (const auto& x : r.sets) sets += (sets.empty() ? "" : ";") + x;
-    t += fmt::format("{},{},{},{},{},\"{}\"\n", r.id, g17(r.phi), g17(r.psi), r.seed, s.scene.empty() ? "<default>" : s.scene, sets);
+    const std::string npd = axis ? fmt::format("{},", r.nodes_per_diameter) : std::string();
+    t += fmt::format("{},{},{},{},{}{},\"{}\"\n", r.id, g17(r.phi), g17(r.psi), r.seed, npd,
+                     s.scene.empty() ? "<default>" : s.scene, sets);
   }
   return t;
 }
@@ -462,19 +473,26 @@ struct ManifestRow {
   std::string id;
   double phi, psi;
   std::int64_t seed;
+  int nodes_per_diameter = 0;  // 0: the study has no resolution axis
 };
 
-std::vector<ManifestRow> readManifest(const fs::path& root) {
+struct Manifest {
+  bool resolution_axis = false;  // a nodes_per_diameter column (see manifestText)
+  std::vector<ManifestRow> rows;
+};
+
+Manifest readManifest(const fs::path& root) {
   std::ifstream f(root / "manifest.csv");
   if (!f) throw std::runtime_error((root / "manifest.csv").string() + ": no study manifest (not a study directory)");
-  std::vector<ManifestRow> rows;
+  Manifest m;
   std::string line;
   std::getline(f, line);
+  m.resolution_axis = line.rfind("id,phi,psi,seed,nodes_per_diameter,", 0) == 0;
   while (std::getline(f, line)) {
     if (line.empty()) continue;
     std::stringstream ss(line);
     ManifestRow r;
-    std::string phi, psi, seed;
+    std::string phi, psi, seed, npd;
     std::getline(ss, r.id, ',');
     std::getline(ss, phi, ',');
     std::getline(ss, psi, ',');
@@ -482,20 +500,26 @@ std::vector<ManifestRow> readManifest(const fs::path& root) {
     r.phi = std::stod(phi);
     r.psi = std::stod(psi);
     r.seed = std::stoll(seed);
-    rows.push_back(r);
+    if (m.resolution_axis) {
+      std::getline(ss, npd, ',');
+      r.nodes_per_diameter = std::stoi(npd);
+    }
+    m.rows.push_back(r);
   }
-  return rows;
+  return m;
 }
 
 constexpr const char* kClasses[] = {"matrix", "grain", "interface", "inter_grain"};
 
-// The cumulated results of the samples of one (phi, psi).
+// The cumulated results of the samples of one (phi, psi) (and nodes_per_diameter, where
+// the study has that axis).
 struct CellTotals {
   std::int64_t broken[4] = {0, 0, 0, 0}, ng = 0, ntot = 0;
   std::vector<double> d, peak;
   int excluded = 0, missing = 0;
 };
-using CellMap = std::map<std::pair<double, double>, CellTotals>;
+using CellKey = std::tuple<double, double, int>;  // phi, psi, nodes_per_diameter (0: no axis)
+using CellMap = std::map<CellKey, CellTotals>;
 
 // One finished run's summary.json counts.
 struct RunDamage {
@@ -529,20 +553,24 @@ constexpr const char* kRunsCsvHeader =
     "peak_stress_over_sigma_m,strain_at_peak,snapbacks,steps,nodes,bonds,grains,phi_meshed,wall_seconds,threads,"
     "ranks\n";
 
-std::string unfinishedRunRow(const ManifestRow& r, const Paths& P) {
-  return fmt::format("{},{},{},{},{},,,,,,,,,,,,,,,,,,,\n", r.id, gShort(r.phi), gShort(r.psi), r.seed,
-                     fs::exists(P.failedMark(r.id)) ? "failed" : "missing");
+// The nodes_per_diameter column that ends the rows of runs.csv and aggregate.csv in a
+// study with that axis ("" in one without).
+std::string resolutionCell(bool axis, int npd) { return axis ? fmt::format(",{}", npd) : std::string(); }
+
+std::string unfinishedRunRow(const ManifestRow& r, const Paths& P, bool axis) {
+  return fmt::format("{},{},{},{},{},,,,,,,,,,,,,,,,,,,{}\n", r.id, gShort(r.phi), gShort(r.psi), r.seed,
+                     fs::exists(P.failedMark(r.id)) ? "failed" : "missing", resolutionCell(axis, r.nodes_per_diameter));
 }
 
-std::string finishedRunRow(const ManifestRow& r, const nlohmann::json& j, const RunDamage& g) {
+std::string finishedRunRow(const ManifestRow& r, const nlohmann::json& j, const RunDamage& g, bool axis) {
   const bool full = g.full_failure;
-  return fmt::format("{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n", r.id,
+  return fmt::format("{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}{}\n", r.id,
                      gShort(r.phi), gShort(r.psi), r.seed, full ? "ok" : "not_full_failure", full ? 1 : 0, g17(g.d),
                      g.broken[0], g.broken[1], g.broken[2], g.broken[3], g.ng, g.ntot,
                      g17(j.value("peak_stress_over_sigma_m", 0.0)), g17(j.value("strain_at_peak", 0.0)),
                      j.value("snapbacks", 0), j.value("steps", 0), j.value("nodes", 0), j.value("bonds", 0),
                      j.value("grains", 0), g17(j.value("phi_meshed", 0.0)), g17(j.value("wall_seconds", 0.0)),
-                     j.value("threads", 0), j.value("ranks", 0));
+                     j.value("threads", 0), j.value("ranks", 0), resolutionCell(axis, r.nodes_per_diameter));
 }
 
 void addToCell(CellTotals& a, const RunDamage& g, double peak) {
@@ -564,11 +592,13 @@ std::pair<double, double> meanStd(const std::vector<double>& v) {
   return std::pair<double, double>(m, v.size() > 1 ? std::sqrt(s / (v.size() - 1)) : 0.0);
 }
 
-std::string aggregateCsv(const CellMap& acc) {
+std::string aggregateCsv(const CellMap& acc, bool axis) {
   std::string csv =
       "phi,psi,d,d_std,broken_matrix,broken_grain,broken_interface,broken_inter_grain,samples,N_g,N_tot,d_mean,"
-      "peak_stress_over_sigma_m_mean,peak_stress_over_sigma_m_std,excluded,missing,d_bulk\n";
+      "peak_stress_over_sigma_m_mean,peak_stress_over_sigma_m_std,excluded,missing,d_bulk";
+  csv += axis ? ",nodes_per_diameter\n" : "\n";
   for (const auto& [k, a] : acc) {
+    const auto& [phi, psi, npd] = k;
     const auto [dm, ds] = meanStd(a.d);
     const auto [pm, ps] = meanStd(a.peak);
     const double d = a.ntot > 0 ? static_cast<double>(a.ng) / a.ntot : NAN;
@@ -578,39 +608,44 @@ std::string aggregateCsv(const CellMap& acc) {
     // only graze them within one horizon.
     const std::int64_t btot = a.broken[0] + a.broken[1] + a.broken[2] + a.broken[3];
     const double d_bulk = btot > 0 ? static_cast<double>(a.broken[1] + a.broken[3]) / btot : NAN;
-    csv += fmt::format("{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n", gShort(k.first), gShort(k.second), g17(d),
+    csv += fmt::format("{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}{}\n", gShort(phi), gShort(psi), g17(d),
                        g17(ds), a.broken[0], a.broken[1], a.broken[2], a.broken[3], a.d.size(), a.ng, a.ntot, g17(dm),
-                       g17(pm), g17(ps), a.excluded, a.missing, g17(d_bulk));
+                       g17(pm), g17(ps), a.excluded, a.missing, g17(d_bulk), resolutionCell(axis, npd));
   }
   return csv;
 }
 
-void printAggregate(const CellMap& acc) {
-  fmt::print("{:>5} {:>6} {:>8} {:>8} {:>8}\n", "phi", "psi", "d", "d_std", "samples");
+void printAggregate(const CellMap& acc, bool axis) {
+  fmt::print("{:>5} {:>6}{} {:>8} {:>8} {:>8}\n", "phi", "psi", axis ? "    npd" : "", "d", "d_std", "samples");
   for (const auto& [k, a] : acc) {
+    const auto& [phi, psi, npd] = k;
     const double ds = meanStd(a.d).second;
-    fmt::print("{:>5} {:>6} {:>8.4f} {:>8.4f} {:>8}\n", gShort(k.first), gShort(k.second),
-               a.ntot > 0 ? static_cast<double>(a.ng) / a.ntot : NAN, ds, a.d.size());
+    fmt::print("{:>5} {:>6}{} {:>8.4f} {:>8.4f} {:>8}\n", gShort(phi), gShort(psi),
+               axis ? fmt::format(" {:>6}", npd) : std::string(), a.ntot > 0 ? static_cast<double>(a.ng) / a.ntot : NAN,
+               ds, a.d.size());
   }
 }
 
 int aggregate(const fs::path& root, bool quiet) {
-  const auto rows = readManifest(root);
+  const Manifest m = readManifest(root);
+  const auto& rows = m.rows;
+  const bool axis = m.resolution_axis;
   CellMap acc;
   std::string runs_csv = kRunsCsvHeader;
+  if (axis) runs_csv.insert(runs_csv.size() - 1, ",nodes_per_diameter");
   Paths P{root};
   int missing = 0, post_errors = 0;
   for (const auto& r : rows) {
-    auto& a = acc[{r.phi, r.psi}];
+    auto& a = acc[{r.phi, r.psi, r.nodes_per_diameter}];
     if (!P.finished(r.id)) {
       ++a.missing;
       ++missing;
-      runs_csv += unfinishedRunRow(r, P);
+      runs_csv += unfinishedRunRow(r, P, axis);
       continue;
     }
     nlohmann::json j = readSummary(P, r.id);
     const RunDamage g = runDamage(j);
-    runs_csv += finishedRunRow(r, j, g);
+    runs_csv += finishedRunRow(r, j, g, axis);
     if (!g.full_failure) {
       ++a.excluded;  // the paper takes the damage after full failure only
       continue;
@@ -624,11 +659,11 @@ int aggregate(const fs::path& root, bool quiet) {
     }
   }
   writeFileAtomic((root / "runs.csv").string(), runs_csv);
-  writeFileAtomic((root / "aggregate.csv").string(), aggregateCsv(acc));
+  writeFileAtomic((root / "aggregate.csv").string(), aggregateCsv(acc, axis));
   if (!quiet) {
     fmt::print(stderr, "study: aggregated {} runs ({} missing or failed) -> {}\n", rows.size() - missing, missing,
                (root / "aggregate.csv").string());
-    printAggregate(acc);
+    printAggregate(acc, axis);
   }
   return post_errors;
 }
@@ -779,7 +814,8 @@ int runStudy(const StudyOptions& o) {
   if (!o.study_file.empty() && !o.preset.empty()) badCli("give a study file or --preset, not both");
   // A study is hours of runs: it is never started without being named.
   if (o.study_file.empty() && o.preset.empty())
-    badCli("give a study file (perigrain study STUDY.toml) or --preset NAME (smoke, quick, medium, paper); "
+    badCli("give a study file (perigrain study STUDY.toml) or --preset NAME (smoke, quick, medium, paper, "
+           "convergence); "
            "perigrain study --preset quick --print-preset prints one");
   if (o.jobs < 1 || o.jobs > 1024) badCli(fmt::format("--jobs must be in [1, 1024] (got {})", o.jobs));
   if (o.threads < 0 || o.threads > 1024) badCli(fmt::format("--threads must be in [0, 1024] (got {})", o.threads));
@@ -797,7 +833,7 @@ int runStudy(const StudyOptions& o) {
     try {
       text = studyPresetText(name);
     } catch (const std::out_of_range&) {
-      badCli(fmt::format("--preset {}: unknown; allowed: smoke, quick, medium, paper", name));
+      badCli(fmt::format("--preset {}: unknown; allowed: smoke, quick, medium, paper, convergence", name));
     }
     if (o.print_preset) {
       fmt::print("{}", text);
@@ -877,7 +913,7 @@ void parseStudySection(const toml::table& st, const std::string& source, Study& 
   }
 }
 
-// One [[grid]]: phi, psi and seeds (required), set.
+// One [[grid]]: phi, psi and seeds (required), nodes_per_diameter, set.
 StudyGrid parseGrid(const toml::node& gn, const std::string& source) {
   const auto* gt = gn.as_table();
   if (!gt) studyError(source, gn.source(), "grid", "grid must be an array of tables [[grid]]");
@@ -896,11 +932,18 @@ StudyGrid parseGrid(const toml::node& gn, const std::string& source) {
                                  [](double x) { return x >= 0 && x == std::floor(x) && x < 9e15; }))
         g.seeds.push_back(static_cast<std::int64_t>(x));
       has_seeds = true;
+    } else if (key == "nodes_per_diameter") {
+      // The scene key's range (sample.nodes_per_diameter), checked here so that the error
+      // points at the study file.
+      for (double x : numberList(v, source, "grid.nodes_per_diameter", "integers 4 <= nodes_per_diameter <= 400",
+                                 [](double x) { return x >= 4 && x <= 400 && x == std::floor(x); }))
+        g.nodes_per_diameter.push_back(static_cast<int>(x));
     } else if (key == "set") {
       g.sets = stringList(v, source, "grid.set");
     } else {
       studyError(source, v.source(), "grid." + key,
-                 fmt::format("unknown key 'grid.{}'; allowed keys in [[grid]]: phi, psi, seeds, set", key));
+                 fmt::format("unknown key 'grid.{}'; allowed keys in [[grid]]: phi, psi, seeds, nodes_per_diameter, "
+                             "set", key));
     }
   }
   if (!has_phi || !has_psi || !has_seeds)
@@ -910,13 +953,14 @@ StudyGrid parseGrid(const toml::node& gn, const std::string& source) {
 
 }  // namespace
 
-std::vector<std::string> studyPresetNames() { return {"smoke", "quick", "medium", "paper"}; }
+std::vector<std::string> studyPresetNames() { return {"smoke", "quick", "medium", "paper", "convergence"}; }
 
 std::string_view studyPresetText(const std::string& name) {
   if (name == "smoke") return kPreset_smoke;
   if (name == "quick") return kPreset_quick;
   if (name == "medium") return kPreset_medium;
   if (name == "paper") return kPreset_paper;
+  if (name == "convergence") return kPreset_convergence;
   throw std::out_of_range("unknown study preset " + name);
 }
 
@@ -954,20 +998,26 @@ std::vector<StudyRun> expandStudy(const Study& s) {
   // of every (phi, psi) cell, so its partial aggregate covers the whole grid.
   std::size_t max_seeds = 0;
   for (const auto& g : s.grids) max_seeds = std::max(max_seeds, g.seeds.size());
+  // Within a seed the resolutions go coarse to fine in the order given: the cheap runs first.
   for (std::size_t k = 0; k < max_seeds; ++k)
   for (const auto& g : s.grids)
+    for (int npd : g.nodes_per_diameter.empty() ? std::vector<int>{0} : g.nodes_per_diameter)
     for (double phi : g.phi)
       for (double psi : g.psi)
         if (k < g.seeds.size()) {
           const auto seed = g.seeds[k];
           StudyRun r;
           r.id = fmt::format("phi{}_psi{}_s{}", gShort(phi), gShort(psi), seed);
+          if (npd > 0) r.id += fmt::format("_npd{}", npd);
           if (!seen.insert(r.id).second) continue;
           r.phi = phi;
           r.psi = psi;
           r.seed = seed;
+          r.nodes_per_diameter = npd;
           r.sets = s.sets;
           r.sets.insert(r.sets.end(), g.sets.begin(), g.sets.end());
+          // After the study's and grid's sets: the axis overrides a resolution given there.
+          if (npd > 0) r.sets.push_back(fmt::format("sample.nodes_per_diameter={}", npd));
           r.sets.push_back("sample.grains.phi=" + g17(phi));
           r.sets.push_back("materials.psi=" + g17(psi));
           r.sets.push_back(fmt::format("sample.grains.seed={}", seed));
@@ -986,7 +1036,7 @@ void addStudyCommand(CLI::App& app) {
   CLI::App* sub = app.add_subcommand(
       "study", "Run a parametric study (phi x psi x packing seeds), resumable, then aggregate d (Eq. 8) and plot");
   sub->add_option("study", o->study_file, "Study file (TOML); or --preset NAME");
-  sub->add_option("--preset", o->preset, "Embedded study: smoke, quick, medium or paper");
+  sub->add_option("--preset", o->preset, "Embedded study: smoke, quick, medium, paper or convergence");
   sub->add_option("--jobs,-j", o->jobs, "Runs at the same time")->capture_default_str();
   sub->add_option("--threads", o->threads, "OpenMP threads per run (default: cores / (jobs x ranks))");
   sub->add_option("--out", o->out_dir, "Study directory (default out/study_<name>)");
