@@ -159,6 +159,25 @@ TEST(StudyPresets, ConvergenceIsFivePointsAtFourResolutions) {
   }
 }
 
+// examples/studies/convergence_fine.toml (run by path): the same points, packings and
+// sample at 40 nodes per diameter.
+TEST(StudyPresets, ConvergenceFineIsTheSameRunsAtFortyNodesPerDiameter) {
+  const fs::path p = fs::path(PERIGRAIN_SOURCE_DIR) / "examples" / "studies" / "convergence_fine.toml";
+  const auto fine = perigrain::expandStudy(perigrain::parseStudy(readFile(p), p.string()));
+  const auto coarse = perigrain::expandStudy(
+      perigrain::parseStudy(perigrain::studyPresetText("convergence"), "<preset convergence>"));
+  std::set<std::string> expected;
+  for (const auto& r : coarse)
+    if (r.nodes_per_diameter == 28) expected.insert(r.id.substr(0, r.id.size() - 2) + "40");
+  std::set<std::string> ids;
+  for (const auto& r : fine) {
+    ids.insert(r.id);
+    EXPECT_EQ(perigrain::defaultScene(r.sets).sample.nodes_per_diameter, 40) << r.id;
+    EXPECT_EQ(perigrain::defaultScene(r.sets).sample.width, 4.0) << r.id;
+  }
+  EXPECT_EQ(ids, expected);
+}
+
 TEST(StudyParse, NodesPerDiameterAxis) {
   const auto s = perigrain::parseStudy("[study]\nset = [\"sample.nodes_per_diameter=20\"]\n[[grid]]\nphi = [0.5]\n"
                                        "psi = [4.0]\nseeds = [1, 2]\nnodes_per_diameter = [8, 12]\n"

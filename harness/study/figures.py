@@ -15,6 +15,9 @@ module is needed). Writes into --out (default STUDY_DIR/figures):
   repro_fig5_measure.csv  the focusing/deflection measure for every (phi, psi) of the study
   repro_tables.md       the aggregate and the measure as Markdown tables
 
+A study with a nodes_per_diameter axis (examples/studies/convergence.toml) gets
+convergence.py's figure and tables instead.
+
 Focusing/deflection measure (defined here; the paper shows the superposed paths only).
 A grain *reached by the crack* has a node of the crack core (n >= 0.2 x neighbour count)
 in it; it is *crossed* if a damaged node lies deeper inside it than one horizon from its
@@ -352,6 +355,13 @@ def main():
     a = ap.parse_args()
     out = a.out or os.path.join(a.study_dir, "figures")
     os.makedirs(out, exist_ok=True)
+    # A study over nodes_per_diameter has several resolutions per (phi, psi): Fig. 2-5 would
+    # mix them, so it gets the convergence figure instead.
+    with open(os.path.join(a.study_dir, "manifest.csv")) as f:
+        if "nodes_per_diameter" in f.readline().split(","):
+            import convergence
+            convergence.main([a.study_dir, "--out", out])
+            return
     st = Study(a.study_dir)
     fig2(st, out, a.seed)
     fig3(st, out, a.seed)

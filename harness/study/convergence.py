@@ -1,0 +1,250 @@
+#!/usr/bin/python3
+"""d and d_bulk against the grid spacing from a study with a nodes_per_diameter axis.
+
+    /usr/bin/python3 harness/study/convergence.py STUDY_DIR [--out DIR]
+
+Reads STUDY_DIR/runs.csv (written by `perigrain study` for a study whose [[grid]]s name
+nodes_per_diameter, e.g. examples/studies/convergence.toml) and writes into --out
+(default STUDY_DIR/figures):
+
+  convergence.png/.svg   d and d_bulk against h/D per (phi, psi), mean +- std over packings,
+                         with the least-squares line and its value at h -> 0; peak stress
+  convergence.csv        one row per (phi, psi, nodes_per_diameter) ("measured") and one per
+                         (phi, psi) at h/D = 0 ("extrapolated": intercept +- standard error)
+  convergence_table.md   the same as Markdown tables
+
+Per run (finished, full failure): d = N_g / N_tot (Eq. 8, n(x) counted at both ends of a
+broken bond), d_bulk = broken bonds wholly inside grains (grain and inter-grain classes) /
+all broken bonds. Since N_g = 2 b_grain + b_interface + 2 b_inter_grain and N_tot = 2 b_all,
+d - d_bulk = b_interface / (2 b_all) exactly: the grain-side half of the broken interface
+bonds ("interface_half").
+
+h = m dx with m the horizon in spacings (sample.horizon of the runs' resolved scene) and
+dx = D / nodes_per_diameter, so h/D = m / nodes_per_diameter. The extrapolation is an
+ordinary least-squares line y = a + b h/D through every run (each packing at each
+resolution one point), with the textbook standard errors of a and b from the residuals
+(n - 2 degrees of freedom). The same packings are meshed at every resolution, so the
+points are not independent: read the errors as indicative. A second fit leaves out the
+coarsest resolution (columns *_fine) to show how much the intercept depends on it.
+"""
+import argparse
+import csv
+import math
+import os
+import sys
+import tomllib
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+for candidate in (os.path.join(HERE, "..", "python"), os.path.join(HERE, "..", "..", "python")):
+    if os.path.isdir(os.path.join(candidate, "perigrain")):
+        sys.path.insert(0, os.path.abspath(candidate))
+        break
+from perigrain import figures as pgfig  # noqa: E402
+
+
+def read_csv(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(row for row in f if not row.startswith("#")))
+
+
+def run_values(row):
+    """d, d_bulk, interface_half and peak stress of one runs.csv row."""
+    b = {c: int(row["broken_" + c]) for c in ("matrix", "grain", "interface", "inter_grain")}
+    total = sum(b.values())
+    ng, ntot = int(row["N_g"]), int(row["N_tot"])
+    d = ng / ntot if ntot > 0 else math.nan
+    d_bulk = (b["grain"] + b["inter_grain"]) / total if total > 0 else math.nan
+    half = b["interface"] / (2 * total) if total > 0 else math.nan
+    return d, d_bulk, half, float(row["peak_stress_over_sigma_m"])
+
+
+def mean_std(v):
+    v = [x for x in v if not math.isnan(x)]
+    if not v:
+        return math.nan, math.nan
+    m = sum(v) / len(v)
+    s = math.sqrt(sum((x - m) ** 2 for x in v) / (len(v) - 1)) if len(v) > 1 else 0.0
+    return m, s
+
+
+def line_fit(x, y):
+    """Ordinary least squares y = a + b x: (a, se_a, b, se_b). The standard errors need at
+    least 3 points with 2 distinct x (else NaN)."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    n = len(x)
+    if n < 2 or np.ptp(x) == 0:
+        return math.nan, math.nan, math.nan, math.nan
+    xm = x.mean()
+    sxx = float(((x - xm) ** 2).sum())
+    b = float(((x - xm) * (y - y.mean())).sum() / sxx)
+    a = float(y.mean() - b * xm)
+    if n < 3:
+        return a, math.nan, b, math.nan
+    s2 = float(((y - a - b * x) ** 2).sum()) / (n - 2)
+    return a, math.sqrt(s2 * (1.0 / n + xm * xm / sxx)), b, math.sqrt(s2 / sxx)
+
+
+def horizon_of(study_dir, run_id):
+    with open(os.path.join(study_dir, "runs", run_id, "scene.resolved.toml"), "rb") as f:
+        return float(tomllib.load(f)["sample"]["horizon"])
+
+
+def collect(study_dir):
+    """{(phi, psi): {npd: [(d, d_bulk, half, peak), ...]}} and the horizon m of the runs."""
+    rows = read_csv(os.path.join(study_dir, "runs.csv"))
+    if not rows or "nodes_per_diameter" not in rows[0]:
+        raise SystemExit(f"{study_dir}/runs.csv has no nodes_per_diameter column: not a convergence study")
+    cells, horizons = {}, set()
+    for r in rows:
+        if r["status"] != "ok":
+            continue
+        k = (float(r["phi"]), float(r["psi"]))
+        cells.setdefault(k, {}).setdefault(int(r["nodes_per_diameter"]), []).append(run_values(r))
+        horizons.add(horizon_of(study_dir, r["id"]))
+    if len(horizons) != 1:
+        raise SystemExit(f"{study_dir}: the runs use horizons {sorted(horizons)}; h/D needs one m")
+    return cells, horizons.pop()
+
+
+def summarise(cells, m):
+    """The measured rows and, per (phi, psi), the two fits of d and d_bulk."""
+    measured, fits = [], {}
+    for (phi, psi), by_npd in sorted(cells.items()):
+        pts = {"d": ([], []), "d_bulk": ([], [])}
+        for npd, vals in sorted(by_npd.items()):
+            h = m / npd
+            d, db, half, peak = zip(*vals)
+            measured.append(dict(phi=phi, psi=psi, npd=npd, h=h, n=len(vals), d=mean_std(d), d_bulk=mean_std(db),
+                                 half=mean_std(half), peak=mean_std(peak)))
+            for name, v in (("d", d), ("d_bulk", db)):
+                pts[name][0].extend([h] * len(v))
+                pts[name][1].extend(v)
+        coarsest = min(by_npd)
+        f = {}
+        for name, (x, y) in pts.items():
+            f[name] = line_fit(x, y)
+            keep = [i for i, xi in enumerate(x) if xi < m / coarsest]
+            f[name + "_fine"] = line_fit([x[i] for i in keep], [y[i] for i in keep])
+        f["n"] = len(pts["d"][0])
+        f["n_fine"] = f["n"] - len(by_npd[coarsest])
+        fits[(phi, psi)] = f
+    return measured, fits
+
+
+CSV_HEADER = ["kind", "phi", "psi", "nodes_per_diameter", "h_over_D", "samples", "d_mean", "d_std", "d_bulk_mean",
+              "d_bulk_std", "interface_half_mean", "interface_half_std", "peak_stress_over_sigma_m_mean",
+              "peak_stress_over_sigma_m_std", "d_slope", "d_slope_se", "d_bulk_slope", "d_bulk_slope_se",
+              "d_fine", "d_fine_se", "d_bulk_fine", "d_bulk_fine_se"]
+
+
+def g(x):
+    return "" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.6g}"
+
+
+def write_outputs(out, measured, fits):
+    rows = []
+    for r in measured:
+        rows.append(["measured", g(r["phi"]), g(r["psi"]), r["npd"], g(r["h"]), r["n"], g(r["d"][0]), g(r["d"][1]),
+                     g(r["d_bulk"][0]), g(r["d_bulk"][1]), g(r["half"][0]), g(r["half"][1]), g(r["peak"][0]),
+                     g(r["peak"][1])] + [""] * 8)
+    for (phi, psi), f in fits.items():
+        a, sa, b, sb = f["d"]
+        ab, sab, bb, sbb = f["d_bulk"]
+        af, saf = f["d_fine"][:2]
+        abf, sabf = f["d_bulk_fine"][:2]
+        rows.append(["extrapolated", g(phi), g(psi), "", 0, f["n"], g(a), g(sa), g(ab), g(sab), "", "", "", "", g(b),
+                     g(sb), g(bb), g(sbb), g(af), g(saf), g(abf), g(sabf)])
+    with open(os.path.join(out, "convergence.csv"), "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(CSV_HEADER)
+        w.writerows(rows)
+
+    def pm(ms, digits=3):
+        return f"{ms[0]:.{digits}f} ± {ms[1]:.{digits}f}"
+
+    lines = ["| phi | psi | npd | h/D | samples | d | d_bulk | d − d_bulk (interface half) | peak σ/σ_m |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in measured:
+        lines.append(f"| {g(r['phi'])} | {g(r['psi'])} | {r['npd']} | {r['h']:.3f} | {r['n']} | {pm(r['d'])} | "
+                     f"{pm(r['d_bulk'])} | {pm(r['half'])} | {pm(r['peak'])} |")
+    lines += ["", "| phi | psi | d at h → 0 | d_bulk at h → 0 | slope of d | slope of d_bulk | runs | "
+              "d at h → 0 without the coarsest | d_bulk at h → 0 without the coarsest | runs |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
+    for (phi, psi), f in fits.items():
+        lines.append(f"| {g(phi)} | {g(psi)} | {pm(f['d'][:2])} | {pm(f['d_bulk'][:2])} | {pm(f['d'][2:])} | "
+                     f"{pm(f['d_bulk'][2:])} | {f['n']} | {pm(f['d_fine'][:2])} | {pm(f['d_bulk_fine'][:2])} | "
+                     f"{f['n_fine']} |")
+    with open(os.path.join(out, "convergence_table.md"), "w") as fh:
+        fh.write("\n".join(lines) + "\n")
+
+
+def draw(out, measured, fits, m):
+    keys = list(fits)
+    ncol = 3
+    nrow = math.ceil((len(keys) + 1) / ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.4 * nrow), squeeze=False)
+    hmax = max(r["h"] for r in measured)
+    xs = np.linspace(0, hmax * 1.05, 50)
+    for ax, (phi, psi) in zip(axes.flat, keys):
+        rs = [r for r in measured if (r["phi"], r["psi"]) == (phi, psi)]
+        f = fits[(phi, psi)]
+        for name, colour, marker, label in (("d", "tab:red", "o", "d (Eq. 8)"),
+                                            ("d_bulk", "tab:blue", "s", "d_bulk (bonds inside grains)")):
+            ax.errorbar([r["h"] for r in rs], [r[name][0] for r in rs], yerr=[r[name][1] for r in rs], fmt=marker,
+                        color=colour, capsize=3, label=label)
+            a, sa, b, _ = f[name]
+            if not math.isnan(a):
+                ax.plot(xs, a + b * xs, "--", color=colour, lw=1)
+                ax.errorbar([0], [a], yerr=[sa if not math.isnan(sa) else 0], fmt=marker, mfc="white", color=colour,
+                            capsize=3)
+        ax.axhline(0, color="0.6", lw=0.6)
+        ax.set_xlim(-0.01, hmax * 1.08)
+        ax.set_title(f"phi = {g(phi)}, psi = {g(psi)}", fontsize=10)
+        ax.set_xlabel(f"h/D = {g(m)}/(nodes per diameter)")
+        ax.set_ylabel("damage fraction")
+        ax.grid(alpha=0.3)
+    axes.flat[0].legend(fontsize=7, loc="best")
+    ax = axes.flat[len(keys)]
+    for (phi, psi) in keys:
+        rs = [r for r in measured if (r["phi"], r["psi"]) == (phi, psi)]
+        ax.errorbar([r["h"] for r in rs], [r["peak"][0] for r in rs], yerr=[r["peak"][1] for r in rs], fmt="o-",
+                    capsize=3, label=f"phi {g(phi)}, psi {g(psi)}")
+    ax.set_xlim(-0.01, hmax * 1.08)
+    ax.set_xlabel("h/D")
+    ax.set_ylabel("peak stress / sigma_m")
+    ax.set_title("peak stress", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    for ax in list(axes.flat)[len(keys) + 1:]:
+        ax.axis("off")
+    fig.suptitle("Convergence in dx at m = 3: mean ± std over packings; open symbols: least-squares value at h → 0",
+                 fontsize=10)
+    fig.tight_layout()
+    pgfig.save_figure(fig, os.path.join(out, "convergence"))
+    plt.close(fig)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("study_dir")
+    ap.add_argument("--out", default=None)
+    a = ap.parse_args(argv)
+    out = a.out or os.path.join(a.study_dir, "figures")
+    os.makedirs(out, exist_ok=True)
+    cells, m = collect(a.study_dir)
+    if not cells:
+        raise SystemExit(f"{a.study_dir}: no finished run that failed fully")
+    measured, fits = summarise(cells, m)
+    write_outputs(out, measured, fits)
+    draw(out, measured, fits, m)
+    print(f"convergence: wrote {out}/convergence.png/.svg, convergence.csv and convergence_table.md", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
