@@ -1,11 +1,12 @@
 #!/usr/bin/python3
 """d and d_bulk against the grid spacing from a study with a nodes_per_diameter axis.
 
-    /usr/bin/python3 harness/study/convergence.py STUDY_DIR [--out DIR]
+    /usr/bin/python3 harness/study/convergence.py STUDY_DIR [STUDY_DIR ...] [--out DIR]
 
 Reads STUDY_DIR/runs.csv (written by `perigrain study` for a study whose [[grid]]s name
-nodes_per_diameter, e.g. examples/studies/convergence.toml) and writes into --out
-(default STUDY_DIR/figures):
+nodes_per_diameter, e.g. examples/studies/convergence.toml; several directories, e.g. with
+convergence_fine.toml's, are read as one) and writes into --out (default
+FIRST_STUDY_DIR/figures):
 
   convergence.png/.svg   d and d_bulk against h/D per (phi, psi), mean +- std over packings,
                          with the least-squares line and its value at h -> 0; peak stress
@@ -95,21 +96,22 @@ def horizon_of(study_dir, run_id):
         return float(tomllib.load(f)["sample"]["horizon"])
 
 
-def collect(study_dir):
+def collect(study_dirs):
     """{(phi, psi): {npd: [(d, d_bulk, half, peak), ...]}} and the horizon m of the runs."""
-    rows = read_csv(os.path.join(study_dir, "runs.csv"))
-    if not rows or "nodes_per_diameter" not in rows[0]:
-        raise SystemExit(f"{study_dir}/runs.csv has no nodes_per_diameter column: not a convergence study")
     cells, horizons = {}, set()
-    for r in rows:
-        if r["status"] != "ok":
-            continue
-        k = (float(r["phi"]), float(r["psi"]))
-        cells.setdefault(k, {}).setdefault(int(r["nodes_per_diameter"]), []).append(run_values(r))
-        horizons.add(horizon_of(study_dir, r["id"]))
-    if len(horizons) != 1:
-        raise SystemExit(f"{study_dir}: the runs use horizons {sorted(horizons)}; h/D needs one m")
-    return cells, horizons.pop()
+    for study_dir in study_dirs:
+        rows = read_csv(os.path.join(study_dir, "runs.csv"))
+        if not rows or "nodes_per_diameter" not in rows[0]:
+            raise SystemExit(f"{study_dir}/runs.csv has no nodes_per_diameter column: not a convergence study")
+        for r in rows:
+            if r["status"] != "ok":
+                continue
+            k = (float(r["phi"]), float(r["psi"]))
+            cells.setdefault(k, {}).setdefault(int(r["nodes_per_diameter"]), []).append(run_values(r))
+            horizons.add(horizon_of(study_dir, r["id"]))
+    if len(horizons) > 1:
+        raise SystemExit(f"the runs use horizons {sorted(horizons)}; h/D needs one m")
+    return cells, horizons.pop() if horizons else math.nan
 
 
 def summarise(cells, m):
@@ -232,14 +234,14 @@ def draw(out, measured, fits, m):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("study_dir")
+    ap.add_argument("study_dir", nargs="+")
     ap.add_argument("--out", default=None)
     a = ap.parse_args(argv)
-    out = a.out or os.path.join(a.study_dir, "figures")
+    out = a.out or os.path.join(a.study_dir[0], "figures")
     os.makedirs(out, exist_ok=True)
     cells, m = collect(a.study_dir)
     if not cells:
-        raise SystemExit(f"{a.study_dir}: no finished run that failed fully")
+        raise SystemExit(f"{' '.join(a.study_dir)}: no finished run that failed fully")
     measured, fits = summarise(cells, m)
     write_outputs(out, measured, fits)
     draw(out, measured, fits, m)
