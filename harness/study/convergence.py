@@ -16,7 +16,9 @@ FIRST_STUDY_DIR/figures):
 
 Per run (finished, full failure): d = N_g / N_tot (Eq. 8, n(x) counted at both ends of a
 broken bond), d_bulk = broken bonds wholly inside grains (grain and inter-grain classes) /
-all broken bonds. Since N_g = 2 b_grain + b_interface + 2 b_inter_grain and N_tot = 2 b_all,
+all broken bonds (as aggregate.csv's d_bulk), and d_grain = broken bonds within one grain /
+all broken bonds: grain fracture proper, without the inter-grain bonds that bridge a thin
+matrix ligament between two grains and take the interface's properties. Since N_g = 2 b_grain + b_interface + 2 b_inter_grain and N_tot = 2 b_all,
 d - d_bulk = b_interface / (2 b_all) exactly: the grain-side half of the broken interface
 bonds ("interface_half").
 
@@ -55,14 +57,15 @@ def read_csv(path):
 
 
 def run_values(row):
-    """d, d_bulk, interface_half and peak stress of one runs.csv row."""
+    """d, d_bulk, interface_half, peak stress and d_grain of one runs.csv row."""
     b = {c: int(row["broken_" + c]) for c in ("matrix", "grain", "interface", "inter_grain")}
     total = sum(b.values())
     ng, ntot = int(row["N_g"]), int(row["N_tot"])
     d = ng / ntot if ntot > 0 else math.nan
     d_bulk = (b["grain"] + b["inter_grain"]) / total if total > 0 else math.nan
     half = b["interface"] / (2 * total) if total > 0 else math.nan
-    return d, d_bulk, half, float(row["peak_stress_over_sigma_m"])
+    d_grain = b["grain"] / total if total > 0 else math.nan
+    return d, d_bulk, half, float(row["peak_stress_over_sigma_m"]), d_grain
 
 
 def mean_std(v):
@@ -97,7 +100,7 @@ def horizon_of(study_dir, run_id):
 
 
 def collect(study_dirs):
-    """{(phi, psi): {npd: [(d, d_bulk, half, peak), ...]}} and the horizon m of the runs."""
+    """{(phi, psi): {npd: [(d, d_bulk, half, peak, d_grain), ...]}} and the horizon m of the runs."""
     cells, horizons = {}, set()
     for study_dir in study_dirs:
         rows = read_csv(os.path.join(study_dir, "runs.csv"))
@@ -118,13 +121,13 @@ def summarise(cells, m):
     """The measured rows and, per (phi, psi), the two fits of d and d_bulk."""
     measured, fits = [], {}
     for (phi, psi), by_npd in sorted(cells.items()):
-        pts = {"d": ([], []), "d_bulk": ([], [])}
+        pts = {"d": ([], []), "d_bulk": ([], []), "d_grain": ([], [])}
         for npd, vals in sorted(by_npd.items()):
             h = m / npd
-            d, db, half, peak = zip(*vals)
+            d, db, half, peak, dg = zip(*vals)
             measured.append(dict(phi=phi, psi=psi, npd=npd, h=h, n=len(vals), d=mean_std(d), d_bulk=mean_std(db),
-                                 half=mean_std(half), peak=mean_std(peak)))
-            for name, v in (("d", d), ("d_bulk", db)):
+                                 half=mean_std(half), peak=mean_std(peak), d_grain=mean_std(dg)))
+            for name, v in (("d", d), ("d_bulk", db), ("d_grain", dg)):
                 pts[name][0].extend([h] * len(v))
                 pts[name][1].extend(v)
         coarsest = min(by_npd)
@@ -142,7 +145,7 @@ def summarise(cells, m):
 CSV_HEADER = ["kind", "phi", "psi", "nodes_per_diameter", "h_over_D", "samples", "d_mean", "d_std", "d_bulk_mean",
               "d_bulk_std", "interface_half_mean", "interface_half_std", "peak_stress_over_sigma_m_mean",
               "peak_stress_over_sigma_m_std", "d_slope", "d_slope_se", "d_bulk_slope", "d_bulk_slope_se",
-              "d_fine", "d_fine_se", "d_bulk_fine", "d_bulk_fine_se"]
+              "d_fine", "d_fine_se", "d_bulk_fine", "d_bulk_fine_se", "d_grain_mean", "d_grain_std"]
 
 
 def g(x):
@@ -154,14 +157,14 @@ def write_outputs(out, measured, fits):
     for r in measured:
         rows.append(["measured", g(r["phi"]), g(r["psi"]), r["npd"], g(r["h"]), r["n"], g(r["d"][0]), g(r["d"][1]),
                      g(r["d_bulk"][0]), g(r["d_bulk"][1]), g(r["half"][0]), g(r["half"][1]), g(r["peak"][0]),
-                     g(r["peak"][1])] + [""] * 8)
+                     g(r["peak"][1])] + [""] * 8 + [g(r["d_grain"][0]), g(r["d_grain"][1])])
     for (phi, psi), f in fits.items():
         a, sa, b, sb = f["d"]
         ab, sab, bb, sbb = f["d_bulk"]
         af, saf = f["d_fine"][:2]
         abf, sabf = f["d_bulk_fine"][:2]
         rows.append(["extrapolated", g(phi), g(psi), "", 0, f["n"], g(a), g(sa), g(ab), g(sab), "", "", "", "", g(b),
-                     g(sb), g(bb), g(sbb), g(af), g(saf), g(abf), g(sabf)])
+                     g(sb), g(bb), g(sbb), g(af), g(saf), g(abf), g(sabf), g(f["d_grain"][0]), g(f["d_grain"][1])])
     with open(os.path.join(out, "convergence.csv"), "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(CSV_HEADER)
@@ -170,18 +173,18 @@ def write_outputs(out, measured, fits):
     def pm(ms, digits=3):
         return f"{ms[0]:.{digits}f} ± {ms[1]:.{digits}f}"
 
-    lines = ["| phi | psi | npd | h/D | samples | d | d_bulk | d − d_bulk (interface half) | peak σ/σ_m |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| phi | psi | npd | h/D | samples | d | d_bulk | d_grain | d − d_bulk (interface half) | peak σ/σ_m |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in measured:
         lines.append(f"| {g(r['phi'])} | {g(r['psi'])} | {r['npd']} | {r['h']:.3f} | {r['n']} | {pm(r['d'])} | "
-                     f"{pm(r['d_bulk'])} | {pm(r['half'])} | {pm(r['peak'])} |")
-    lines += ["", "| phi | psi | d at h → 0 | d_bulk at h → 0 | slope of d | slope of d_bulk | runs | "
+                     f"{pm(r['d_bulk'])} | {pm(r['d_grain'], 4)} | {pm(r['half'])} | {pm(r['peak'])} |")
+    lines += ["", "| phi | psi | d at h → 0 | d_bulk at h → 0 | d_grain at h → 0 | slope of d | slope of d_bulk | runs | "
               "d at h → 0 without the coarsest | d_bulk at h → 0 without the coarsest | runs |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for (phi, psi), f in fits.items():
-        lines.append(f"| {g(phi)} | {g(psi)} | {pm(f['d'][:2])} | {pm(f['d_bulk'][:2])} | {pm(f['d'][2:])} | "
-                     f"{pm(f['d_bulk'][2:])} | {f['n']} | {pm(f['d_fine'][:2])} | {pm(f['d_bulk_fine'][:2])} | "
-                     f"{f['n_fine']} |")
+        lines.append(f"| {g(phi)} | {g(psi)} | {pm(f['d'][:2])} | {pm(f['d_bulk'][:2])} | {pm(f['d_grain'][:2], 4)} | "
+                     f"{pm(f['d'][2:])} | {pm(f['d_bulk'][2:])} | {f['n']} | {pm(f['d_fine'][:2])} | "
+                     f"{pm(f['d_bulk_fine'][:2])} | {f['n_fine']} |")
     with open(os.path.join(out, "convergence_table.md"), "w") as fh:
         fh.write("\n".join(lines) + "\n")
 
@@ -205,6 +208,9 @@ def draw(out, measured, fits, m):
                 ax.plot(xs, a + b * xs, "--", color=colour, lw=1)
                 ax.errorbar([0], [a], yerr=[sa if not math.isnan(sa) else 0], fmt=marker, mfc="white", color=colour,
                             capsize=3)
+        # Grain fracture proper (no fit drawn: it is d_bulk less the inter-grain bonds).
+        ax.errorbar([r["h"] for r in rs], [r["d_grain"][0] for r in rs], yerr=[r["d_grain"][1] for r in rs], fmt="^",
+                    color="tab:green", ms=4, capsize=2, label="d_grain (bonds within one grain)")
         ax.axhline(0, color="0.6", lw=0.6)
         ax.set_xlim(-0.01, hmax * 1.08)
         ax.set_title(f"phi = {g(phi)}, psi = {g(psi)}", fontsize=10)

@@ -64,7 +64,7 @@ def main():
     xs, ds = [], []
     for r in measured:
         npd = int(r["nodes_per_diameter"])
-        d, db = [], []
+        d, db, dg = [], [], []
         for seed in (1, 2):
             with open(os.path.join(out, "runs", f"phi0.5_psi0.25_s{seed}_npd{npd}", "summary.json")) as f:
                 s = json.load(f)
@@ -72,12 +72,14 @@ def main():
             total = b["matrix"] + b["grain"] + b["interface"] + b["inter_grain"]
             d.append(s["damage_grain_N_g"] / s["damage_total_N_tot"])
             db.append((b["grain"] + b["inter_grain"]) / total)
+            dg.append(b["grain"] / total)
             # Eq. 8 counts n(x) at both ends: d - d_bulk is half the broken interface share.
             check(abs(d[-1] - db[-1] - b["interface"] / (2 * total)) < 1e-12, "d - d_bulk = interface half")
         check(abs(float(r["h_over_D"]) - 3 / npd) < 1e-6, f"h/D at {npd}")
         check(abs(float(r["d_mean"]) - sum(d) / 2) < 1e-5, f"d mean at {npd}")
         check(abs(float(r["d_std"]) - abs(d[0] - d[1]) / math.sqrt(2)) < 1e-5, f"d std at {npd}")
         check(abs(float(r["d_bulk_mean"]) - sum(db) / 2) < 1e-5, f"d_bulk mean at {npd}")
+        check(abs(float(r["d_grain_mean"]) - sum(dg) / 2) < 1e-5, f"d_grain mean at {npd}")
         xs += [3 / npd] * 2
         ds += d
     ext = [r for r in rows if r["kind"] == "extrapolated"][0]
