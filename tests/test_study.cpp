@@ -159,16 +159,16 @@ TEST(StudyPresets, ConvergenceIsFivePointsAtFourResolutions) {
   }
 }
 
-// examples/studies/convergence_fine.toml (run by path): the hard-grain points (psi >= 3)
-// with the same packings and sample at 40 nodes per diameter.
-TEST(StudyPresets, ConvergenceFineIsTheHardGrainRunsAtFortyNodesPerDiameter) {
+// examples/studies/convergence_fine.toml (run by path): the same points, packings and
+// sample at 40 nodes per diameter.
+TEST(StudyPresets, ConvergenceFineIsTheSameRunsAtFortyNodesPerDiameter) {
   const fs::path p = fs::path(PERIGRAIN_SOURCE_DIR) / "examples" / "studies" / "convergence_fine.toml";
   const auto fine = perigrain::expandStudy(perigrain::parseStudy(readFile(p), p.string()));
   const auto coarse = perigrain::expandStudy(
       perigrain::parseStudy(perigrain::studyPresetText("convergence"), "<preset convergence>"));
   std::set<std::string> expected;
   for (const auto& r : coarse)
-    if (r.nodes_per_diameter == 28 && r.psi >= 3.0) expected.insert(r.id.substr(0, r.id.size() - 2) + "40");
+    if (r.nodes_per_diameter == 28) expected.insert(r.id.substr(0, r.id.size() - 2) + "40");
   std::set<std::string> ids;
   for (const auto& r : fine) {
     ids.insert(r.id);

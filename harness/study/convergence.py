@@ -208,9 +208,11 @@ def draw(out, measured, fits, m):
                 ax.plot(xs, a + b * xs, "--", color=colour, lw=1)
                 ax.errorbar([0], [a], yerr=[sa if not math.isnan(sa) else 0], fmt=marker, mfc="white", color=colour,
                             capsize=3)
-        # Grain fracture proper (no fit drawn: it is d_bulk less the inter-grain bonds).
-        ax.errorbar([r["h"] for r in rs], [r["d_grain"][0] for r in rs], yerr=[r["d_grain"][1] for r in rs], fmt="^",
-                    color="tab:green", ms=4, capsize=2, label="d_grain (bonds within one grain)")
+        # Grain fracture proper (no fit drawn: it is d_bulk less the inter-grain bonds), set off
+        # to the right so that it does not hide d_bulk where they coincide.
+        off = 0.012 * hmax
+        ax.errorbar([r["h"] + off for r in rs], [r["d_grain"][0] for r in rs], yerr=[r["d_grain"][1] for r in rs],
+                    fmt="^", color="tab:green", ms=4, capsize=2, label="d_grain (bonds within one grain), offset in x")
         ax.axhline(0, color="0.6", lw=0.6)
         ax.set_xlim(-0.01, hmax * 1.08)
         ax.set_title(f"phi = {g(phi)}, psi = {g(psi)}", fontsize=10)
