@@ -653,11 +653,11 @@ const std::vector<AccuracyPreset>& accuracyPresets() {
   // (event-solver) run of the default scene (docs/accuracy.md, "Accuracy presets").
   static const std::vector<AccuracyPreset> presets = {
       {"fast", 1e-5, 0.05, 0.5, 3e-3, 0.10, 0.10,
-       "default scene against the event solver: peak +5.7%, d +0.062, 5660 kernel passes"},
+       "default scene against the event solver: peak +5.7%, d +0.064, 7192 kernel passes"},
       {"default", 7e-6, 0.05, 0.5, 3e-3, 0.03, 0.06,
-       "default scene against the event solver: peak +0.2%, d +0.052, 7540 kernel passes"},
+       "default scene against the event solver: peak +0.2%, d +0.046, 7731 kernel passes"},
       {"fine", 7e-6, 0.05, 0.5, 1e-3, 0.02, 0.02,
-       "default scene against the event solver: peak -0.3%, d +0.010, 14713 kernel passes"},
+       "default scene against the event solver: peak -0.3%, d +0.008, 11074 kernel passes"},
   };
   return presets;
 }

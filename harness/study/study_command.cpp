@@ -16,6 +16,7 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <optional>
 #include <memory>
 #include <set>
 #include <sstream>
@@ -834,16 +835,20 @@ void emitSlurm(const StudyOptions& o, const Study& study, const std::vector<Stud
   throw CLI::RuntimeError(2);
 }
 
-int runStudy(const StudyOptions& o) {
-  if (!o.aggregate_dir.empty()) {
-    if (!o.study_file.empty() || !o.preset.empty() || o.emit_slurm)
-      badCli("--aggregate DIR takes no study file, --preset or --emit-slurm");
-    if (!fs::is_directory(o.aggregate_dir)) badCli("--aggregate " + o.aggregate_dir + ": not a directory");
-    const fs::path root(o.aggregate_dir);
-    int rc = aggregate(root, o.quiet);
-    if (!o.no_figures) makeFigures(root, o.quiet);
-    return rc == 0 ? 0 : 1;
-  }
+namespace {
+
+// --aggregate DIR: the aggregation and figures of a study directory, no runs.
+int aggregateOnly(const StudyOptions& o) {
+  if (!o.study_file.empty() || !o.preset.empty() || o.emit_slurm)
+    badCli("--aggregate DIR takes no study file, --preset or --emit-slurm");
+  if (!fs::is_directory(o.aggregate_dir)) badCli("--aggregate " + o.aggregate_dir + ": not a directory");
+  const fs::path root(o.aggregate_dir);
+  int rc = aggregate(root, o.quiet);
+  if (!o.no_figures) makeFigures(root, o.quiet);
+  return rc == 0 ? 0 : 1;
+}
+
+void checkStudyOptions(const StudyOptions& o) {
   if (!o.study_file.empty() && !o.preset.empty()) badCli("give a study file or --preset, not both");
   // A study is hours of runs: it is never started without being named.
   if (o.study_file.empty() && o.preset.empty())
@@ -853,27 +858,40 @@ int runStudy(const StudyOptions& o) {
   if (o.jobs < 1 || o.jobs > 1024) badCli(fmt::format("--jobs must be in [1, 1024] (got {})", o.jobs));
   if (o.threads < 0 || o.threads > 1024) badCli(fmt::format("--threads must be in [0, 1024] (got {})", o.threads));
   if (o.mpi < 0 || o.mpi > 100000) badCli(fmt::format("--mpi must be >= 1 ranks (got {})", o.mpi));
-  Study s;
+}
+
+// The study of the file or the preset; the preset's text alone (nothing run) with
+// --print-preset, signalled by an empty optional.
+std::optional<Study> loadStudy(const StudyOptions& o) {
   if (!o.study_file.empty()) {
     std::ifstream f(o.study_file, std::ios::binary);
     if (!f) throw SceneError(o.study_file, 0, 0, "", "cannot read the study file");
     std::stringstream ss;
     ss << f.rdbuf();
-    s = parseStudy(ss.str(), o.study_file);
-  } else {
-    const std::string& name = o.preset;
-    std::string_view text;
-    try {
-      text = studyPresetText(name);
-    } catch (const std::out_of_range&) {
-      badCli(fmt::format("--preset {}: unknown; allowed: smoke, quick, medium, paper, convergence", name));
-    }
-    if (o.print_preset) {
-      fmt::print("{}", text);
-      return 0;
-    }
-    s = parseStudy(text, "<preset " + name + ">");
+    return parseStudy(ss.str(), o.study_file);
   }
+  const std::string& name = o.preset;
+  std::string_view text;
+  try {
+    text = studyPresetText(name);
+  } catch (const std::out_of_range&) {
+    badCli(fmt::format("--preset {}: unknown; allowed: smoke, quick, medium, paper, convergence", name));
+  }
+  if (o.print_preset) {
+    fmt::print("{}", text);
+    return std::nullopt;
+  }
+  return parseStudy(text, "<preset " + name + ">");
+}
+
+}  // namespace
+
+int runStudy(const StudyOptions& o) {
+  if (!o.aggregate_dir.empty()) return aggregateOnly(o);
+  checkStudyOptions(o);
+  const std::optional<Study> loaded = loadStudy(o);
+  if (!loaded) return 0;
+  const Study& s = *loaded;
   const auto runs = expandStudy(s);
   Paths P{o.out_dir.empty() ? fs::path("out") / ("study_" + s.name) : fs::path(o.out_dir)};
   if (fs::exists(P.root) && !fs::is_directory(P.root)) badCli("--out " + P.root.string() + ": exists and is not a directory");
