@@ -73,7 +73,7 @@ asan_heavy_re+='|^verify_quasi_static_quick$|^Faults\.CheckEstimatesTheOutputSiz
 asan_heavy_re+='|^Restart\.LostRankEndsTheJobAndTheCheckpointContinues$|^python_fields_readers$|^python_package$|^paraview_fields$'
 # Estimates against the measured peak resident set: ASan's shadow memory is not the
 # run's (the refusal tests stay in); the figure and SI tests run whole small runs.
-asan_heavy_re+='|^Memory\..*EstimateIsWithinAQuarterOfThePeakResidentSet$|^python_figures$|^python_si_units$'
+asan_heavy_re+='|^Memory\..*EstimateIsWithinAQuarterOfThePeakResidentSet$|^python_figures$|^python_si_units$|^python_convergence$'
 
 run_asan() {
   # Called as `run_asan || status=1`, where set -e is off: every step checks its status.
