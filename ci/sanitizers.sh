@@ -72,7 +72,7 @@ asan_heavy_re+='|^Restart\.TwoRankCheckpointContinuesSerially$'
 asan_heavy_re+='|^verify_quasi_static_quick$|^Faults\.CheckEstimatesTheOutputSize$'
 asan_heavy_re+='|^Restart\.LostRankEndsTheJobAndTheCheckpointContinues$|^python_fields_readers$|^python_package$|^paraview_fields$'
 # Estimates against the measured peak resident set: ASan's shadow memory is not the
-# run's (the refusal tests stay in); the figure and SI tests run whole small runs.
+# run's (the refusal tests stay in); the figure, SI and convergence tests run whole small runs.
 asan_heavy_re+='|^Memory\..*EstimateIsWithinAQuarterOfThePeakResidentSet$|^python_figures$|^python_si_units$|^python_convergence$'
 
 run_asan() {
