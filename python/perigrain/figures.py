@@ -197,9 +197,10 @@ def save_figure(fig, base, formats=("png", "svg"), dpi=150):
 
 
 def _metadata(fmt):
-    # No creation dates: the same outputs give the same files.
+    # No creation dates: the same outputs give the same files; no creator block
+    # (the library's name and version) either.
     if fmt == "svg":
-        return {"Date": None}
+        return {"Date": None, "Creator": None}
     if fmt == "pdf":
         return {"CreationDate": None, "ModDate": None}
     if fmt == "png":

@@ -612,7 +612,7 @@ class SnapBackSolver {
     const double factor = q > 0.0 ? std::min(kJumpStretchRatio / q, kMaxJumpFactor) : kMaxJumpFactor;
     if (!(factor > 1.0)) return false;
     const double stress_before = s_.stress, strain_before = s_.strain;
-    scaleState(factor, velocityScale());
+    scaleState(factor, loadingRate());
     // The energy the jump puts in, (1/2)·(F0 + F1)·(u1 - u0) of the linear response.
     s_.work += 0.5 * (stress_before + s_.stress) * dc_.sigma_m * sample_.width * (s_.strain - strain_before) *
                sample_.height;
@@ -623,29 +623,32 @@ class SnapBackSolver {
     return true;
   }
 
-  // u <- factor·u, v <- 0, strain <- factor·strain, forces and reaction anew.
   // u <- factor·u, strain <- factor·strain, forces and reaction anew; the
-  // velocities are `rate`·u: a state that goes on deforming as the linear
-  // response to a strain growing at `rate` (0 for one held at rest). Starting a
-  // ramp from rest instead makes the grips outrun the sample, whose reaction
-  // then overshoots the quasi-static one (the peak with it).
+  // velocities are those of uniform stretching at `rate` (0 for a state held at
+  // rest): a state that goes on deforming as the linear response to a strain
+  // growing at `rate`. Starting a ramp from rest instead makes the grips outrun
+  // the sample, whose reaction then overshoots the quasi-static one (the peak
+  // with it).
   void scaleState(double factor, double rate = 0.0) {
-    const double v_per_u = s_.strain > 0 ? rate / (factor * s_.strain) : 0.0;
     for (std::size_t i = 0; i < nodes_.size(); ++i) {
       nodes_.ux[i] *= factor;
       nodes_.uy[i] *= factor;
-      nodes_.vx[i] = v_per_u * nodes_.ux[i];
-      nodes_.vy[i] = v_per_u * nodes_.uy[i];
     }
     s_.strain *= factor;
+    setStretchingVelocities(rate);
     s_.adr_damping = 0.0;
     passForces();
   }
 
-  // The strain rate of the loading that follows a jump, per unit of the
-  // integrator's time: physical time for velocity-Verlet, one pseudo step
-  // (the strain increment of a step) for the relaxation.
-  double velocityScale() const { return loadingRate(); }
+  // v = rate·u / strain: the velocity field of the linear response to a strain
+  // growing at `rate`.
+  void setStretchingVelocities(double rate) {
+    const double v_per_u = s_.strain > 0 ? rate / s_.strain : 0.0;
+    for (std::size_t i = 0; i < nodes_.size(); ++i) {
+      nodes_.vx[i] = v_per_u * nodes_.ux[i];
+      nodes_.vy[i] = v_per_u * nodes_.uy[i];
+    }
+  }
 
   // With solver.relaxation = "adr", the states held at a fixed strain (relaxing
   // after a cut, the probe, the final hold) are found by adaptive dynamic
@@ -653,15 +656,9 @@ class SnapBackSolver {
   bool byRelaxation() const { return adr_ && s_.mode != kLoading; }
 
   // Loading resumes from a state found by relaxation, whose velocities are pseudo
-  // velocities: it starts as the linear response to the growing strain (see
-  // scaleState), v = rate·u / strain.
+  // velocities: it starts as the linear response to the growing strain.
   void setLoadingVelocities() {
-    if (!adr_) return;
-    const double v_per_u = s_.strain > 0 ? loadingRate() / s_.strain : 0.0;
-    for (std::size_t i = 0; i < nodes_.size(); ++i) {
-      nodes_.vx[i] = v_per_u * nodes_.ux[i];
-      nodes_.vy[i] = v_per_u * nodes_.uy[i];
-    }
+    if (adr_) setStretchingVelocities(loadingRate());
   }
 
   // ---------------------------------------------------------------- forces, grips, reductions
