@@ -74,6 +74,9 @@ asan_heavy_re+='|^Restart\.LostRankEndsTheJobAndTheCheckpointContinues$|^python_
 # Estimates against the measured peak resident set: ASan's shadow memory is not the
 # run's (the refusal tests stay in); the figure, SI and convergence tests run whole small runs.
 asan_heavy_re+='|^Memory\..*EstimateIsWithinAQuarterOfThePeakResidentSet$|^python_figures$|^python_si_units$|^python_convergence$'
+# The injected write faults preload a shim (LD_PRELOAD) that ASan refuses ahead of its
+# runtime; the same error paths run under ASan in Faults.FullFileSystem*.
+asan_heavy_re+='|^EachOutput/InjectedFaults\.|^InjectedFaultsStudy\.'
 
 run_asan() {
   # Called as `run_asan || status=1`, where set -e is off: every step checks its status.

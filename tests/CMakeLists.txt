@@ -65,6 +65,15 @@ endforeach()
 gtest_discover_tests(test_bad_input DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 # Full disk (tmpfs), reused and busy output directories, the output-size estimate.
 gtest_discover_tests(test_faults DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+# A write fault injected at each kind of output (LD_PRELOAD of a small shim).
+add_library(perigrain_fault_injection MODULE support/fault_injection.c)
+target_link_libraries(perigrain_fault_injection PRIVATE ${CMAKE_DL_LIBS})
+add_executable(test_injected_faults test_injected_faults.cpp)
+target_link_libraries(test_injected_faults PRIVATE GTest::gtest_main nlohmann_json::nlohmann_json hdf5::hdf5)
+target_compile_definitions(test_injected_faults PRIVATE PERIGRAIN_BIN="$<TARGET_FILE:perigrain>"
+                           PERIGRAIN_FAULT_INJECTION="$<TARGET_FILE:perigrain_fault_injection>")
+add_dependencies(test_injected_faults perigrain perigrain_fault_injection)
+gtest_discover_tests(test_injected_faults DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 # The memory estimate against the measured peak resident set; the refusals.
 gtest_discover_tests(test_memory DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 # A study whose runs are SIGKILLed at random, resumed to the undisturbed aggregate: slow.

@@ -1,7 +1,8 @@
 // A study under faults (label slow): `perigrain study --jobs 2` on the smoke preset
 // with four seeds instead of one (16 runs of 1-3 s) and a checkpoint every 500 steps
 // (about every 0.1 s), so that kills land before the first checkpoint and after
-// later ones, while a random run process of the study is SIGKILLed every 0.5-2 s. After each exit the same command is given again, until the study ends
+// later ones, while a random run process of the study is SIGKILLed every 0.2-1 s.
+// After each exit the same command is given again, until the study ends
 // with code 0; its aggregate.csv must then be byte for byte the one of the same
 // study run undisturbed, no run may be marked failed, and at least one run must
 // have continued from a checkpoint (summary.json restarted_from_step).
@@ -82,7 +83,7 @@ TEST(StudySoak, RandomlyKilledRunsResumeToTheUndisturbedAggregate) {
   ASSERT_FALSE(reference.empty());
 
   std::mt19937 rng(20261222);
-  std::uniform_real_distribution<double> pause(0.5, 2.0);
+  std::uniform_real_distribution<double> pause(0.2, 1.0);
   const fs::path soaked = root / "soaked";
   const fs::path log = root / "soak.log";
   int kills = 0, calls = 0, code = -1;

@@ -7,6 +7,7 @@
 #include <omp.h>
 
 #include <array>
+#include <cerrno>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -401,6 +402,24 @@ void RunDriver::claimOutputDir() {
   if (!refusal.empty()) throw SceneError("--out", 0, 0, "--out", refusal);
 }
 
+namespace {
+// What the user does before going on, by the error that stopped the writes.
+std::string remedyFor(int error_number) {
+  switch (error_number) {
+    case ENOSPC:
+    case EDQUOT:
+    case EFBIG:
+      return "free space, then";
+    case EACCES:
+    case EPERM:
+    case EROFS:
+      return "make it writable again, then";
+    default:
+      return "once the cause is fixed,";
+  }
+}
+}  // namespace
+
 // An output or checkpoint could not be written: one line naming the file and the
 // reason, the space free there against what the run's outputs take, and how to
 // go on. A summary.json saying so is attempted (it fails too on a full disk).
@@ -411,8 +430,9 @@ int RunDriver::outputFailed(const FileError& e) {
   const bool checkpoint = fs::exists(dir_ / kCheckpointName) || fs::exists(dir_ / kCheckpointPrevName);
   fmt::print(stderr, "perigrain run: error: {}; {} free there, the run's outputs take about {:.1f} MB; {}\n", e.what(),
              free_bytes >= 0 ? fmt::format("{:.1f} MB", free_bytes / 1e6) : std::string("unknown space"), need / 1e6,
-             checkpoint ? fmt::format("free space, then continue with --restart {}", dir_.string())
-                        : std::string("free space, then run again with --overwrite"));
+             fmt::format("{} {}", remedyFor(e.errorNumber()),
+                         checkpoint ? fmt::format("continue with --restart {}", dir_.string())
+                                    : std::string("run again with --overwrite")));
   try {
     nlohmann::ordered_json j;
     j["full_failure"] = false;
@@ -556,13 +576,14 @@ int RunDriver::finish() {
   peak_resident_ = comm.maxInt64(peakResidentBytes());  // after the last gather: the figures are drawn apart
   const int finish_code = out.stop_signal ? 128 + out.stop_signal : (out.full_failure ? kExitOk : kExitNotFinished);
   if (comm.rank() != 0) return result_.code == kExitUnstable ? result_.code : finish_code;
+  writeSummary(damage, checksum);
   // A run that ended (not stopped by a signal, not unstable) needs its checkpoints no
-  // more; a stopped or unstable one keeps them for --restart / inspection.
+  // more once its summary is written (until then a failed write can --restart); a
+  // stopped or unstable one keeps them for --restart / inspection.
   if (result_.code != kExitUnstable && out.stop_signal == 0) {
     std::error_code ec;
     for (const char* name : {kCheckpointName, kCheckpointPrevName, "fields.h5.restart"}) fs::remove(dir_ / name, ec);
   }
-  writeSummary(damage, checksum);
   if (result_.code == kExitUnstable) writeDiagnostic();
   // crack.png/.svg and stress_strain.png/.svg from the files just written; without
   // Python and matplotlib the built-in plotter's PNGs of the same figures.

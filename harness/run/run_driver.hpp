@@ -4,15 +4,9 @@
 #include <string>
 #include <vector>
 
-namespace perigrain {
+#include "harness/run/exit_codes.hpp"
 
-// Exit codes of `perigrain run`.
-inline constexpr int kExitOk = 0;           // full failure reached, all outputs written
-inline constexpr int kExitBadInput = 2;     // scene, packing or command line rejected; nothing written
-inline constexpr int kExitUnstable = 3;     // the run blew up; a diagnostic snapshot is written
-inline constexpr int kExitNotFinished = 4;  // max_steps / max_strain reached first; outputs written
-inline constexpr int kExitOutputFailed = 5;  // an output or checkpoint could not be written (no space, I/O
-                                             // error, permission); files already complete stay complete
+namespace perigrain {
 
 struct RunOptions {
   std::string scene_path;  // "" = the embedded default scene

@@ -33,6 +33,7 @@
 #include "harness/io/number_text.hpp"
 #include "harness/io/process.hpp"
 #include "harness/io/stop_signal.hpp"
+#include "harness/run/exit_codes.hpp"
 #include "kernel/horizon.hpp"
 #include "study_preset_convergence.hpp"
 #include "study_preset_medium.hpp"
@@ -104,13 +105,14 @@ struct Paths {
   fs::path root;
   fs::path runDir(const std::string& id) const { return root / "runs" / id; }
   fs::path summary(const std::string& id) const { return runDir(id) / "summary.json"; }
-  // A run is finished when its summary exists and does not say it was stopped by
-  // SIGINT/SIGTERM (a stopped run writes complete outputs but is not a result).
+  // A run is finished when its summary exists and says neither that it was stopped
+  // by SIGINT/SIGTERM (complete outputs, but not a result) nor that an output could
+  // not be written (a failed run, continued from its checkpoint by --retry-failed).
   bool finished(const std::string& id) const {
     std::ifstream f(summary(id));
     if (!f) return false;
     const nlohmann::json j = nlohmann::json::parse(f, nullptr, false);
-    return j.is_object() && j.value("stop_signal", 0) == 0;
+    return j.is_object() && j.value("stop_signal", 0) == 0 && j.value("exit_code", kExitOk) != kExitOutputFailed;
   }
   fs::path failedMark(const std::string& id) const { return root / "runs" / (id + ".failed"); }
   fs::path log(const std::string& id) const { return root / "logs" / (id + ".log"); }
@@ -766,7 +768,8 @@ std::string slurmArrayScript(const StudyOptions& o, const Study& s, std::size_t 
       "{into}"
       "mapfile -t ARGS < slurm/tasks/${{SLURM_ARRAY_TASK_ID}}.args\n"
       "OUT=\"${{ARGS[-2]}}\"\n"
-      "if [ -f \"$OUT/summary.json\" ] && ! grep -q '\"stop_signal\": [1-9]' \"$OUT/summary.json\"; then\n"
+      "if [ -f \"$OUT/summary.json\" ] && ! grep -q '\"stop_signal\": [1-9]\\|\"exit_code\": {failed}' \"$OUT/summary.json\"; "
+      "then\n"
       "  echo \"$OUT finished before; skipping\"; exit 0\n"
       "fi\n"
       "export OMP_NUM_THREADS=${{SLURM_CPUS_PER_TASK:-{threads}}}\n"
@@ -779,6 +782,7 @@ std::string slurmArrayScript(const StudyOptions& o, const Study& s, std::size_t 
       "fi\n",
       fmt::arg("name", s.name), fmt::arg("n", n), fmt::arg("ranks", ranks), fmt::arg("threads", threads),
       fmt::arg("exe", exe), fmt::arg("last", n - 1), fmt::arg("into", kSlurmIntoStudyDir),
+      fmt::arg("failed", kExitOutputFailed),
       fmt::arg("time", o.slurm_time), fmt::arg("mem", o.slurm_mem), fmt::arg("grace", kSlurmStopGraceSeconds),
       fmt::arg("par", o.slurm_parallel > 0 ? fmt::format("%{}", o.slurm_parallel) : std::string()));
 }
