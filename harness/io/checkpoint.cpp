@@ -5,6 +5,7 @@
 #include <fcntl.h>
 #include <unistd.h>
 
+#include <array>
 #include <bit>
 #include <cerrno>
 #include <cstring>
@@ -13,6 +14,8 @@
 #include <limits>
 #include <sstream>
 #include <stdexcept>
+#include <utility>
+#include <vector>
 
 namespace perigrain {
 
@@ -402,20 +405,27 @@ bool readLatestCheckpoint(const std::string& dir, const CheckpointExpect& expect
   return false;
 }
 
+namespace {
+// The node fields a checkpoint holds (with the damage counts), each with its array in the file.
+using NodeArray = std::vector<double> NodeFields::*;
+using FileArray = std::vector<double> CheckpointData::*;
+constexpr std::array<std::pair<NodeArray, FileArray>, 6> kCheckpointedFields{{{&NodeFields::ux, &CheckpointData::ux},
+                                                                              {&NodeFields::uy, &CheckpointData::uy},
+                                                                              {&NodeFields::vx, &CheckpointData::vx},
+                                                                              {&NodeFields::vy, &CheckpointData::vy},
+                                                                              {&NodeFields::fx, &CheckpointData::fx},
+                                                                              {&NodeFields::fy, &CheckpointData::fy}}};
+}  // namespace
+
 void exportNodeFieldsInto(const Subdomain& sd, const NodeFields& nodes, CheckpointData& data) {
   const std::size_t n = static_cast<std::size_t>(sd.nx_global) * sd.ny_global;
-  for (auto* v : {&data.ux, &data.uy, &data.vx, &data.vy, &data.fx, &data.fy})
-    if (v->size() != n) v->assign(n, 0.0);
+  for (const auto& field : kCheckpointedFields)
+    if ((data.*field.second).size() != n) (data.*field.second).assign(n, 0.0);
   if (data.damage.size() != n) data.damage.assign(n, 0);
   for (int ly = 0; ly < sd.ny; ++ly)
     for (int lx = 0; lx < sd.nx; ++lx) {
       const std::size_t i = sd.index(lx, ly), g = sd.globalIndex(i);
-      data.ux[g] = nodes.ux[i];
-      data.uy[g] = nodes.uy[i];
-      data.vx[g] = nodes.vx[i];
-      data.vy[g] = nodes.vy[i];
-      data.fx[g] = nodes.fx[i];
-      data.fy[g] = nodes.fy[i];
+      for (const auto& [node, file] : kCheckpointedFields) (data.*file)[g] = (nodes.*node)[i];
       data.damage[g] = nodes.damage[i];
     }
 }
@@ -431,12 +441,7 @@ void importNodeFields(const Subdomain& sd, const CheckpointData& data, NodeField
     for (int lx = -sd.ghost; lx < sd.nx + sd.ghost; ++lx) {
       if (!sd.insideGlobal(lx, ly)) continue;
       const std::size_t i = sd.index(lx, ly), g = sd.globalIndex(i);
-      nodes.ux[i] = data.ux[g];
-      nodes.uy[i] = data.uy[g];
-      nodes.vx[i] = data.vx[g];
-      nodes.vy[i] = data.vy[g];
-      nodes.fx[i] = data.fx[g];
-      nodes.fy[i] = data.fy[g];
+      for (const auto& [node, file] : kCheckpointedFields) (nodes.*node)[i] = (data.*file)[g];
       nodes.damage[i] = data.damage[g];
     }
 }

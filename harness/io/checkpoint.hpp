@@ -208,18 +208,24 @@ void exportNodeFieldsInto(const Subdomain& sd, const NodeFields& nodes, Checkpoi
 // grid, so a serial run needs no halo exchange after a restart).
 void importNodeFields(const Subdomain& sd, const CheckpointData& data, NodeFields& nodes);
 
+// The header fields of a checkpoint of `layout`'s whole grid.
+template <BondLayout L>
+CheckpointData checkpointHeader(const L& layout, std::uint64_t scene_hash) {
+  CheckpointData d;
+  d.scene_hash = scene_hash;
+  d.nx = layout.subdomain().nx_global;
+  d.ny = layout.subdomain().ny_global;
+  d.forward_count = layout.horizon().forwardCount();
+  return d;
+}
+
 // A whole-grid checkpoint of a single-subdomain layout (fields + bond bits; the
 // solver blob is left empty for the caller).
 template <BondLayout L>
 CheckpointData makeCheckpoint(const L& layout, const NodeFields& nodes, const BondState& state,
                               std::uint64_t scene_hash) {
-  const Subdomain& sd = layout.subdomain();
-  CheckpointData d;
-  d.scene_hash = scene_hash;
-  d.nx = sd.nx_global;
-  d.ny = sd.ny_global;
-  d.forward_count = layout.horizon().forwardCount();
-  exportNodeFieldsInto(sd, nodes, d);
+  CheckpointData d = checkpointHeader(layout, scene_hash);
+  exportNodeFieldsInto(layout.subdomain(), nodes, d);
   d.bond_bits = exportBondBits(layout, state);
   return d;
 }

@@ -36,12 +36,7 @@ inline std::uint64_t checkpointSceneHash(Scene s) {
 template <BondLayout L>
 CheckpointData gatherCheckpoint(const L& layout, const NodeFields& nodes, const BondState& state, DomainComm& comm,
                                 std::uint64_t scene_hash) {
-  const Subdomain& sd = layout.subdomain();
-  CheckpointData d;
-  d.scene_hash = scene_hash;
-  d.nx = sd.nx_global;
-  d.ny = sd.ny_global;
-  d.forward_count = layout.horizon().forwardCount();
+  CheckpointData d = checkpointHeader(layout, scene_hash);
   d.ux = gatherOwned(comm, nodes.ux);
   d.uy = gatherOwned(comm, nodes.uy);
   d.vx = gatherOwned(comm, nodes.vx);

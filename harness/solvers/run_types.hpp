@@ -4,6 +4,7 @@
 #pragma once
 #include <algorithm>
 #include <array>
+#include <chrono>
 #include <cmath>
 #include <cstdint>
 #include <limits>
@@ -106,6 +107,13 @@ struct ProgressInfo {
   int snapbacks = 0;
   double elapsed = 0;
 };
+
+// A progress line's figures, its elapsed time counted from `start`.
+inline ProgressInfo progressAt(std::int64_t step, double strain, double stress, std::int64_t broken, int snapbacks,
+                               double crack_extent, std::chrono::steady_clock::time_point start) {
+  return {step, strain, stress, crack_extent, broken, snapbacks,
+          std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count()};
+}
 
 class RunObserver {
  public:

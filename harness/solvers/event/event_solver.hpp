@@ -734,15 +734,7 @@ class EventSolver {
   }
 
   void progress(double strain) {
-    ProgressInfo p;
-    p.step = out_.steps;
-    p.strain = strain;
-    p.stress = stress_;
-    p.broken = out_.broken.total();
-    p.snapbacks = out_.snapbacks;
-    p.elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
-    p.crack_extent = crackExtent();
-    obs_.onProgress(p);
+    obs_.onProgress(progressAt(out_.steps, strain, stress_, out_.broken.total(), out_.snapbacks, crackExtent(), start_));
   }
 
   const L& layout_;

@@ -443,17 +443,10 @@ class SnapBackSolver {
   double transmittedStress() {
     if (byRelaxation()) return s_.stress;
     ExactSum drag;
-    const double yc = 0.5 * sample_.height;
-    for (int ly = 0; ly < sd_.ny; ++ly) {
-      const double y = sd_.positionY(ly);
-      if (y == yc) continue;
-      for (int lx = 0; lx < sd_.nx; ++lx) {
-        const std::size_t i = sd_.index(lx, ly);
-        if (nodes_.constraint[i] != kFree) continue;
-        const double m = physics_.nodeMassOf(nodes_.phase[i]);
-        if (m > 0.0 && nodes_.vy[i] != 0.0) drag.add((y > yc ? m : -m) * nodes_.vy[i]);
-      }
-    }
+    forEachFreeNodeOffMidPlane([&](std::size_t i, bool above) {
+      const double m = physics_.nodeMassOf(nodes_.phase[i]);
+      if (m > 0.0 && nodes_.vy[i] != 0.0) drag.add((above ? m : -m) * nodes_.vy[i]);
+    });
     sumExact(comm_, drag);
     return s_.stress - s_.damping * drag.value() / (2.0 * sample_.width) / dc_.sigma_m;
   }
@@ -575,21 +568,29 @@ class SnapBackSolver {
     return interval * q / (1.0 - q);
   }
 
-  // The out-of-balance force of each half of the sample (the free nodes above and
-  // below the mid-plane), summed in y, over sigma_m·W: a smooth (slow-mode) error
-  // that the largest nodal force hides shows here as a stress.
-  double halfImbalance() {
-    ExactSum top, bottom;
+  // fn(i, above) for each owned node that no grip holds and that lies off the
+  // mid-plane, in the fixed order of the exact sums; `above`: y above the mid-plane.
+  template <class Fn>
+  void forEachFreeNodeOffMidPlane(Fn&& fn) const {
     const double yc = 0.5 * sample_.height;
     for (int ly = 0; ly < sd_.ny; ++ly) {
       const double y = sd_.positionY(ly);
       if (y == yc) continue;
       for (int lx = 0; lx < sd_.nx; ++lx) {
         const std::size_t i = sd_.index(lx, ly);
-        if (nodes_.constraint[i] != kFree || nodes_.phase[i] == kPhaseVoid) continue;
-        (y > yc ? top : bottom).add(nodes_.fy[i]);
+        if (nodes_.constraint[i] == kFree) fn(i, y > yc);
       }
     }
+  }
+
+  // The out-of-balance force of each half of the sample (the free nodes above and
+  // below the mid-plane), summed in y, over sigma_m·W: a smooth (slow-mode) error
+  // that the largest nodal force hides shows here as a stress.
+  double halfImbalance() {
+    ExactSum top, bottom;
+    forEachFreeNodeOffMidPlane([&](std::size_t i, bool above) {
+      if (nodes_.phase[i] != kPhaseVoid) (above ? top : bottom).add(nodes_.fy[i]);
+    });
     sumExact(comm_, top);
     sumExact(comm_, bottom);
     return std::max(std::abs(top.value()), std::abs(bottom.value())) / (sample_.width * dc_.sigma_m);
@@ -1008,15 +1009,7 @@ class SnapBackSolver {
 
   void progress() {
     const PhaseScope output(clock_, RunPhase::kOutput);
-    ProgressInfo p;
-    p.step = out_.steps;
-    p.strain = s_.strain;
-    p.stress = s_.stress;
-    p.broken = s_.total_breaks;
-    p.snapbacks = out_.snapbacks;
-    p.elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
-    p.crack_extent = crackExtent();
-    obs_.onProgress(p);
+    obs_.onProgress(progressAt(out_.steps, s_.strain, s_.stress, s_.total_breaks, out_.snapbacks, crackExtent(), start_));
   }
 
   const L& layout_;
