@@ -16,6 +16,7 @@ function(perigrain_kernel_test name)
 endfunction()
 
 perigrain_test(test_output test_output.cpp)
+perigrain_test(test_crack_pattern test_crack_pattern.cpp)
 # --- kernel & layouts ---
 perigrain_kernel_test(test_horizon test_horizon.cpp)
 perigrain_kernel_test(test_bond_physics test_bond_physics.cpp)

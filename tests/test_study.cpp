@@ -282,7 +282,7 @@ void checkAggregate(const fs::path& dir, std::size_t expected_samples) {
   std::size_t samples = 0;
   for (std::size_t r = 0; r < agg.rows.size(); ++r) {
     const double phi = std::stod(agg.at(r, "phi")), psi = std::stod(agg.at(r, "psi"));
-    std::int64_t b[4] = {0, 0, 0, 0}, ng = 0, nt = 0, field_total = 0;
+    std::int64_t b[4] = {0, 0, 0, 0}, ng = 0, nt = 0, field_total = 0, reached[4] = {0, 0, 0, 0};
     int n = 0;
     for (const auto& e : fs::directory_iterator(dir / "runs")) {
       if (!fs::exists(e.path() / "summary.json")) continue;
@@ -291,6 +291,8 @@ void checkAggregate(const fs::path& dir, std::size_t expected_samples) {
       ++n;
       const char* cls[] = {"matrix", "grain", "interface", "inter_grain"};
       for (int c = 0; c < 4; ++c) b[c] += j["broken_bonds"][cls[c]].get<std::int64_t>();
+      const char* types[] = {"grains_reached", "grains_crossed", "grains_deflected", "grains_bypassed"};
+      for (int t = 0; t < 4; ++t) reached[t] += j[types[t]].get<std::int64_t>();
       ng += j["damage_grain_N_g"].get<std::int64_t>();
       nt += j["damage_total_N_tot"].get<std::int64_t>();
       // Independent of the summary: the exported final damage field sums to N_tot.
@@ -310,6 +312,16 @@ void checkAggregate(const fs::path& dir, std::size_t expected_samples) {
     EXPECT_EQ(field_total, nt);
     EXPECT_DOUBLE_EQ(std::stod(agg.at(r, "d")), static_cast<double>(ng) / nt);  // Eq. 8, cumulated
     EXPECT_EQ(std::stod(agg.at(r, "d_std")), 0.0);  // one sample each
+    // Every reached grain is of one of the three crack-pattern types; the shares are
+    // the cell's sums over its runs.
+    EXPECT_EQ(reached[0], reached[1] + reached[2] + reached[3]);
+    EXPECT_EQ(std::stoll(agg.at(r, "grains_reached")), reached[0]);
+    ASSERT_GT(reached[0], 0) << "the crack reached no grain: the crack-pattern columns went untested";
+    EXPECT_DOUBLE_EQ(std::stod(agg.at(r, "crossed_fraction")), static_cast<double>(reached[1]) / reached[0]);
+    EXPECT_DOUBLE_EQ(std::stod(agg.at(r, "bypassed_fraction")), static_cast<double>(reached[3]) / reached[0]);
+    // Soft grains are crossed, hard ones are not (paper Fig. 3 and 4).
+    if (psi < 1) EXPECT_GT(reached[1], 0) << phi << " " << psi;
+    if (psi > 3) EXPECT_EQ(reached[1], 0) << phi << " " << psi;
     // Soft grains break, hard grains do not (paper Fig. 3 and 4).
     if (psi < 1) EXPECT_GT(b[1], 0) << phi << " " << psi;
     if (psi > 3) EXPECT_EQ(b[1], 0) << phi << " " << psi;

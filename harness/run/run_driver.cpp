@@ -26,6 +26,7 @@
 #include "harness/io/stop_signal.hpp"
 #include "harness/parallel/gather.hpp"
 #include "harness/parallel/mpi_comm.hpp"
+#include "harness/run/crack_pattern.hpp"
 #include "harness/run/output_dir.hpp"
 #include "harness/run/run_memory.hpp"
 #include "harness/run/run_outputs.hpp"
@@ -230,6 +231,7 @@ class RunDriver {
   std::optional<EventMemoryEstimate> event_memory_;
   RunMemoryEstimate run_memory_;  // snap-back runs
   std::int64_t peak_resident_ = -1;  // VmHWM, the largest over ranks
+  CrackAtGrains crack_at_grains_;    // rank 0, at the end
   double dt_crit_ = 0;
   std::vector<std::string> warnings_;
   int run_threads_ = 1;
@@ -572,7 +574,14 @@ int RunDriver::finish() {
       std::visit([&](const auto& l) { return globalStateChecksum(l, local.nodes, state_, comm); }, *layout_);
   const GrainDamage damage = grainDamage(local, comm);
   outputs_->finish(local.nodes, out.steps, out.time, out.strain);
-  std::visit([&](const auto& l) { writeBrokenBonds(dir_, l, local, state_, comm); }, *layout_);
+  std::visit(
+      [&](const auto& l) {
+        const BrokenBondMap broken = gatherBrokenBonds(l, local, state_, comm);
+        if (comm.rank() != 0) return;
+        writeBrokenBonds(dir_, broken);
+        crack_at_grains_ = crackAtGrains(broken, l.horizon());
+      },
+      *layout_);
   peak_resident_ = comm.maxInt64(peakResidentBytes());  // after the last gather: the figures are drawn apart
   const int finish_code = out.stop_signal ? 128 + out.stop_signal : (out.full_failure ? kExitOk : kExitNotFinished);
   if (comm.rank() != 0) return result_.code == kExitUnstable ? result_.code : finish_code;
@@ -646,6 +655,15 @@ void RunDriver::writeSummary(const GrainDamage& damage, std::uint64_t checksum) 
   j["damage_grain_N_g"] = damage.n_grain;
   j["damage_total_N_tot"] = damage.n_total;
   j["grain_damage_d"] = damage.d();
+  // How the crack met the grains (harness/run/crack_pattern.hpp): whole grains, those
+  // within a horizon of the crack, and of these the crossed, deflected and bypassed.
+  const CrackAtGrains& c = crack_at_grains_;
+  j["grains_whole"] = c.grains;
+  j["grains_reached"] = c.reached;
+  j["grains_crossed"] = c.crossed;
+  j["grains_deflected"] = c.deflected;
+  j["grains_bypassed"] = c.bypassed;
+  j["crack_pattern"] = c.dominant();
   // Stresses over the matrix strength (as history.csv's stress_over_sigma_m); sigma_m,
   // the energies and the times in the scene's units, named beside them.
   j["peak_stress_over_sigma_m"] = out.peak_stress;

@@ -35,4 +35,14 @@ std::string takeSnapshotSource(const fs::path& dir, int count, int nx, int ny, D
   return found ? target.string() : std::string();
 }
 
+void writeBrokenBonds(const fs::path& dir, const BrokenBondMap& map) {
+  std::string csv = "ix,iy,jx,jy,class\n";
+  for (const BrokenBond& b : map.bonds) {
+    const std::size_t i = static_cast<std::size_t>(b.iy) * map.nx + b.ix, j = static_cast<std::size_t>(b.jy) * map.nx + b.jx;
+    const BondClass c = BondPhysics::classify(map.phase[i], map.grain[i], map.phase[j], map.grain[j]);
+    csv += fmt::format("{},{},{},{},{}\n", b.ix, b.iy, b.jx, b.jy, bondClassName(c));
+  }
+  writeFileAtomic((dir / "broken_bonds.csv").string(), csv);
+}
+
 }  // namespace perigrain

@@ -24,6 +24,7 @@
 #include "harness/io/plot.hpp"
 #include "harness/parallel/gather.hpp"
 #include "harness/parallel/mpi_comm.hpp"
+#include "harness/run/crack_pattern.hpp"
 #include "harness/run/progress_eta.hpp"
 #include "harness/run/run_figures.hpp"
 #include "harness/run/units.hpp"
@@ -275,35 +276,36 @@ class RunOutputs final : public RunObserver {
   std::chrono::steady_clock::time_point last_write_, last_progress_;
 };
 
-// broken_bonds.csv: every bond the run broke (intact at the start, broken at the
-// end), by its two end nodes in global grid coordinates and its class, in
-// canonical order (owner node in global row-major order, then forward offset).
-// Rank 0 writes it from the gathered forward-bond bits. Collective.
+// Every bond the run broke (intact at the start, broken at the end), by its two
+// end nodes in global grid coordinates, in canonical order (owner node in global
+// row-major order, then forward offset), with the grid's phases and grains: rank 0
+// holds it, from the gathered forward-bond bits. Collective.
 template <BondLayout L>
-void writeBrokenBonds(const std::filesystem::path& dir, const L& layout, const Sample& local, const BondState& final_state,
-                      DomainComm& comm) {
+BrokenBondMap gatherBrokenBonds(const L& layout, const Sample& local, const BondState& final_state, DomainComm& comm) {
   const BondState initial = makeInitialBondState(layout, local.nodes, local.notch);
   const int w = forwardWordCount(layout.horizon());
   const auto before = gatherOwned(comm, forwardBitWords(layout, initial), w);
   const auto after = gatherOwned(comm, forwardBitWords(layout, final_state), w);
-  const auto phase = gatherOwned(comm, local.nodes.phase);
-  const auto grain = gatherOwned(comm, local.nodes.grain);
-  if (comm.rank() != 0) return;
+  BrokenBondMap map;
+  map.phase = gatherOwned(comm, local.nodes.phase);
+  map.grain = gatherOwned(comm, local.nodes.grain);
+  if (comm.rank() != 0) return map;
   const HorizonStencil& h = layout.horizon();
-  const int nx = comm.decomposition().nx_global;
-  std::string csv = "ix,iy,jx,jy,class\n";
-  for (std::size_t g = 0; g < phase.size(); ++g)
+  map.nx = comm.decomposition().nx_global;
+  map.ny = comm.decomposition().ny_global;
+  for (std::size_t g = 0; g < map.phase.size(); ++g)
     for (int f = 0; f < h.forwardCount(); ++f) {
       const std::uint64_t bit = std::uint64_t{1} << (f & 63);
       if (!(before[g * w + f / 64] & bit) || (after[g * w + f / 64] & bit)) continue;
       const Offset& o = h.offset(h.canonicalOfForward(f));
-      const int ix = static_cast<int>(g % nx), iy = static_cast<int>(g / nx);
-      const std::size_t j = static_cast<std::size_t>(iy + o.oy) * nx + (ix + o.ox);
-      const BondClass c = BondPhysics::classify(phase[g], grain[g], phase[j], grain[j]);
-      csv += fmt::format("{},{},{},{},{}\n", ix, iy, ix + o.ox, iy + o.oy, bondClassName(c));
+      const int ix = static_cast<int>(g % map.nx), iy = static_cast<int>(g / map.nx);
+      map.bonds.push_back({ix, iy, ix + o.ox, iy + o.oy});
     }
-  writeFileAtomic((dir / "broken_bonds.csv").string(), csv);
+  return map;
 }
+
+// broken_bonds.csv from rank 0's map: one row per bond, in canonical order.
+void writeBrokenBonds(const std::filesystem::path& dir, const BrokenBondMap& map);
 
 // The interrupted run's snapshots live in fields.h5.partial (killed), fields.h5
 // (stopped by a signal: finished files) or fields.h5.restart (an earlier restart

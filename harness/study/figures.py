@@ -13,6 +13,9 @@ module is needed). Writes into --out (default STUDY_DIR/figures):
   repro_fig5.png/.csv   crack paths near broken grains in grain-centred coordinates / radius,
                         psi 0.5 and 2 at phi 0.4, around every grain the crack reached (the paper's caption)
   repro_fig5_measure.csv  the focusing/deflection measure for every (phi, psi) of the study
+  repro_crack_types.png/.csv  the three crack-pattern types: of the grains the crack reached,
+                        the shares it crossed, ran along (deflected) and passed by, against psi
+                        (summary.json grains_*; harness/run/crack_pattern.hpp defines them)
   repro_tables.md       the aggregate and the measure as Markdown tables
 
 A study with a nodes_per_diameter axis (examples/studies/convergence.toml) gets
@@ -217,6 +220,42 @@ def fig4(st, out):
     write_csv(os.path.join(out, "repro_fig4.csv"), ["phi", "psi", "d", "d_std", "d_bulk", "samples"], rows)
 
 
+def crack_types(st, out):
+    """Shares of the reached grains that the crack crossed, deflected along, bypassed."""
+    types = [("crossed_fraction", "crossed"), ("deflected_fraction", "deflected (along the interface)"),
+             ("bypassed_fraction", "bypassed (in the matrix)")]
+    if not st.agg or "crossed_fraction" not in st.agg[0]:
+        return
+    rows = []
+    fig, axes = plt.subplots(1, 3, figsize=(10.5, 3.4), sharey=True)
+    for phi in sorted({round(fnum(a["phi"]), 6) for a in st.agg}):
+        a = sorted((x for x in st.agg if round(fnum(x["phi"]), 6) == phi and int(x["samples"]) > 0
+                    and int(x["grains_reached"] or 0) > 0), key=lambda x: fnum(x["psi"]))
+        if not a:
+            continue
+        psi = np.array([fnum(x["psi"]) for x in a])
+        for ax, (col, title) in zip(axes, types):
+            ax.plot(psi, [fnum(x[col]) for x in a], "o-", color=COLOURS.get(phi, "k"), ms=4, label=f"phi = {phi:g}")
+        for x in a:
+            rows.append([x["phi"], x["psi"], x["grains_reached"], x["crossed_fraction"], x["deflected_fraction"],
+                         x["bypassed_fraction"], x["samples"]])
+    for ax, (_, title) in zip(axes, types):
+        ax.set_xscale("log")
+        ax.set_xticks([0.25, 0.5, 1, 2, 4])
+        ax.get_xaxis().set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+        ax.axvline(1.0, color="grey", lw=0.6)
+        ax.set_xlabel("$\\psi = K_g/K_m$")
+        ax.set_title(title, fontsize=9)
+        ax.set_ylim(-0.02, 1.02)
+    axes[0].set_ylabel("share of the grains the crack reached")
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(os.path.join(out, "repro_crack_types.png"), dpi=130)
+    plt.close(fig)
+    write_csv(os.path.join(out, "repro_crack_types.csv"),
+              ["phi", "psi", "grains_reached", "crossed", "deflected", "bypassed", "samples"], rows)
+
+
 def trace_paths(p):
     """Crack paths around every broken grain of one run, in grain-centred coordinates."""
     m = p["meta"]
@@ -343,6 +382,12 @@ def tables(st, out, measure_rows):
     for m in measure_rows:
         lines.append(f"| {m[0]} | {m[1]} | {m[3]} ({m[8]}) | {m[4]} | {m[5]} ± {m[6]} | {m[7]} |" if m[5] else
                      f"| {m[0]} | {m[1]} | {m[3]} ({m[8]}) | 0 | - | - |")
+    if st.agg and "crossed_fraction" in st.agg[0]:
+        lines += ["", "| phi | psi | grains reached | crossed | deflected | bypassed |", "|---|---|---|---|---|---|"]
+        for a in st.agg:
+            if int(a["samples"]) > 0 and int(a["grains_reached"] or 0) > 0:
+                lines.append(f"| {a['phi']} | {a['psi']} | {a['grains_reached']} | {fnum(a['crossed_fraction']):.2f} | "
+                             f"{fnum(a['deflected_fraction']):.2f} | {fnum(a['bypassed_fraction']):.2f} |")
     with open(os.path.join(out, "repro_tables.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
 
@@ -367,6 +412,7 @@ def main():
     fig3(st, out, a.seed)
     fig4(st, out)
     mr = fig5(st, out)
+    crack_types(st, out)
     tables(st, out, mr)
     print(f"figures: wrote {out}/repro_fig[2-5].png with their CSVs and repro_tables.md", file=sys.stderr)
 

@@ -526,6 +526,7 @@ constexpr const char* kClasses[] = {"matrix", "grain", "interface", "inter_grain
 // the study has that axis).
 struct CellTotals {
   std::int64_t broken[4] = {0, 0, 0, 0}, ng = 0, ntot = 0;
+  std::int64_t grains[4] = {0, 0, 0, 0};  // reached, crossed, deflected, bypassed (summed over runs)
   std::vector<double> d, peak;
   int excluded = 0, missing = 0;
 };
@@ -537,7 +538,12 @@ struct RunDamage {
   bool full_failure = false;
   std::int64_t broken[4] = {0, 0, 0, 0}, ng = 0, ntot = 0;
   double d = 0;
+  // How the crack met the grains (summary.json, harness/run/crack_pattern.hpp).
+  std::int64_t grains[4] = {0, 0, 0, 0};  // reached, crossed, deflected, bypassed
 };
+
+constexpr const char* kGrainsReachedKeys[4] = {"grains_reached", "grains_crossed", "grains_deflected",
+                                               "grains_bypassed"};
 
 nlohmann::json readSummary(const Paths& P, const std::string& id) {
   try {
@@ -556,38 +562,41 @@ RunDamage runDamage(nlohmann::json& j) {
   r.ng = j.value("damage_grain_N_g", std::int64_t{0});
   r.ntot = j.value("damage_total_N_tot", std::int64_t{0});
   r.d = r.ntot > 0 ? static_cast<double>(r.ng) / r.ntot : 0.0;
+  for (int t = 0; t < 4; ++t) r.grains[t] = j.value(kGrainsReachedKeys[t], std::int64_t{0});
   return r;
 }
 
 constexpr const char* kRunsCsvHeader =
     "id,phi,psi,seed,status,full_failure,d,broken_matrix,broken_grain,broken_interface,broken_inter_grain,N_g,N_tot,"
     "peak_stress_over_sigma_m,strain_at_peak,snapbacks,steps,nodes,bonds,grains,phi_meshed,wall_seconds,threads,"
-    "ranks\n";
+    "ranks,grains_reached,grains_crossed,grains_deflected,grains_bypassed,crack_pattern\n";
 
 // The nodes_per_diameter column that ends the rows of runs.csv and aggregate.csv in a
 // study with that axis ("" in one without).
 std::string resolutionCell(bool axis, int npd) { return axis ? fmt::format(",{}", npd) : std::string(); }
 
 std::string unfinishedRunRow(const ManifestRow& r, const Paths& P, bool axis) {
-  return fmt::format("{},{},{},{},{},,,,,,,,,,,,,,,,,,,{}\n", r.id, gShort(r.phi), gShort(r.psi), r.seed,
+  return fmt::format("{},{},{},{},{},,,,,,,,,,,,,,,,,,,,,,,{}\n", r.id, gShort(r.phi), gShort(r.psi), r.seed,
                      fs::exists(P.failedMark(r.id)) ? "failed" : "missing", resolutionCell(axis, r.nodes_per_diameter));
 }
 
 std::string finishedRunRow(const ManifestRow& r, const nlohmann::json& j, const RunDamage& g, bool axis) {
   const bool full = g.full_failure;
-  return fmt::format("{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}{}\n", r.id,
+  return fmt::format("{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}{}\n", r.id,
                      gShort(r.phi), gShort(r.psi), r.seed, full ? "ok" : "not_full_failure", full ? 1 : 0, g17(g.d),
                      g.broken[0], g.broken[1], g.broken[2], g.broken[3], g.ng, g.ntot,
                      g17(j.value("peak_stress_over_sigma_m", 0.0)), g17(j.value("strain_at_peak", 0.0)),
                      j.value("snapbacks", 0), j.value("steps", 0), j.value("nodes", 0), j.value("bonds", 0),
                      j.value("grains", 0), g17(j.value("phi_meshed", 0.0)), g17(j.value("wall_seconds", 0.0)),
-                     j.value("threads", 0), j.value("ranks", 0), resolutionCell(axis, r.nodes_per_diameter));
+                     j.value("threads", 0), j.value("ranks", 0), g.grains[0], g.grains[1], g.grains[2], g.grains[3],
+                     j.value("crack_pattern", std::string()), resolutionCell(axis, r.nodes_per_diameter));
 }
 
 void addToCell(CellTotals& a, const RunDamage& g, double peak) {
   for (int c = 0; c < 4; ++c) a.broken[c] += g.broken[c];
   a.ng += g.ng;
   a.ntot += g.ntot;
+  for (int t = 0; t < 4; ++t) a.grains[t] += g.grains[t];
   a.d.push_back(g.d);
   a.peak.push_back(peak);
 }
@@ -606,7 +615,8 @@ std::pair<double, double> meanStd(const std::vector<double>& v) {
 std::string aggregateCsv(const CellMap& acc, bool axis) {
   std::string csv =
       "phi,psi,d,d_std,broken_matrix,broken_grain,broken_interface,broken_inter_grain,samples,N_g,N_tot,d_mean,"
-      "peak_stress_over_sigma_m_mean,peak_stress_over_sigma_m_std,excluded,missing,d_bulk";
+      "peak_stress_over_sigma_m_mean,peak_stress_over_sigma_m_std,excluded,missing,d_bulk,grains_reached,"
+      "crossed_fraction,deflected_fraction,bypassed_fraction";
   csv += axis ? ",nodes_per_diameter\n" : "\n";
   for (const auto& [k, a] : acc) {
     const auto& [phi, psi, npd] = k;
@@ -619,9 +629,13 @@ std::string aggregateCsv(const CellMap& acc, bool axis) {
     // only graze them within one horizon.
     const std::int64_t btot = a.broken[0] + a.broken[1] + a.broken[2] + a.broken[3];
     const double d_bulk = btot > 0 ? static_cast<double>(a.broken[1] + a.broken[3]) / btot : NAN;
-    csv += fmt::format("{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}{}\n", gShort(phi), gShort(psi), g17(d),
-                       g17(ds), a.broken[0], a.broken[1], a.broken[2], a.broken[3], a.d.size(), a.ng, a.ntot, g17(dm),
-                       g17(pm), g17(ps), a.excluded, a.missing, g17(d_bulk), resolutionCell(axis, npd));
+    // The crack-pattern types: the share of the grains the crack reached (over the
+    // cell's runs) that it crossed, ran along, passed by.
+    const auto share = [&](int t) { return a.grains[0] > 0 ? static_cast<double>(a.grains[t]) / a.grains[0] : NAN; };
+    csv += fmt::format("{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}{}\n", gShort(phi), gShort(psi),
+                       g17(d), g17(ds), a.broken[0], a.broken[1], a.broken[2], a.broken[3], a.d.size(), a.ng, a.ntot,
+                       g17(dm), g17(pm), g17(ps), a.excluded, a.missing, g17(d_bulk), a.grains[0], g17(share(1)),
+                       g17(share(2)), g17(share(3)), resolutionCell(axis, npd));
   }
   return csv;
 }
