@@ -142,7 +142,7 @@ perigrain_kernel_test(test_layout_registry test_layout_registry.cpp)
 # h5py, pandas, matplotlib from ci/install_deps.sh) ---
 # Without that interpreter each test reports itself skipped (exit 77) with the reason.
 set(PERIGRAIN_TEST_PYTHON /usr/bin/python3)
-foreach(t fields_readers package si_units figures convergence)
+foreach(t fields_readers package si_units figures convergence sensitivity)
   if(EXISTS ${PERIGRAIN_TEST_PYTHON})
     add_test(NAME python_${t}
              COMMAND ${PERIGRAIN_TEST_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/python/test_${t}.py

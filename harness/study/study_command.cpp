@@ -96,6 +96,7 @@ std::vector<double> numberList(const toml::node& n, const std::string& source, c
 
 struct StudyOptions {
   std::string study_file, preset, out_dir, aggregate_dir, mpi_launcher = "mpiexec";
+  std::vector<std::string> sets;  // --set: after the study file's own sets, for every run
   int jobs = 1, threads = 0, mpi = 0, slurm_parallel = 0;
   std::string slurm_time = "04:00:00", slurm_mem = "4G";  // per array task
   bool emit_slurm = false, no_figures = false, retry_failed = false, print_preset = false, quiet = false;
@@ -881,12 +882,16 @@ void checkStudyOptions(const StudyOptions& o) {
 // The study of the file or the preset; the preset's text alone (nothing run) with
 // --print-preset, signalled by an empty optional.
 std::optional<Study> loadStudy(const StudyOptions& o) {
+  const auto withSets = [&](Study s) {
+    s.sets.insert(s.sets.end(), o.sets.begin(), o.sets.end());
+    return s;
+  };
   if (!o.study_file.empty()) {
     std::ifstream f(o.study_file, std::ios::binary);
     if (!f) throw SceneError(o.study_file, 0, 0, "", "cannot read the study file");
     std::stringstream ss;
     ss << f.rdbuf();
-    return parseStudy(ss.str(), o.study_file);
+    return withSets(parseStudy(ss.str(), o.study_file));
   }
   const std::string& name = o.preset;
   std::string_view text;
@@ -899,7 +904,7 @@ std::optional<Study> loadStudy(const StudyOptions& o) {
     fmt::print("{}", text);
     return std::nullopt;
   }
-  return parseStudy(text, "<preset " + name + ">");
+  return withSets(parseStudy(text, "<preset " + name + ">"));
 }
 
 }  // namespace
@@ -1107,6 +1112,10 @@ void addStudyCommand(CLI::App& app) {
       "study", "Run a parametric study (phi x psi x packing seeds), resumable, then aggregate d (Eq. 8) and plot");
   sub->add_option("study", o->study_file, "Study file (TOML); or --preset NAME");
   sub->add_option("--preset", o->preset, "Embedded study: smoke, quick, medium, paper or convergence");
+  sub->add_option("--set", o->sets,
+                  "Scene override SECTION.KEY=VALUE for every run, after the study's [study] set and before its grids' "
+                  "(repeatable); a study directory holds one set of overrides: variants go to separate --out "
+                  "directories");
   sub->add_option("--jobs,-j", o->jobs, "Runs at the same time")->capture_default_str();
   sub->add_option("--threads", o->threads, "OpenMP threads per run (default: cores / (jobs x ranks))");
   sub->add_option("--out", o->out_dir, "Study directory (default out/study_<name>)");
