@@ -23,6 +23,15 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+# The perigrain package (save_figure: PNG and SVG without dates, through a temporary
+# name): in share/perigrain/python once installed, in python/ in the repository.
+HERE = os.path.dirname(os.path.abspath(__file__))
+for candidate in (os.path.join(HERE, "..", "python"), os.path.join(HERE, "..", "..", "python")):
+    if os.path.isdir(os.path.join(candidate, "perigrain")):
+        sys.path.insert(0, os.path.abspath(candidate))
+        break
+from perigrain import figures as pgfig  # noqa: E402
+
 COLUMNS = ["d", "d_std", "d_bulk", "crossed_fraction", "deflected_fraction", "bypassed_fraction"]
 
 
@@ -37,12 +46,12 @@ def read_aggregate(study_dir):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("variants", nargs="+", metavar="LABEL=STUDY_DIR", help="LABEL without '='")
+    ap.add_argument("variants", nargs="+", metavar="LABEL=STUDY_DIR", help="split at the last '='")
     ap.add_argument("--out", required=True)
     a = ap.parse_args(argv)
     rows = []
     for spec in a.variants:
-        label, sep, path = spec.partition("=")
+        label, sep, path = spec.rpartition("=")
         if not sep or not label or not path:
             ap.error(f"{spec!r}: expected LABEL=STUDY_DIR")
         for r in read_aggregate(path):
@@ -75,9 +84,7 @@ def main(argv=None):
     ax_d.set_ylabel("grain damage")
     ax_d.legend(fontsize=8)
     fig.tight_layout()
-    for ext in ("png", "svg"):
-        fig.savefig(os.path.join(a.out, f"sensitivity.{ext}"), dpi=130, metadata={"Creator": None, "Date": None}
-                    if ext == "svg" else None)
+    pgfig.save_figure(fig, os.path.join(a.out, "sensitivity"), dpi=130)
     plt.close(fig)
     print(f"sensitivity: wrote {a.out}/sensitivity.csv, .md, .png, .svg", file=sys.stderr)
 

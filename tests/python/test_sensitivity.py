@@ -60,13 +60,13 @@ def main():
     check(not os.path.exists(os.path.join(work, "bad", "runs")), "a refused study started runs")
 
     out = os.path.join(work, "cmp")
-    sensitivity.main([f"base={base}", f"Eg/Em 2={stiff}", "--out", out])
+    sensitivity.main([f"base={base}", f"Eg = 2 Em={stiff}", "--out", out])
     for f in ("sensitivity.csv", "sensitivity.md", "sensitivity.png", "sensitivity.svg"):
         check(os.path.getsize(os.path.join(out, f)) > 0, f"{f} written")
     with open(os.path.join(out, "sensitivity.csv"), newline="") as f:
         rows = list(csv.DictReader(f))
-    check([r["variant"] for r in rows] == ["base", "base", "Eg/Em 2", "Eg/Em 2"], f"variants {rows}")
-    for label, d in (("base", base), ("Eg/Em 2", stiff)):
+    check([r["variant"] for r in rows] == ["base", "base", "Eg = 2 Em", "Eg = 2 Em"], f"variants {rows}")
+    for label, d in (("base", base), ("Eg = 2 Em", stiff)):
         with open(os.path.join(d, "aggregate.csv"), newline="") as f:
             agg = list(csv.DictReader(f))
         mine = [r for r in rows if r["variant"] == label]
