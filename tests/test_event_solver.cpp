@@ -546,9 +546,11 @@ TEST(EventSolver, MemoryRefusalComparesTheEstimateWithTheAvailableMemory) {
 // ---------------------------------------------------------------------------
 // Measurements for docs/accuracy.md, section "Event-driven solver vs snap-back"
 // (binary test_event_compare, ctest label slow). Prints markdown tables; with
-// PERIGRAIN_FIGURES=DIR it also draws DIR/event_envelope_<case>.png.
+// PERIGRAIN_FIGURES=DIR it also writes the two stress-strain series of each case to
+// DIR/event_envelope_<case>.csv (method, strain, stress_over_sigma_m), for a plot.
+#include "harness/io/atomic_file.hpp"
+#include "harness/io/number_text.hpp"
 #include "harness/parallel/mpi_comm.hpp"
-#include "harness/io/plot.hpp"
 #include "harness/solvers/snapback/snapback_solver.hpp"
 
 namespace perigrain {
@@ -646,11 +648,13 @@ TEST(EventVsSnapback, ComparisonTable) {
     EXPECT_NEAR(ev.peak, sb.peak, 0.25 * sb.peak);
     EXPECT_GT(jaccard, 0.3);
     if (fig) {
-      std::vector<Series> series{{sb.rec.strain, sb.rec.stress, Rgb{30, 90, 180}, "snap-back (explicit, damped)"},
-                                 {ev.rec.strain, ev.rec.stress, Rgb{200, 40, 40}, "event-driven envelope (exact)"}};
-      renderLinePlot(std::string(fig) + "/event_envelope_phi" + phi + "_psi" + psi + ".png", series,
-                     std::string("phi = ") + phi + ", psi = " + psi + ": snap-back vs event envelope",
-                     "applied strain", "stress / sigma_m");
+      // The snap-back run's history rows (explicit, damped), then the event solver's
+      // (the exact quasi-static envelope).
+      std::string csv = "method,strain,stress_over_sigma_m\n";
+      for (const auto& [method, rec] : {std::pair{"snapback", &sb.rec}, std::pair{"event", &ev.rec}})
+        for (std::size_t i = 0; i < rec->strain.size(); ++i)
+          csv += std::string(method) + "," + g17(rec->strain[i]) + "," + g17(rec->stress[i]) + "\n";
+      writeFileAtomic(std::string(fig) + "/event_envelope_phi" + phi + "_psi" + psi + ".csv", csv);
     }
   }
 }
