@@ -100,7 +100,7 @@ gtest_discover_tests(test_mpi_driver DISCOVERY_TIMEOUT 60
 # Checkpoint/restart and instability end to end; one case continues a
 # serial checkpoint on 2 MPI ranks.
 add_executable(test_restart test_restart.cpp)
-target_link_libraries(test_restart PRIVATE GTest::gtest_main nlohmann_json::nlohmann_json)
+target_link_libraries(test_restart PRIVATE perigrain_harness GTest::gtest_main nlohmann_json::nlohmann_json)
 target_compile_definitions(test_restart PRIVATE PERIGRAIN_BIN="$<TARGET_FILE:perigrain>" MPIEXEC="${MPIEXEC_EXECUTABLE}")
 add_dependencies(test_restart perigrain)
 gtest_discover_tests(test_restart DISCOVERY_TIMEOUT 60

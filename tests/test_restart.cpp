@@ -6,16 +6,23 @@
 //  - a checkpoint of another scene, a damaged one, a finished run and bad
 //    arguments are refused with exit 2 and a message;
 //  - a time step above the stability bound stops the run within a few steps with
-//    exit 3, a message naming step, node and cause, and diagnostic.json;
+//    exit 3, a message naming step, node and cause, and diagnostic.json; an SI
+//    scene's message quotes the node in SI units;
 //  - the event solver stops on SIGTERM; a residual ligament no longer keeps the
 //    snap-back solver loading (the run's end states, with the restart's).
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <filesystem>
 #include <nlohmann/json.hpp>
+#include <regex>
 #include <string>
 #include <vector>
 
+#include "harness/run/units.hpp"
+#include "harness/sample/sample.hpp"
+#include "harness/solvers/snapback/snapback_solver.hpp"
+#include "layouts/grid_stencil_layout.hpp"
 #include "support/checkpointed_scene.hpp"
 #include "support/run_process.hpp"
 
@@ -251,6 +258,84 @@ TEST(Instability, TimeStepAboveTheBoundStopsWithADiagnostic) {
   EXPECT_FALSE(fs::exists(root / "out" / "fields.h5.partial"));
   std::error_code ec;
   fs::remove_all(root, ec);
+}
+
+// The non-finite check quotes the node in the scene's units. One displacement set
+// beyond the check's bound (1e150 solver units) before the run, in a scene and in the
+// same scene in SI units whose scales are powers of two (D = 2^-10 m, Em = 2^30 Pa,
+// rho = 2^10 kg/m^3: bit-identical physics): the same node, and every number of the
+// SI message is that of the nondimensional one times its scale (position and u in m,
+// v in m/s, f in N/m = Pa m, dt in s), to the digits printed.
+TEST(Instability, NonFiniteNodeIsQuotedInTheScenesUnits) {
+  using namespace perigrain;
+  const std::vector<std::string> small = {"sample.width=3", "sample.height=3", "sample.nodes_per_diameter=8",
+                                          "sample.notch_length=0.5"};
+  auto message = [](const std::vector<std::string>& sets) {
+    const Scene user = defaultScene(sets);
+    const Scene scene = toSolverUnits(user);
+    const Sample sample = buildSample(scene);
+    const DerivedConstants dc = deriveConstants(scene, sample);
+    const BondPhysics physics(sample.materials, dc.dx, dc.horizon);
+    GridStencilLayout layout(LayoutInputs{sample.sd, sample.horizon, sample.nodes, sample.notch});
+    BondState state = makeInitialBondState(layout, sample.nodes, sample.notch);
+    NodeFields nodes = sample.nodes;
+    // Once loading has begun, every node moved by 2e150 along x: beyond the check's
+    // bound, yet no bond's length changes (u_j - u_i rounds to 0 in x), so the loading
+    // goes on and the first node's displacement and force are finite, the force not zero.
+    struct Shift final : RunObserver {
+      NodeFields* nodes = nullptr;
+      void onHistory(const HistoryRow&) override {
+        if (nodes)
+          for (double& u : nodes->ux) u = 2e150;
+        nodes = nullptr;
+      }
+    } observer;
+    observer.nodes = &nodes;
+    SerialComm comm(sample.sd.nx, sample.sd.ny, sample.sd.ghost, sample.sd.dx);
+    SnapBackSolver solver(layout, physics, scene, sample, dc, nodes, state, observer, comm);
+    solver.reportIn(unitScales(user));
+    try {
+      solver.run();
+    } catch (const InstabilityError& e) {
+      return std::string(e.what());
+    }
+    return std::string("no instability");
+  };
+  std::vector<std::string> si = small;
+  for (const char* s : {"units.system=SI", "units.mean_diameter=0.0009765625", "materials.matrix.E=1073741824",
+                        "materials.grain.E=1073741824", "materials.matrix.G=1.048576", "materials.matrix.density=1024",
+                        "materials.grain.density=1024"})
+    si.push_back(s);
+  const std::string nd_text = message(small), si_text = message(si);
+  const std::string number = "([-+0-9.einf]+)";
+  const std::regex pattern("node (\\d+) at \\(" + number + ", " + number + "\\) (\\S+) has .* \\(u = \\(" + number +
+                           ", " + number + "\\) (\\S+), v = \\(" + number + ", " + number + "\\) (\\S+), f = \\(" +
+                           number + ", " + number + "\\) (\\S+)\\); likely cause: the time step \\(dt = " + number +
+                           " (\\S+) = ");
+  std::smatch nd, sm;
+  ASSERT_TRUE(std::regex_search(nd_text, nd, pattern)) << nd_text;
+  ASSERT_TRUE(std::regex_search(si_text, sm, pattern)) << si_text;
+  EXPECT_EQ(nd[1], sm[1]) << "the same node";
+  // The values of a quantity are groups [first, first + count), its unit the group after.
+  struct Quantity {
+    int first, count;
+    double scale;
+    const char *si_unit, *nd_unit;
+    double digits;  // relative: what the message prints
+  };
+  for (const Quantity& q : {Quantity{2, 2, 0x1p-10, "m", "D", 1e-5}, Quantity{5, 2, 0x1p-10, "m", "D", 5e-3},
+                            Quantity{8, 2, 0x1p10, "m/s", "D/(D*sqrt(rho_m/E_m))", 5e-3},
+                            Quantity{11, 2, 0x1p20, "N/m", "E_m*D", 5e-3},
+                            Quantity{14, 1, 0x1p-20, "s", "D*sqrt(rho_m/E_m)", 1e-5}}) {
+    EXPECT_EQ(sm[q.first + q.count].str(), q.si_unit) << si_text;
+    EXPECT_EQ(nd[q.first + q.count].str(), q.nd_unit) << nd_text;
+    for (int g = q.first; g < q.first + q.count; ++g) {
+      const double expected = std::stod(nd[g].str()) * q.scale, quoted = std::stod(sm[g].str());
+      EXPECT_NEAR(quoted, expected, q.digits * std::abs(expected)) << g << "\n" << nd_text << "\n" << si_text;
+    }
+  }
+  EXPECT_NE(std::stod(sm[12].str()), 0.0) << "a force of zero would scale to anything: " << si_text;
+  EXPECT_EQ(si_text.find("E_m"), std::string::npos) << "no solver unit in an SI message: " << si_text;
 }
 
 // A stable run must not trip the energy check: the default damping and time step

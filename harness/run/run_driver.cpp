@@ -529,6 +529,7 @@ void RunDriver::solve() {
           if (resume_) solver->restore(*resume_, resume_name_);
         }
         solver->timePhases(&clock_);
+        solver->reportIn(units_);
         try {
           r.out = solver->run();
         } catch (const InstabilityError& e) {
@@ -679,21 +680,20 @@ void RunDriver::writeDiagnostic() const {
     diag["kind"] = w.kind;
     diag["step"] = w.step;
     diag["node"] = w.node;
-    // In the scene's units (SI: metres, m/s, J/m) but the force, which stays in solver units.
-    const double L = units_.length, V = units_.length / units_.time, U = units_.energy;
+    // In the scene's units (SI: metres, m/s, N/m, J/m), as the message quotes them.
+    const double L = units_.length, V = units_.velocity(), F = units_.force(), U = units_.energy;
     diag["position"] = {w.x * L, w.y * L};
     auto finite = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(fmt::format("{}", v)); };
     diag["displacement"] = {finite(w.state[0] * L), finite(w.state[1] * L)};
     diag["velocity"] = {finite(w.state[2] * V), finite(w.state[3] * V)};
-    diag["force"] = {finite(w.state[4]), finite(w.state[5])};
+    diag["force"] = {finite(w.state[4] * F), finite(w.state[5] * F)};
     diag["kinetic_energy"] = finite(w.kinetic_energy * U);
     diag["grip_work"] = finite(w.grip_work * U);
   }
-  const bool si = units_.name == "SI";
   diag["units"] = {{"position", units_.length_name},
                    {"displacement", units_.length_name},
-                   {"velocity", si ? "m/s" : "D/(D*sqrt(rho_m/E_m))"},
-                   {"force", "solver units (nondimensional), not converted"},
+                   {"velocity", units_.velocity_name},
+                   {"force", units_.force_name + " (per unit thickness)"},
                    {"kinetic_energy", units_.energy_name},
                    {"grip_work", units_.energy_name},
                    {"dt", units_.time_name}};

@@ -17,6 +17,8 @@ UnitScales unitScales(const Scene& s) {
   u.time_name = "s";
   u.stress_name = "Pa";
   u.energy_name = "J/m";
+  u.velocity_name = "m/s";
+  u.force_name = "N/m";
   return u;
 }
 
@@ -39,6 +41,5 @@ Scene toSolverUnits(Scene s) {
   s.loading.strain_rate *= D * std::sqrt(rho0 / E0);
   return s;
 }
-
 
 }  // namespace perigrain

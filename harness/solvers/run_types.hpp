@@ -118,6 +118,19 @@ class RunObserver {
   virtual void onCheckpoint(CheckpointData& /*data*/) {}
 };
 
+// One solver unit of length, time, energy (per unit thickness), stress, velocity and
+// nodal force (per unit thickness: m·a with m = rho·dx², Eq. 7) in the scene's units
+// (1 when nondimensional; harness/run/units.hpp sets them for SI), and the names the
+// outputs give those units.
+struct UnitScales {
+  double length = 1.0, time = 1.0, energy = 1.0, stress = 1.0;
+  std::string name = "nondimensional";
+  std::string length_name = "D", time_name = "D*sqrt(rho_m/E_m)", stress_name = "E_m", energy_name = "E_m*D^2";
+  std::string velocity_name = "D/(D*sqrt(rho_m/E_m))", force_name = "E_m*D";
+  double velocity() const { return length / time; }
+  double force() const { return stress * length; }
+};
+
 // A run that went numerically unstable (exit code 3 in the driver): what, where
 // (the first bad node in global order, identical on every rank) and the node's state.
 struct InstabilityError : std::runtime_error {

@@ -3,7 +3,8 @@
 the units it names. history.csv (time in s, released_energy in J/m), fields.h5 and
 fields.xmf (times in s, lengths in m), summary.json (its *_units keys), the header of
 scene.resolved.toml, the strain-rate warning (in 1/s, on stderr and in summary.json),
-`run --check` (sigma_m in Pa, kappa in J/m, dt in s, the preset's rate in 1/s).
+`run --check` (sigma_m in Pa, kappa in J/m, dt in s, the preset's rate in 1/s), and an
+unstable run's message and diagnostic.json (m, m/s, N/m, J/m, s).
 
 The scales are powers of two (D = 2^-10 m, Em = 2^30 Pa, rho = 2^10 kg/m^3, so the time
 unit is 2^-20 s and the energy unit 2^10 J/m): every conversion is exact.
@@ -124,6 +125,47 @@ def check_check_output(perigrain, sets):
     check(re.search(r"^warning +loading\.strain_rate = \S+ 1/s:", out, re.M) is not None, f"warning in 1/s:\n{out}")
 
 
+def check_instability(perigrain, work, env):
+    """dt = 1.8 dt_crit (forced): the energy check stops both runs at the same step and node;
+    the SI run's diagnostic.json holds the same numbers times their scales, and its message
+    quotes them in SI units."""
+    dirs = {}
+    for name, sets in (("nd", SMALL), ("si", SMALL + SI)):
+        d = os.path.join(work, f"unstable_{name}")
+        cmd = [perigrain, "run", "--out", d, "--no-figures", "--quiet", "--set", "solver.dt_factor=1.8", "--set",
+               "solver.force_dt=true"]
+        for x in sets:
+            cmd += ["--set", x]
+        p = subprocess.run(cmd, env=env, capture_output=True, text=True)
+        check(p.returncode == 3, f"{' '.join(cmd)}: exit {p.returncode}, not 3 (unstable)\n{p.stderr}")
+        dirs[name] = json.load(open(os.path.join(d, "diagnostic.json")))
+        check(f"perigrain run: {dirs[name]['message']}\n" in p.stderr, f"the message on stderr:\n{p.stderr}")
+    a, b = dirs["nd"], dirs["si"]
+    check((a["kind"], a["step"], a["node"]) == (b["kind"], b["step"], b["node"]), f"the same blow-up: {a} {b}")
+    velocity, force = LENGTH / TIME, STRESS * LENGTH
+    for key, scale in (("position", LENGTH), ("displacement", LENGTH), ("velocity", velocity), ("force", force)):
+        check(b[key] == [x * scale for x in a[key]], f"diagnostic.json {key}: {b[key]} vs {a[key]} x {scale}")
+    for key, scale in (("kinetic_energy", ENERGY), ("grip_work", ENERGY), ("dt", TIME)):
+        check(b[key] == a[key] * scale, f"diagnostic.json {key}: {b[key]} vs {a[key]} x {scale}")
+    check(any(x != 0 for x in b["force"]), f"a force that is not zero: {b['force']}")
+    want = {"position": "m", "displacement": "m", "velocity": "m/s", "force": "N/m (per unit thickness)",
+            "kinetic_energy": "J/m", "grip_work": "J/m", "dt": "s"}
+    check(b["units"] == want, f"diagnostic.json SI units: {b['units']}")
+    check(a["units"]["force"] == "E_m*D (per unit thickness)", f"nondimensional force unit: {a['units']}")
+    m = b["message"]
+    check("E_m" not in m and "D*sqrt" not in m and ") D " not in m, f"no solver unit in the SI message: {m}")
+    ke = re.search(r"kinetic energy (\S+) J/m exceeds", m)
+    v = re.search(r"with v = \((\S+), (\S+)\) m/s", m)
+    dt = re.search(r"\(dt = (\S+) s = ", m)
+    pos = re.search(r"at \((\S+), (\S+)\) m with", m)
+    check(ke and v and dt and pos, f"the SI message quotes energy, velocity, dt and position in SI: {m}")
+    close = lambda text, value, digits: abs(float(text) - value) <= digits * abs(value)  # noqa: E731
+    check(close(ke.group(1), b["kinetic_energy"], 1e-5) and close(dt.group(1), b["dt"], 1e-5),
+          f"the message's energy and dt are diagnostic.json's: {m}")
+    check(all(close(v.group(i + 1), b["velocity"][i], 5e-3) for i in range(2)), f"the message's velocity: {m}")
+    check(all(close(pos.group(i + 1), b["position"][i], 1e-5) for i in range(2)), f"the message's position: {m}")
+
+
 def main():
     perigrain, work = sys.argv[1], sys.argv[2]
     shutil.rmtree(work, ignore_errors=True)
@@ -148,7 +190,9 @@ def main():
     check_warnings(sa, sb, err_nd, err_si)
     check_resolved(nd, si)
     check_check_output(perigrain, si_sets)
-    print("SI units: history.csv, fields.h5/.xmf, summary.json, scene.resolved.toml, warnings and run --check")
+    check_instability(perigrain, work, env)
+    print("SI units: history.csv, fields.h5/.xmf, summary.json, scene.resolved.toml, warnings, run --check and "
+          "an instability's message and diagnostic.json")
     shutil.rmtree(work)
 
 

@@ -147,6 +147,11 @@ class SnapBackSolver {
   // solver never reads and never checkpoints. Off unless called.
   void timePhases(PhaseClock* clock) { clock_ = clock; }
 
+  // The scene's units, in which the instability messages quote positions, displacements,
+  // velocities, forces, stresses, energies and dt (SI: m, m/s, N/m, Pa, J/m, s), as the
+  // run's other outputs do. Solver units unless called.
+  void reportIn(const UnitScales& units) { units_ = units; }
+
   RunOutcome run() {
     start_ = std::chrono::steady_clock::now();
     last_ckpt_time_ = start_;
@@ -809,16 +814,19 @@ class SnapBackSolver {
     if (bad != none || !std::isfinite(s_.stress)) {
       w.kind = "non-finite";
       if (bad == none)
-        throw InstabilityError(fmt::format("numerical instability at step {}: the reaction stress is {}; {}",
-                                           out_.steps, s_.stress, likelyCause()),
+        throw InstabilityError(fmt::format("numerical instability at step {}: the reaction stress is {} {}; {}",
+                                           out_.steps, s_.stress * dc_.sigma_m * units_.stress, units_.stress_name,
+                                           likelyCause()),
                                w);
       describeNode(bad, w);
+      const double length = units_.length, velocity = units_.velocity(), force = units_.force();
       throw InstabilityError(
-          fmt::format("numerical instability at step {}: node {} at ({:.6g}, {:.6g}) has a non-finite (or > 1e150) "
-                      "displacement, velocity or force (u = ({:.3g}, {:.3g}), v = ({:.3g}, {:.3g}), f = ({:.3g}, "
-                      "{:.3g})); {}",
-                      out_.steps, bad, w.x, w.y, w.state[0], w.state[1], w.state[2], w.state[3], w.state[4],
-                      w.state[5], likelyCause()),
+          fmt::format("numerical instability at step {}: node {} at ({:.6g}, {:.6g}) {} has a non-finite (or > 1e150 "
+                      "in solver units) displacement, velocity or force (u = ({:.3g}, {:.3g}) {}, v = ({:.3g}, {:.3g}) "
+                      "{}, f = ({:.3g}, {:.3g}) {}); {}",
+                      out_.steps, bad, w.x * length, w.y * length, units_.length_name, w.state[0] * length,
+                      w.state[1] * length, units_.length_name, w.state[2] * velocity, w.state[3] * velocity,
+                      units_.velocity_name, w.state[4] * force, w.state[5] * force, units_.force_name, likelyCause()),
           w);
     }
     if (!byRelaxation()) checkEnergy(w);
@@ -849,19 +857,23 @@ class SnapBackSolver {
     w.kind = "energy";
     w.kinetic_energy = ke;
     describeNode(fastestNode(), w);
+    const double length = units_.length, velocity = units_.velocity(), energy = units_.energy;
     throw InstabilityError(
-        fmt::format("numerical instability at step {}: energy blow-up, kinetic energy {:.6g} exceeds twice the work "
-                    "done by the grips plus their elastic energy ({:.6g}); the fastest node is {} at ({:.6g}, "
-                    "{:.6g}) with v = ({:.3g}, {:.3g}); {}",
-                    out_.steps, ke, bound, w.node, w.x, w.y, w.state[2], w.state[3], likelyCause()),
+        fmt::format("numerical instability at step {}: energy blow-up, kinetic energy {:.6g} {} exceeds twice the "
+                    "work done by the grips plus their elastic energy ({:.6g} {}); the fastest node is {} at ({:.6g}, "
+                    "{:.6g}) {} with v = ({:.3g}, {:.3g}) {}; {}",
+                    out_.steps, ke * energy, units_.energy_name, bound * energy, units_.energy_name, w.node,
+                    w.x * length, w.y * length, units_.length_name, w.state[2] * velocity, w.state[3] * velocity,
+                    units_.velocity_name, likelyCause()),
         w);
   }
 
   std::string likelyCause() const {
     return fmt::format(
-        "likely cause: the time step (dt = {:.6g} = {:.4g} dt_crit, solver.dt_factor = {}) or too little damping "
+        "likely cause: the time step (dt = {:.6g} {} = {:.4g} dt_crit, solver.dt_factor = {}) or too little damping "
         "(solver.damping = {})",
-        out_.dt, out_.dt / out_.dt_crit, scene_.solver.dt_factor, scene_.solver.damping);
+        out_.dt * units_.time, units_.time_name, out_.dt / out_.dt_crit, scene_.solver.dt_factor,
+        scene_.solver.damping);
   }
 
   // Global index of the node with the largest speed (ties: the lowest index).
@@ -1036,6 +1048,7 @@ class SnapBackSolver {
   AdaptiveRelaxation relaxation_;
   StepTimers timers_;
   PhaseClock* clock_ = nullptr;  // timePhases()
+  UnitScales units_;             // reportIn()
   State s_;
   RunOutcome out_;
   std::optional<HistoryRow> row_;
