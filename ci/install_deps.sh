@@ -12,7 +12,7 @@ PACKAGES=(
   libeigen3-dev libsuitesparse-dev
   libhdf5-dev libhdf5-openmpi-dev hdf5-tools
   libbenchmark-dev googletest libgtest-dev libgmock-dev
-  libtomlplusplus-dev libcli11-dev nlohmann-json3-dev libfmt-dev libspdlog-dev libstb-dev
+  libtomlplusplus-dev libcli11-dev nlohmann-json3-dev libfmt-dev libspdlog-dev
   python3 python3-matplotlib python3-numpy python3-h5py python3-pandas python3-meshio
 )
 if [ "${PERIGRAIN_WITH_PARAVIEW:-0}" = "1" ]; then

@@ -288,27 +288,62 @@ TEST_F(DriverCli, VersionUnknownCommandAndHiddenInternalCommand) {
   EXPECT_TRUE(listTree(work()).empty());
 }
 
-// Without a Python that draws (here: none at all), the built-in plotter draws the
-// two PNGs and says why; --no-figures draws none.
-TEST_F(DriverCli, FiguresFallBackToTheBuiltInPlotter) {
+// Figures asked for but no Python that draws them: the run's exit code and data files
+// as with figures, no PNG or SVG, and one line on stderr naming the figures, why, and
+// the command that draws them later (which does, where /usr/bin/python3 has matplotlib).
+// Two ways to lack matplotlib: no Python at all, and a Python without its site packages.
+// --no-figures draws none and says nothing.
+TEST_F(DriverCli, FiguresWithoutMatplotlibAreLeftToTheCommandItPrints) {
   writeFile(work() / "scene.toml",
-            "[sample]\nwidth = 4.0\nheight = 4.0\nnodes_per_diameter = 8\nnotch_length = 0.8\n"
-            "[solver]\nmax_steps = 10\n");
-  const fs::path out = work() / "builtin";
-  const ProcResult r = runPerigrain({"run", "scene.toml", "--quiet", "--out", out.string()}, work(), capture(),
-                                    {{"PERIGRAIN_PYTHON", (work() / "no-such-python").string()}});
-  ASSERT_EQ(r.exit_code, 4) << r.describe();
-  EXPECT_TRUE(contains(r.err, "cannot be run")) << r.describe();
-  EXPECT_TRUE(contains(r.err, "built-in plotter")) << r.describe();
-  for (const char* png : {"crack.png", "stress_strain.png"})
-    EXPECT_EQ(readFile(out / png).substr(0, 8), std::string("\x89PNG\r\n\x1a\n", 8)) << png;
-  EXPECT_FALSE(fs::exists(out / "crack.svg"));
+            "[sample]\nwidth = 4.0\nheight = 4.0\nnodes_per_diameter = 8\nnotch_length = 0.8\n");
+  const fs::path bare_python = work() / "python-without-site-packages";
+  writeFile(bare_python, "#!/bin/sh\nexec /usr/bin/python3 -S \"$@\"\n");
+  fs::permissions(bare_python, fs::perms::owner_all);
+  const bool debian_python = fs::exists("/usr/bin/python3");
+  const fs::path script = fs::canonical(PERIGRAIN_BIN).parent_path() / "share" / "perigrain" / "run" / "figures.py";
+  ASSERT_TRUE(fs::is_regular_file(script)) << script;
+  const std::vector<std::string> data = {"history.csv", "summary.json", "fields.h5", "fields.xmf",
+                                         "broken_bonds.csv", "scene.resolved.toml"};
+  const std::vector<std::string> figures = {"crack.png", "stress_strain.png", "crack.svg", "stress_strain.svg"};
+  struct Case {
+    std::string name, python, why, later_python;
+  };
+  const std::vector<Case> cases = {
+      {"no_python", (work() / "no-such-python").string(), "cannot be run (set PERIGRAIN_PYTHON", "/usr/bin/python3"},
+      {"no_matplotlib", bare_python.string(), debian_python ? "lacks matplotlib" : "cannot be run",
+       debian_python ? bare_python.string() : "/usr/bin/python3"}};
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.name);
+    const fs::path out = work() / c.name;
+    const ProcResult r =
+        runPerigrain({"run", "scene.toml", "--quiet", "--out", out.string()}, work(), capture(), {{"PERIGRAIN_PYTHON", c.python}});
+    ASSERT_EQ(r.exit_code, 0) << r.describe();
+    for (const auto& f : data) EXPECT_TRUE(fs::is_regular_file(out / f)) << f << " missing\n" << r.describe();
+    for (const auto& f : figures) EXPECT_FALSE(fs::exists(out / f)) << f << " drawn without matplotlib";
+    ASSERT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << "one line:\n" << r.err;
+    const std::string line = r.err.substr(0, r.err.size() - 1);
+    const std::string head = "perigrain run: crack.png/.svg and stress_strain.png/.svg not drawn: ";
+    EXPECT_EQ(line.substr(0, head.size()), head) << line;
+    EXPECT_TRUE(contains(line, c.python + " " + c.why)) << line;
+    const std::string marker = "; to draw them later: ";
+    const auto at = line.find(marker);
+    ASSERT_NE(at, std::string::npos) << line;
+    const std::string later = line.substr(at + marker.size());
+    EXPECT_EQ(later, c.later_python + " '" + script.string() + "' '" + out.string() + "'") << line;
+    // The command it gives draws them (where this machine's Python can).
+    if (c.name == "no_python" && debian_python &&
+        std::system("/usr/bin/python3 -c 'import matplotlib, h5py, pandas' 2>/dev/null") == 0) {
+      const ProcResult drawn = runProgram("/bin/sh", {"-c", later}, work(), capture());
+      EXPECT_EQ(drawn.exit_code, 0) << drawn.describe();
+      for (const auto& f : figures) EXPECT_TRUE(fs::is_regular_file(out / f)) << f << " not drawn by: " << later;
+    }
+  }
   const fs::path none = work() / "none";
   const ProcResult q = run({"run", "scene.toml", "--quiet", "--no-figures", "--out", none.string()});
-  ASSERT_EQ(q.exit_code, 4) << q.describe();
+  ASSERT_EQ(q.exit_code, 0) << q.describe();
+  EXPECT_EQ(q.err, "") << q.describe();
   EXPECT_TRUE(fs::is_regular_file(none / "fields.h5"));
-  for (const char* f : {"crack.png", "stress_strain.png", "crack.svg", "stress_strain.svg"})
-    EXPECT_FALSE(fs::exists(none / f)) << f;
+  for (const auto& f : figures) EXPECT_FALSE(fs::exists(none / f)) << f;
 }
 
 // A run stopped by solver.max_steps: exit 4, full_failure false, all outputs written.

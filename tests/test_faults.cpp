@@ -118,15 +118,15 @@ TEST_F(Faults, ReusedOutputDirectoryIsRefusedUnlessOverwrite) {
   EXPECT_EQ(readFile(dir / "summary.json"), summary) << "a refused run changed the first run's summary";
   EXPECT_EQ(listTree(dir), before);
 
-  // Without a Python that draws, the second run's figures are the built-in PNGs only:
-  // the first run's SVGs must not stay beside them.
+  // Without a Python that draws, the second run draws no figures: the first run's
+  // must not stay beside its data.
   const ProcResult over = runPerigrain(
       {"run", "scene.toml", "--quiet", "--overwrite", "--out", dir.string(), "--set", "sample.grains.phi=0.3"},
       work(), root_ / "capture", {{"PERIGRAIN_PYTHON", (work() / "no-such-python").string()}});
   EXPECT_EQ(over.exit_code, 0) << over.describe();
   EXPECT_EQ(readFile(dir / "notes.txt"), "the user's own file\n") << "--overwrite removed a file no run wrote";
-  for (const char* svg : {"crack.svg", "stress_strain.svg"})
-    EXPECT_FALSE(fs::exists(dir / svg)) << svg << " of the first run";
+  for (const char* figure : {"crack.png", "stress_strain.png", "crack.svg", "stress_strain.svg"})
+    EXPECT_FALSE(fs::exists(dir / figure)) << figure << " of the first run";
   EXPECT_NE(readFile(dir / "summary.json"), summary);
   EXPECT_DOUBLE_EQ(readJson(dir / "summary.json").at("phi_target").get<double>(), 0.3);
 }

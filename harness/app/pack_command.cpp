@@ -4,6 +4,7 @@
 #include <cstdint>
 #include <cstdio>
 #include <exception>
+#include <filesystem>
 #include <memory>
 #include <string>
 
@@ -68,10 +69,12 @@ void runPack(const PackArgs& a) {
     const Packing p = generatePacking(opt);
     const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     writePacking(p, a.out);
-    // The picture with matplotlib (PNG and an SVG beside it); without it, the built-in plotter's PNG.
-    if (!a.png.empty() && !drawFigures("perigrain pack", "pack/packing_figure.py", {a.out, a.png},
-                                       "the built-in plotter draws " + a.png))
-      drawPacking(p, p.disks, a.png);
+    // The picture with matplotlib (PNG and an SVG beside it); without it one line says
+    // how to draw it later from the packing file.
+    if (!a.png.empty()) {
+      const std::string svg = std::filesystem::path(a.png).replace_extension(".svg").string();
+      drawFigures("perigrain pack", "pack/packing_figure.py", {a.out, a.png}, a.png + " and " + svg);
+    }
     if (!a.quiet)
       std::printf("pack: N=%zu box=%.4fx%.4f phi0=%.4f max_overlap=%.3g%% hexatic=%.3f seconds=%.3f -> %s\n",
                   p.disks.size(), p.box_width, p.box_height, p.phi0, 100 * p.max_overlap, p.hexatic, seconds,
@@ -96,8 +99,8 @@ void addPackCommand(CLI::App& app) {
   sub->add_option("--aspect", args->aspect, "Box aspect ratio W/H (> 0)")->capture_default_str();
   sub->add_option("--phi0", args->phi0, "Target solid fraction in [0.5, 0.88]")->capture_default_str();
   sub->add_option("--png", args->png,
-                  "Also draw the packing to this PNG (with matplotlib: and an SVG beside it; share/perigrain/pack/"
-                  "packing_figure.py)");
+                  "Also draw the packing with matplotlib to this PNG and an SVG beside it (share/perigrain/pack/"
+                  "packing_figure.py; without matplotlib stderr gives the command that draws them later)");
   sub->add_flag("--quiet", args->quiet, "Do not print the summary line");
   sub->callback([args]() { runPack(*args); });
 }

@@ -6,7 +6,7 @@
 `perigrain pack --png OUT.png` calls it after writing the packing: OUT.png and, beside it,
 OUT.svg (the other formats of --formats). The disks in their walled box, coloured by
 radius, with N, the box and phi0 in the title. Needs matplotlib and numpy; exit code 3
-where one is missing (the built-in plotter's PNG stands in).
+where one is missing (the packing file is complete without the picture).
 """
 import argparse
 import os

@@ -38,7 +38,7 @@ void addRunCommand(CLI::App& app) {
   auto no_figures = std::make_shared<bool>(false);
   run->add_flag("--no-figures", *no_figures,
                 "Do not draw crack.png/.svg and stress_strain.png/.svg (drawn by share/perigrain/run/figures.py "
-                "with matplotlib, else by the built-in plotter)");
+                "with matplotlib; without it stderr gives the command that draws them later)");
   run->add_flag("--check", o->check, "Validate the scene, print sizes and derived constants, run nothing");
   auto keys = std::make_shared<bool>(false);
   run->add_flag("--keys", *keys, "Print every scene key (default, allowed values, meaning) as a Markdown table");

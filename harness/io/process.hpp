@@ -26,17 +26,18 @@ std::string pythonInterpreter();
 // Exit code of a figure script whose Python lacks matplotlib, numpy, pandas or h5py.
 inline constexpr int kScriptMissingModules = 3;
 
-// Runs `python script args...` and waits for it: its stdout goes to this process's
-// stderr, and it is killed if this process dies first (a SIGKILLed run leaves no
+// Runs `python script args...` and waits for it, its stdout and stderr kept in
+// `output`; it is killed if this process dies first (a SIGKILLed run leaves no
 // figure script behind). Returns its exit code, 128 + signal if a signal ended it,
 // or -1 if the interpreter could not be started.
-int runScript(const std::filesystem::path& script, const std::vector<std::string>& args);
+int runScript(const std::filesystem::path& script, const std::vector<std::string>& args, std::string& output);
 
-// Runs the figure script share/perigrain/<relative> on `args`. Where it cannot draw
-// (no script, no Python, no matplotlib, an error) prints one line to stderr, prefixed
-// by `who`: why, `otherwise` (what the caller does instead), and the command that draws
-// the figures later. Returns true if the script drew them.
+// Runs the figure script share/perigrain/<relative> on `args` (what it prints goes to
+// stderr). Where it cannot draw (no script, no Python, no matplotlib, an error) prints
+// one line to stderr, prefixed by `who`: which `figures` were not drawn, why, and the
+// command that draws them later; the caller's data files are complete without them, so
+// this is no error. Returns true if the script drew them.
 bool drawFigures(const std::string& who, const std::string& relative, const std::vector<std::string>& args,
-                 const std::string& otherwise);
+                 const std::string& figures);
 
 }  // namespace perigrain

@@ -92,7 +92,7 @@ OutputSize estimateOutputSize(std::int64_t nodes, std::int64_t snapshots, int fo
   // displacement (3 doubles); a checkpoint holds u, v, f (x, y), n(x) and the bond
   // bits; broken_bonds.csv ~8 bytes per node of a cracked sample; HDF5's headers ~3 kB
   // per snapshot. Fixed: the four figures (PNG and SVG of the crack map and of the
-  // stress-strain curve, ~55 kB each; the built-in plotter's two PNGs are less),
+  // stress-strain curve, ~55 kB each),
   // fields.xmf, the history (a few hundred rows), the small files.
   constexpr std::int64_t kStaticPerNode = 3 * 8 + 8 + 1 + 4 + 2, kSnapshotPerNode = 2 + 4 + 3 * 8,
                          kBrokenListPerNode = 8;

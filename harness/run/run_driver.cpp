@@ -186,7 +186,6 @@ class RunDriver {
   int finish();
   void writeSummary(const GrainDamage& damage, std::uint64_t checksum);
   nlohmann::ordered_json timeSplit(double wall);
-  std::string figureTitle(const GrainDamage& damage) const;  // phi, psi and d of the run
   void writeDiagnostic() const;
   void claimOutputDir();
   OutputSize outputSizeOf(const Scene& scene) const {
@@ -566,10 +565,9 @@ int RunDriver::finish() {
   writeSummary(damage, checksum);
   if (result_.code == kExitUnstable) writeDiagnostic();
   // crack.png/.svg and stress_strain.png/.svg from the files just written; without
-  // Python and matplotlib the built-in plotter's PNGs of the same figures.
-  if (o_.figures && !drawFigures("perigrain run", "run/figures.py", {dir_.string()},
-                                 "the built-in plotter draws crack.png and stress_strain.png"))
-    outputs_->drawBuiltInFigures(figureTitle(damage));
+  // Python and matplotlib one line says how to draw them later (the data are complete).
+  if (o_.figures)
+    drawFigures("perigrain run", "run/figures.py", {dir_.string()}, "crack.png/.svg and stress_strain.png/.svg");
   if (result_.code == kExitUnstable) return result_.code;
   if (!o_.quiet)
     fmt::print(stderr, "perigrain run: {} after {} steps, {} snap-backs, peak stress/sigma_m = {:.4f}, d = {:.4f}, "
@@ -578,11 +576,6 @@ int RunDriver::finish() {
                damage.d(), std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start_).count(),
                dir_.string());
   return finish_code;
-}
-
-std::string RunDriver::figureTitle(const GrainDamage& damage) const {
-  return fmt::format("phi = {}, psi = {}, d = {:.3f}", scene_.sample.grains.phi,
-                     scene_.materials.psi ? fmt::format("{}", *scene_.materials.psi) : "-", damage.d());
 }
 
 // Where this rank's wall time went (rank 0 writes it): seconds per phase

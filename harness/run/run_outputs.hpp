@@ -1,9 +1,8 @@
 // The outputs of a run as the solver produces them (a RunObserver): history.csv,
 // fields.h5 + fields.xmf snapshots, the progress line, the observer's part of a
 // checkpoint; broken_bonds.csv. The figures are drawn from these files by
-// share/perigrain/run/figures.py (RunDriver::finish), or where it cannot run by the
-// built-in plotter from what this observer kept (drawBuiltInFigures). Under MPI every rank
-// runs it (snapshots are collective); only rank 0 writes files and prints.
+// share/perigrain/run/figures.py (RunDriver::finish). Under MPI every rank runs it
+// (snapshots are collective); only rank 0 writes files and prints.
 #pragma once
 #include <fmt/format.h>
 #include <unistd.h>
@@ -21,11 +20,9 @@
 #include "harness/io/checkpoint.hpp"
 #include "harness/io/fields_file.hpp"
 #include "harness/io/number_text.hpp"
-#include "harness/io/plot.hpp"
 #include "harness/parallel/gather.hpp"
 #include "harness/parallel/mpi_comm.hpp"
 #include "harness/run/progress_eta.hpp"
-#include "harness/run/run_figures.hpp"
 #include "harness/run/units.hpp"
 #include "harness/sample/sample.hpp"
 #include "harness/solvers/run_checkpoint.hpp"
@@ -58,7 +55,7 @@ class RunOutputs final : public RunObserver {
              bool event_solver, DomainComm& comm)
       : dir_(dir), sample_(sample), quiet_(quiet || comm.rank() != 0), units_(units), comm_(comm), root_(comm.rank() == 0),
         parallel_(comm.size() > 1 && FieldsWriter::parallelSupported()), tty_(isatty(2)),
-        progress_every_(progressInterval()), event_solver_(event_solver), remaining_(event_solver),
+        progress_every_(progressInterval()), remaining_(event_solver),
         last_write_(std::chrono::steady_clock::now()), last_progress_(last_write_) {
     history_ = std::string(kHistoryHeader) + "\n";
     // `sample` is the whole grid (every rank builds it): the static fields need no gather.
@@ -81,7 +78,6 @@ class RunOutputs final : public RunObserver {
     } else if (root_) {
       fields_.emplace(dir.string(), f);
     }
-    if (root_) static_fields_ = std::move(f);
   }
 
   // history.csv's columns (README, "Outputs and units").
@@ -95,7 +91,6 @@ class RunOutputs final : public RunObserver {
                             g17(r.released_energy * units_.energy), r.snapbacks, r.event,
                             std::isnan(r.residual) ? std::string() : g17(r.residual));
     remaining_.onRow(r);
-    series_.add(r.strain, r.stress, r.event);
     const auto now = std::chrono::steady_clock::now();
     if (now - last_write_ > std::chrono::seconds(10)) {
       writeHistory();
@@ -200,20 +195,10 @@ class RunOutputs final : public RunObserver {
   // The final snapshot, fields.h5 renamed into place, history.csv. Collective.
   void finish(const NodeFields& n, std::int64_t step, double time, double strain) {
     onSnapshot(step, time, strain, n);
-    final_damage_ = gatherOwned(comm_, n.damage);
     if (parallel_) fields_->finish();  // collective
     if (!root_) return;
     if (!parallel_) fields_->finish();
     writeHistory();
-  }
-
-  // crack.png and stress_strain.png by the built-in plotter, from the final damage
-  // and the history (after finish; rank 0).
-  void drawBuiltInFigures(const std::string& title) const {
-    if (!root_) return;
-    renderCrackMap((dir_ / "crack.png").string(), static_fields_, final_damage_, sample_.horizon.size(),
-                   sample_.notch.length * units_.length, sample_.notch.y * units_.length, title);
-    drawStressStrainPng((dir_ / "stress_strain.png").string(), series_, event_solver_, title);
   }
 
  private:
@@ -222,8 +207,8 @@ class RunOutputs final : public RunObserver {
     return std::chrono::duration<double>(e && *e ? std::max(0.0, std::strtod(e, nullptr)) : 5.0);
   }
 
-  // The ETA's and the figures' view of a restored history: step, strain, stress
-  // (columns 0, 2, 3; %.17g reads back to the same doubles) and the event (column 10).
+  // The ETA's view of a restored history: step, strain, stress (columns 0, 2, 3;
+  // %.17g reads back to the same doubles) and the event (column 10).
   void feedRestored(const std::string& csv) {
     std::size_t pos = csv.find('\n');
     while (pos != std::string::npos && pos + 1 < csv.size()) {
@@ -242,7 +227,6 @@ class RunOutputs final : public RunObserver {
         h.stress = std::strtod(cols[3].c_str(), nullptr);
         h.event = cols[10];
         remaining_.onRow(h);
-        series_.add(h.strain, h.stress, h.event);
       }
       pos = end;
     }
@@ -264,14 +248,10 @@ class RunOutputs final : public RunObserver {
   bool parallel_;  // fields.h5 by parallel HDF5 (else gathered to rank 0, which writes it)
   bool tty_;
   std::chrono::duration<double> progress_every_;
-  bool event_solver_;
   RemainingSteps remaining_;
   std::optional<std::pair<std::int64_t, double>> first_progress_;  // (step, elapsed) of the first progress call
   std::string history_;
   std::optional<FieldsWriter> fields_;
-  StaticFields static_fields_;               // rank 0: the whole grid, for the built-in crack map
-  std::vector<std::uint16_t> final_damage_;  // rank 0, after finish()
-  HistorySeries series_;
   std::chrono::steady_clock::time_point last_write_, last_progress_;
 };
 

@@ -36,7 +36,6 @@
 #include <array>
 #include <charconv>
 #include <cmath>
-#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -44,8 +43,6 @@
 #include <random>
 #include <sstream>
 #include <system_error>
-
-#include "harness/io/image.hpp"
 
 namespace perigrain {
 
@@ -731,42 +728,6 @@ Packing readPacking(const std::string& path) {
     fail(path, h.n_line,
          "N = " + std::to_string(h.n_declared) + " but the file has " + std::to_string(p.disks.size()) + " disk rows");
   return p;
-}
-
-// ---------------------------------------------------------------- drawing
-
-void drawPacking(const Packing& packing, const std::vector<Disk>& disks, const std::string& png_path, int pixels) {
-  if (pixels < 16) throw std::invalid_argument("drawPacking: pixels must be >= 16");
-  const double w = packing.box_width, h = packing.box_height;
-  if (!(w > 0 && h > 0)) throw std::invalid_argument("drawPacking: empty box");
-  const int margin = 4, label = 14;
-  const double scale = (pixels - 2 * margin) / std::max(w, h);
-  const int iw = static_cast<int>(std::ceil(w * scale)) + 2 * margin;
-  const int ih = static_cast<int>(std::ceil(h * scale)) + 2 * margin + label;
-  Image img(iw, ih, {255, 255, 255});
-  // Matrix grey; y grows upward in the packing, downward in the image.
-  img.fillRect(margin, margin + label, margin + static_cast<int>(std::ceil(w * scale)),
-               margin + label + static_cast<int>(std::ceil(h * scale)), {200, 200, 200});
-  double rmin = 1e300, rmax = 0;
-  for (const Disk& d : disks) {
-    rmin = std::min(rmin, d.r);
-    rmax = std::max(rmax, d.r);
-  }
-  for (const Disk& d : disks) {
-    const double t = rmax > rmin ? (d.r - rmin) / (rmax - rmin) : 0.5;
-    img.fillDisk(margin + d.x * scale, margin + label + (h - d.y) * scale, d.r * scale, sequentialColor(0.25 + 0.6 * t));
-  }
-  const double x0 = margin, y0 = margin + label, x1 = margin + w * scale, y1 = margin + label + h * scale;
-  const Rgb black{0, 0, 0};
-  img.drawLine(x0, y0, x1, y0, black);
-  img.drawLine(x1, y0, x1, y1, black);
-  img.drawLine(x1, y1, x0, y1, black);
-  img.drawLine(x0, y1, x0, y0, black);
-  char text[160];
-  std::snprintf(text, sizeof text, "N=%zu  box %.2f x %.2f  phi=%.3f", disks.size(), w, h,
-                areaSum(disks) / (w * h));
-  img.drawText(margin, 2, text, black);
-  img.writePng(png_path);
 }
 
 }  // namespace perigrain

@@ -75,11 +75,6 @@ std::vector<Disk> shrinkToPhi(const Packing& packing, double phi);
 // a hexagonal crystal, of order 1/sqrt(N) to 0.3 for an amorphous packing.
 double hexaticOrder(const std::vector<Disk>& disks, double box_w, double box_h);
 
-// PNG of `disks` (usually packing.disks or a shrunk copy) in packing's box; the
-// longer side gets `pixels` pixels. Throws std::runtime_error on failure.
-void drawPacking(const Packing& packing, const std::vector<Disk>& disks, const std::string& png_path,
-                 int pixels = 800);
-
 // Largest disk-disk or disk-wall overlap divided by the mean radius (brute force
 // over a cell list; exposed for tests and reports).
 double maxRelativeOverlap(const std::vector<Disk>& disks, double box_w, double box_h);

@@ -8,8 +8,8 @@ it writes DIR/<chart>.png and .svg (DIR: the directory of VERIFY_JSON). The
 accuracy-against-cost charts of `verify --pareto` (accuracy_pareto*.png) are drawn from
 verify.json's series.pareto: log axes of error and cost, the Pareto front as a line, the
 presets and the event solver labelled. Every other chart is drawn from verify.json's
-"plots" (the series the built-in plotter would draw). Needs matplotlib only; exit code 3
-where it is missing (the built-in plotter's PNGs stand in).
+"plots" (every chart's series, labels and colours). Needs matplotlib only; exit code 3
+where it is missing (verify.json is complete without the charts).
 """
 import argparse
 import json
@@ -172,7 +172,7 @@ def pareto_charts(pareto, plt):
 
 
 def generic_chart(plot, plt):
-    """One chart of verify.json's "plots": the built-in plotter's series with matplotlib."""
+    """One chart of verify.json's "plots": its series, labels and colours with matplotlib."""
     fig, ax = plt.subplots(figsize=(7.5, 5), layout="constrained")
     for s in plot["series"]:
         x = [number(v) for v in s["x"]]

@@ -22,7 +22,6 @@
 #include "harness/io/fields_file.hpp"
 #include "harness/io/process.hpp"
 #include "harness/sample/packing.hpp"
-#include "harness/io/plot.hpp"
 #include "harness/verify/crack_path.hpp"
 #include "harness/verify/driver_run.hpp"
 #include "harness/verify/quasi_static.hpp"
@@ -39,6 +38,16 @@ using nlohmann::ordered_json;
 using namespace perigrain::verify;
 
 namespace {
+
+// One series of a chart, as verify.json's "plots" hold it for share/perigrain/verify/
+// figures.py: NaN breaks a line.
+struct Series {
+  std::vector<double> x, y;
+  std::string color;  // "#rrggbb"
+  std::string label;
+  bool markers = false;
+  bool line = true;  // false: markers only
+};
 
 // verify --quiet: no progress, no passing checks; failures, errors and the result stay.
 bool g_quiet = false;
@@ -105,8 +114,7 @@ struct Ctx {
     return s >= 60 ? fmt::format("elapsed {}m{:02d}s", s / 60, s % 60) : fmt::format("elapsed {}s", s);
   }
   // A chart of the run: its data goes into verify.json ("plots") for
-  // share/perigrain/verify/figures.py; the built-in plotter draws it only where
-  // that script cannot (drawVerifyFigures).
+  // share/perigrain/verify/figures.py (drawVerifyFigures).
   struct Plot {
     std::string file;
     std::vector<Series> series;
@@ -120,9 +128,10 @@ struct Ctx {
   }
 };
 
-Rgb palette(int i) {
-  static const Rgb c[] = {{31, 119, 180}, {214, 39, 40}, {44, 160, 44}, {148, 103, 189},
-                          {255, 127, 14}, {23, 190, 207}, {140, 86, 75}, {80, 80, 80}};
+// matplotlib's tab: colours (blue, red, green, purple, orange, cyan, brown) and a dark grey.
+std::string palette(int i) {
+  static const char* const c[] = {"#1f77b4", "#d62728", "#2ca02c", "#9467bd",
+                                  "#ff7f0e", "#17becf", "#8c564b", "#505050"};
   return c[i % 8];
 }
 
@@ -1398,15 +1407,15 @@ ordered_json checkJson(const Check& c) {
   return j;
 }
 
-// verify.json's "plots": every chart's series as the built-in plotter would draw
-// them (NaN breaks a line; JSON null), for share/perigrain/verify/figures.py.
+// verify.json's "plots": every chart's series (NaN breaks a line; JSON null), for
+// share/perigrain/verify/figures.py.
 ordered_json plotsJson(const std::vector<Ctx::Plot>& plots) {
   ordered_json out = ordered_json::array();
   for (const auto& p : plots) {
     ordered_json series = ordered_json::array();
     for (const auto& s : p.series)
       series.push_back({{"label", s.label},
-                        {"color", fmt::format("#{:02x}{:02x}{:02x}", s.color.r, s.color.g, s.color.b)},
+                        {"color", s.color},
                         {"markers", s.markers},
                         {"line", s.line},
                         {"x", s.x},
@@ -1417,15 +1426,12 @@ ordered_json plotsJson(const std::vector<Ctx::Plot>& plots) {
   return out;
 }
 
-// The charts with matplotlib (PNG + SVG) from verify.json; where that cannot run, the
-// built-in plotter's PNGs of the same series.
+// The charts with matplotlib (PNG + SVG) from verify.json; where that cannot run, one
+// line says how to draw them later (verify.json holds their data).
 void drawVerifyFigures(const Ctx& ctx) {
   if (ctx.plots.empty()) return;
-  if (drawFigures("perigrain verify", "verify/figures.py", {(ctx.out / "verify.json").string()},
-                  "the built-in plotter draws the accuracy_*.png"))
-    return;
-  for (const auto& p : ctx.plots)
-    renderLinePlot((ctx.out / p.file).string(), p.series, p.title, p.x_label, p.y_label);
+  drawFigures("perigrain verify", "verify/figures.py", {(ctx.out / "verify.json").string()},
+              fmt::format("the {} charts (accuracy_*.png/.svg)", ctx.plots.size()));
 }
 
 int runVerify(bool full, bool pareto, bool reuse, const std::string& out_dir, const std::string& only) {

@@ -11,8 +11,7 @@ import os
 
 import numpy as np
 
-# Every figure that shows n(x) (crack.png, the study's crack maps, the built-in
-# plotter's crack.png: harness/io/plot.hpp damageColor) uses this colour map and scale:
+# Every figure that shows n(x) (crack.png, the study's crack maps) uses this colour map and scale:
 # inferno reversed, pale for a bond or two broken, black at neighbours / 2 broken bonds
 # and beyond (a node on a straight crack line loses up to 11 of its 28 bonds at m = 3;
 # more only in fragments).

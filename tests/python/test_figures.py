@@ -1,14 +1,16 @@
 #!/usr/bin/python3
-"""The matplotlib figures of `perigrain verify` and `perigrain pack`, and the built-in
-plotter where the figure scripts cannot run.
+"""The matplotlib figures of `perigrain verify` and `perigrain pack`, and the line that
+says how to draw them later where the figure scripts cannot run.
 
 - verify's accuracy-against-cost charts (harness/verify/figures.py) on a verify.json
   whose front is known: log axes, the front as a staircase line through exactly the
   points no cheaper point beats, the presets and the event solver labelled;
 - `perigrain verify --only elasticity`: verify.json's "plots", PNG + SVG drawn by the
-  script, the per-section and per-check progress lines, --quiet; with no Python the
-  built-in plotter's PNGs and the line that says why;
-- `perigrain pack --png`: PNG + SVG with matplotlib, the built-in PNG without it.
+  script, the per-section and per-check progress lines, --quiet; with no Python no chart,
+  verify.json, and one line naming the charts, why, and the command that draws them later
+  (which does);
+- `perigrain pack --png`: PNG + SVG with matplotlib; without it none, the packing file, and
+  the line with the command that draws them later.
 
     test_figures.py PERIGRAIN_BIN WORK_DIR
 """
@@ -104,6 +106,16 @@ def check_pareto_charts(work):
             check(os.path.getsize(os.path.join(d, f"{name}.{ext}")) > 1000, f"{name}.{ext} drawn")
 
 
+def hint_command(err, who, figures):
+    """The one line of `who` on stderr that says `figures` were not drawn: its command."""
+    lines = [x for x in err.splitlines() if x.startswith(f"{who}: {figures} not drawn: ")]
+    check(len(lines) == 1, f"one line naming {figures}:\n{err}")
+    check("cannot be run (set PERIGRAIN_PYTHON" in lines[0], f"why: {lines[0]}")
+    marker = "; to draw them later: "
+    check(marker in lines[0], f"the command: {lines[0]}")
+    return lines[0].split(marker, 1)[1]
+
+
 def run_verify(perigrain, out, extra=(), env=None):
     cmd = [perigrain, "verify", "--quick", "--only", "elasticity", "--out", out, *extra]
     e = dict(os.environ, OMP_NUM_THREADS="1", OMP_WAIT_POLICY="passive", **(env or {}))
@@ -129,13 +141,19 @@ def check_verify(perigrain, work):
     quiet = run_verify(perigrain, os.path.join(work, "verify_quiet"), ["--quiet"])
     check("section 1 of 1" not in quiet and "  check " not in quiet, f"--quiet: no progress lines:\n{quiet}")
     check(quiet.strip().startswith("perigrain verify (quick): 0 of"), f"--quiet keeps the result line:\n{quiet}")
-    # Without a Python that runs the script: the built-in plotter's PNGs, and why.
-    bare = os.path.join(work, "verify_builtin")
+    # Without a Python that runs the script: verify.json, no chart, and the command that
+    # draws them later (one line after the result line); that command draws them.
+    bare = os.path.join(work, "verify_without_python")
     err = run_verify(perigrain, bare, ["--quiet"], {"PERIGRAIN_PYTHON": os.path.join(work, "no-such-python")})
-    check("the built-in plotter draws the accuracy_*.png" in err, f"the fallback says so:\n{err}")
+    check(os.path.isfile(os.path.join(bare, "verify.json")), "verify.json written")
     for f in files:
-        check(open(os.path.join(bare, f), "rb").read(8) == PNG_MAGIC, f"built-in {f}")
-        check(not os.path.exists(os.path.join(bare, f[:-4] + ".svg")), f"no SVG from the built-in plotter: {f}")
+        check(not os.path.exists(os.path.join(bare, f)), f"no {f} without matplotlib")
+        check(not os.path.exists(os.path.join(bare, f[:-4] + ".svg")), f"no {f[:-4]}.svg without matplotlib")
+    later = hint_command(err, "perigrain verify", f"the {len(files)} charts (accuracy_*.png/.svg)")
+    p = subprocess.run(later, shell=True, capture_output=True, text=True)
+    check(p.returncode == 0, f"{later}: exit {p.returncode}\n{p.stderr}")
+    for f in files:
+        check(open(os.path.join(bare, f), "rb").read(8) == PNG_MAGIC, f"{f} drawn by the command given")
 
 
 def check_pack(perigrain, work):
@@ -146,11 +164,15 @@ def check_pack(perigrain, work):
         p = subprocess.run([perigrain, "pack", "--grains", "40", "--seed", "3", "--out", csv, "--png", png, "--quiet"],
                            capture_output=True, text=True, env=dict(os.environ, **env))
         check(p.returncode == 0, f"pack: exit {p.returncode}\n{p.stderr}")
-        check(open(png, "rb").read(8) == PNG_MAGIC, f"{png} drawn")
         svg = os.path.join(d, f"{name}.svg")
         if env:
-            check(not os.path.exists(svg) and "the built-in plotter draws" in p.stderr, f"built-in: {p.stderr}")
+            check(os.path.getsize(csv) > 0, f"{csv} written")
+            check(not os.path.exists(png) and not os.path.exists(svg), f"no picture without matplotlib: {p.stderr}")
+            later = hint_command(p.stderr, "perigrain pack", f"{png} and {svg}")
+            d2 = subprocess.run(later, shell=True, capture_output=True, text=True)
+            check(d2.returncode == 0 and os.path.getsize(svg) > 1000, f"{later}: exit {d2.returncode}\n{d2.stderr}")
         else:
+            check(open(png, "rb").read(8) == PNG_MAGIC, f"{png} drawn")
             check(os.path.getsize(svg) > 1000 and p.stderr == "", f"matplotlib PNG + SVG: {p.stderr}")
             check(open(svg).read().count("<path") >= 40, "one path per disk (at least) in the SVG")
 
@@ -162,7 +184,8 @@ def main():
     check_pareto_charts(work)
     check_pack(perigrain, work)
     check_verify(perigrain, work)
-    print("figures: verify's Pareto charts and section charts, pack's picture, and the built-in fallbacks")
+    print("figures: verify's Pareto charts and section charts, pack's picture, and the commands that draw them "
+          "later without matplotlib")
     shutil.rmtree(work)
 
 
