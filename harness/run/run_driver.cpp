@@ -188,7 +188,6 @@ class RunDriver {
   int finish();
   void writeSummary(const GrainDamage& damage, std::uint64_t checksum);
   nlohmann::ordered_json timeSplit(double wall);
-  std::string figureTitle(const GrainDamage& damage) const;  // phi, psi and d of the run
   void writeDiagnostic() const;
   void claimOutputDir();
   OutputSize outputSizeOf(const Scene& scene) const {
@@ -551,6 +550,7 @@ void RunDriver::solve() {
           if (resume_) solver->restore(*resume_, resume_name_);
         }
         solver->timePhases(&clock_);
+        solver->reportIn(units_);
         try {
           r.out = solver->run();
         } catch (const InstabilityError& e) {
@@ -595,10 +595,9 @@ int RunDriver::finish() {
   }
   if (result_.code == kExitUnstable) writeDiagnostic();
   // crack.png/.svg and stress_strain.png/.svg from the files just written; without
-  // Python and matplotlib the built-in plotter's PNGs of the same figures.
-  if (o_.figures && !drawFigures("perigrain run", "run/figures.py", {dir_.string()},
-                                 "the built-in plotter draws crack.png and stress_strain.png"))
-    outputs_->drawBuiltInFigures(figureTitle(damage));
+  // Python and matplotlib one line says how to draw them later (the data are complete).
+  if (o_.figures)
+    drawFigures("perigrain run", "run/figures.py", {dir_.string()}, "crack.png/.svg and stress_strain.png/.svg");
   if (result_.code == kExitUnstable) return result_.code;
   if (!o_.quiet)
     fmt::print(stderr, "perigrain run: {} after {} steps, {} snap-backs, peak stress/sigma_m = {:.4f}, d = {:.4f}, "
@@ -607,11 +606,6 @@ int RunDriver::finish() {
                damage.d(), std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start_).count(),
                dir_.string());
   return finish_code;
-}
-
-std::string RunDriver::figureTitle(const GrainDamage& damage) const {
-  return fmt::format("phi = {}, psi = {}, d = {:.3f}", scene_.sample.grains.phi,
-                     scene_.materials.psi ? fmt::format("{}", *scene_.materials.psi) : "-", damage.d());
 }
 
 // Where this rank's wall time went (rank 0 writes it): seconds per phase
@@ -718,21 +712,20 @@ void RunDriver::writeDiagnostic() const {
     diag["kind"] = w.kind;
     diag["step"] = w.step;
     diag["node"] = w.node;
-    // In the scene's units (SI: metres, m/s, J/m) but the force, which stays in solver units.
-    const double L = units_.length, V = units_.length / units_.time, U = units_.energy;
+    // In the scene's units (SI: metres, m/s, N/m, J/m), as the message quotes them.
+    const double L = units_.length, V = units_.velocity(), F = units_.force(), U = units_.energy;
     diag["position"] = {w.x * L, w.y * L};
     auto finite = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(fmt::format("{}", v)); };
     diag["displacement"] = {finite(w.state[0] * L), finite(w.state[1] * L)};
     diag["velocity"] = {finite(w.state[2] * V), finite(w.state[3] * V)};
-    diag["force"] = {finite(w.state[4]), finite(w.state[5])};
+    diag["force"] = {finite(w.state[4] * F), finite(w.state[5] * F)};
     diag["kinetic_energy"] = finite(w.kinetic_energy * U);
     diag["grip_work"] = finite(w.grip_work * U);
   }
-  const bool si = units_.name == "SI";
   diag["units"] = {{"position", units_.length_name},
                    {"displacement", units_.length_name},
-                   {"velocity", si ? "m/s" : "D/(D*sqrt(rho_m/E_m))"},
-                   {"force", "solver units (nondimensional), not converted"},
+                   {"velocity", units_.velocity_name},
+                   {"force", units_.force_name + " (per unit thickness)"},
                    {"kinetic_energy", units_.energy_name},
                    {"grip_work", units_.energy_name},
                    {"dt", units_.time_name}};
