@@ -76,7 +76,7 @@ asan_heavy_re+='|^Restart\.LostRankEndsTheJobAndTheCheckpointContinues$|^python_
 asan_heavy_re+='|^Memory\..*EstimateIsWithinAQuarterOfThePeakResidentSet$|^python_figures$|^python_si_units$|^python_convergence$'
 # The injected write faults preload a shim (LD_PRELOAD) that ASan refuses ahead of its
 # runtime; the same error paths run under ASan in Faults.FullFileSystem*.
-asan_heavy_re+='|^EachOutput/InjectedFaults\.|^InjectedFaultsStudy\.'
+asan_heavy_re+='|^EachOutput/InjectedFaults\.|^Figures/InjectedFigureFaults\.|^InjectedFaultsStudy\.'
 
 run_asan() {
   # Called as `run_asan || status=1`, where set -e is off: every step checks its status.

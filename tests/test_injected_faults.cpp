@@ -10,6 +10,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cstdlib>
 #include <filesystem>
 #include <map>
 #include <nlohmann/json.hpp>
@@ -191,6 +192,53 @@ TEST(InjectedFaultsStudy, RunThatCannotWriteIsFailedAndRetriedToTheUndisturbedAg
 }
 
 INSTANTIATE_TEST_SUITE_P(EachOutput, InjectedFaults, ::testing::ValuesIn(kFaults),
+                         [](const auto& info) { return info.param.name; });
+
+// The figures, drawn last by the run's matplotlib script: a figure that cannot be
+// written ends the run with exit 5 and the one line, which gives the command that
+// draws them once the cause is gone; the data files and summary.json stay complete.
+const std::vector<Fault> kFigureFaults = {
+    {"CrackPngIoError", "crack.png", "EIO", 0, false, "Input/output error", false},
+    {"StressStrainSvgNoSpace", "stress_strain.svg", "ENOSPC", 0, false, "No space left on device", false},
+    {"CrackPermissionDenied", "crack", "EACCES", 0, false, "Permission denied", false},
+};
+
+class InjectedFigureFaults : public InjectedFaults {};
+
+TEST_P(InjectedFigureFaults, EndWithItsOwnCodeAndTheCommandThatDrawsThem) {
+  const Fault& f = GetParam();
+  const fs::path ref = root_ / "reference";
+  ASSERT_EQ(run({"run", "scene.toml", "--quiet", "--out", ref.string()}).exit_code, 0);
+  if (!fs::exists(ref / "crack.png")) GTEST_SKIP() << "no Python with matplotlib here: the figures are not drawn";
+  const std::string ref_checksum = readJson(ref / "summary.json").at("state_checksum");
+
+  const fs::path dir = root_ / "run";
+  const ProcResult r = run({"run", "scene.toml", "--quiet", "--out", dir.string()}, faultEnv(f, dir));
+  ASSERT_EQ(r.exit_code, 5) << r.describe();
+  const auto err = lines(r.err);
+  ASSERT_EQ(err.size(), 1u) << r.err;
+  EXPECT_TRUE(std::regex_search(err[0], std::regex("error: cannot write '" + dir.string() + "/[a-z_.]*" + f.path)))
+      << "names the figure: " << err[0];
+  EXPECT_TRUE(contains(err[0], f.message)) << err[0];
+  EXPECT_TRUE(contains(err[0], "MB free there")) << err[0];
+  EXPECT_FALSE(contains(r.err, "Traceback")) << "a Python error stack reached stderr";
+  for (const auto& name : listTree(dir)) EXPECT_FALSE(name.ends_with(".tmp")) << name << " left behind";
+  const json s = readJson(dir / "summary.json");
+  ASSERT_TRUE(s.is_object());
+  EXPECT_EQ(s.at("state_checksum"), ref_checksum) << "the data files are the run's, complete";
+  EXPECT_TRUE(s.at("full_failure").get<bool>());
+  expectCompleteCsv(dir / "history.csv");
+
+  // The command on the line, once the fault is gone, draws every figure.
+  const auto at = err[0].find("draw the figures: ");
+  ASSERT_NE(at, std::string::npos) << err[0];
+  const std::string command = err[0].substr(at + std::string("draw the figures: ").size());
+  EXPECT_EQ(std::system(("cd '" + root_.string() + "' && " + command + " > /dev/null 2>&1").c_str()), 0) << command;
+  for (const char* figure : {"crack.png", "crack.svg", "stress_strain.png", "stress_strain.svg"})
+    EXPECT_TRUE(fs::exists(dir / figure)) << figure;
+}
+
+INSTANTIATE_TEST_SUITE_P(Figures, InjectedFigureFaults, ::testing::ValuesIn(kFigureFaults),
                          [](const auto& info) { return info.param.name; });
 
 }  // namespace

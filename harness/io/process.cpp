@@ -10,6 +10,9 @@
 #include <csignal>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
+#include <optional>
+#include <regex>
 #include <stdexcept>
 #include <system_error>
 
@@ -87,13 +90,32 @@ int runScript(const fs::path& script, const std::vector<std::string>& args, std:
   return code == kExecFailed ? -1 : code;
 }
 
+namespace {
+// The figure named by a script's `figures: cannot write 'PATH' (errno N): TEXT` line.
+std::optional<FigureWriteError> writeErrorIn(const std::string& output) {
+  static const std::regex line(R"(figures: cannot write '(.*)' \(errno ([0-9]+)\): .*)");
+  std::smatch m;
+  std::optional<FigureWriteError> e;
+  for (std::sregex_iterator it(output.begin(), output.end(), line), end; it != end; ++it)
+    e = FigureWriteError{(*it)[1].str(), std::stoi((*it)[2].str())};
+  return e;
+}
+}  // namespace
+
 bool drawFigures(const std::string& who, const std::string& relative, const std::vector<std::string>& args,
-                 const std::string& figures) {
+                 const std::string& figures, FigureWriteError* write_error) {
   const fs::path script = installedScript(relative);
   std::string output;
   const int code = script.empty() ? -2 : runScript(script, args, output);
-  // The script's own words, but for a missing module: the line below says that.
-  if (code != kScriptMissingModules) std::fputs(output.c_str(), stderr);
+  const std::optional<FigureWriteError> failed_write =
+      code == kScriptWriteFailed ? writeErrorIn(output) : std::optional<FigureWriteError>();
+  if (failed_write && write_error) {
+    *write_error = *failed_write;
+    return false;
+  }
+  // The script's own words, but for a missing module or a failed write: the line
+  // below says that.
+  if (code != kScriptMissingModules && !failed_write) std::fputs(output.c_str(), stderr);
   if (code == 0) return true;
   std::string why;
   if (code == -2)
@@ -103,6 +125,8 @@ bool drawFigures(const std::string& who, const std::string& relative, const std:
   else if (code == kScriptMissingModules)
     why = fmt::format("{} lacks matplotlib, h5py or pandas (Debian: apt install python3-matplotlib python3-h5py "
                       "python3-pandas)", pythonInterpreter());
+  else if (failed_write)
+    why = fmt::format("cannot write '{}': {}", failed_write->path, std::strerror(failed_write->error_number));
   else
     why = fmt::format("the figure script failed (exit code {})", code);
   // The command that draws them later names a Python that may run: not one that could not.

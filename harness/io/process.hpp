@@ -25,6 +25,15 @@ std::string pythonInterpreter();
 
 // Exit code of a figure script whose Python lacks matplotlib, numpy, pandas or h5py.
 inline constexpr int kScriptMissingModules = 3;
+// Exit code of a figure script that could not write a figure; its last line on
+// stderr reads `figures: cannot write 'PATH' (errno N): TEXT`.
+inline constexpr int kScriptWriteFailed = 5;
+
+// The figure a script could not write, and the errno of the failed write.
+struct FigureWriteError {
+  std::string path;
+  int error_number = 0;
+};
 
 // Runs `python script args...` and waits for it, its stdout and stderr kept in
 // `output`; it is killed if this process dies first (a SIGKILLed run leaves no
@@ -36,8 +45,10 @@ int runScript(const std::filesystem::path& script, const std::vector<std::string
 // stderr). Where it cannot draw (no script, no Python, no matplotlib, an error) prints
 // one line to stderr, prefixed by `who`: which `figures` were not drawn, why, and the
 // command that draws them later; the caller's data files are complete without them, so
-// this is no error. Returns true if the script drew them.
+// this is no error. A figure the script could not write (no space, I/O error,
+// permission) is an error the caller reports: with `write_error` given it is filled
+// and nothing is printed. Returns true if the script drew them.
 bool drawFigures(const std::string& who, const std::string& relative, const std::vector<std::string>& args,
-                 const std::string& figures);
+                 const std::string& figures, FigureWriteError* write_error = nullptr);
 
 }  // namespace perigrain

@@ -6,7 +6,8 @@
 `perigrain run` calls it at the end of a run (unless --no-figures). Reads history.csv,
 summary.json, scene.resolved.toml and fields.h5 through the perigrain Python package
 (share/perigrain/python, or the repository's python/). Exit code 3: numpy, pandas,
-h5py or matplotlib is missing (the data files are complete without the figures).
+h5py or matplotlib is missing (the data files are complete without the figures); 5: a
+figure could not be written (the last line says which, with its errno).
 """
 import argparse
 import os
@@ -21,6 +22,7 @@ for candidate in (os.path.join(HERE, "..", "python"), os.path.join(HERE, "..", "
         break
 
 MISSING_MODULES = 3
+WRITE_FAILED = 5
 
 
 def main():
@@ -43,12 +45,17 @@ def main():
     formats = [f for f in a.formats.split(",") if f]
     run = perigrain.load_run(a.run_dir)
     written = []
-    if run.fields is not None and len(run.fields) > 0:
-        fig, dpi = figures.crack_map_figure(run, a.snapshot)
-        written += figures.save_figure(fig, os.path.join(a.run_dir, "crack"), formats, dpi)
-    if run.history is not None and len(run.history) > 0:
-        fig, dpi = figures.stress_strain_figure(run)
-        written += figures.save_figure(fig, os.path.join(a.run_dir, "stress_strain"), formats, dpi)
+    try:
+        if run.fields is not None and len(run.fields) > 0:
+            fig, dpi = figures.crack_map_figure(run, a.snapshot)
+            written += figures.save_figure(fig, os.path.join(a.run_dir, "crack"), formats, dpi)
+        if run.history is not None and len(run.history) > 0:
+            fig, dpi = figures.stress_strain_figure(run)
+            written += figures.save_figure(fig, os.path.join(a.run_dir, "stress_strain"), formats, dpi)
+    except OSError as e:
+        # perigrain run reads this line (harness/io/process.cpp) and reports the file.
+        print(f"figures: cannot write '{e.filename}' (errno {e.errno}): {e.strerror}", file=sys.stderr)
+        return WRITE_FAILED
     if not written:
         print(f"figures: {a.run_dir} holds neither fields.h5 nor history.csv", file=sys.stderr)
         return 1

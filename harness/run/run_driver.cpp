@@ -196,6 +196,7 @@ class RunDriver {
                               checkpoints);
   }
   int outputFailed(const FileError& e);
+  int figureFailed(const FigureWriteError& e);
   double memoryEstimateBytes() const {
     return static_cast<double>(event_memory_ ? event_memory_->total() : run_memory_.total());
   }
@@ -447,6 +448,21 @@ int RunDriver::outputFailed(const FileError& e) {
   return kExitOutputFailed;
 }
 
+// A figure could not be written: the same one line as any output that could not,
+// with the command that draws the figures once the cause is gone (the data files
+// and summary.json are complete, the checkpoints gone).
+int RunDriver::figureFailed(const FigureWriteError& e) {
+  const FileError error("cannot write", e.path, e.error_number);
+  const std::int64_t free_bytes = freeBytesAt(e.path);
+  const fs::path script = installedScript("run/figures.py");
+  fmt::print(stderr, "perigrain run: error: {}; {} free there, the run's outputs take about {:.1f} MB; {} draw the "
+                     "figures: {} {} {}\n",
+             error.what(), free_bytes >= 0 ? fmt::format("{:.1f} MB", free_bytes / 1e6) : std::string("unknown space"),
+             outputSizeOf(scene_).peak_bytes / 1e6, remedyFor(e.error_number), pythonInterpreter(),
+             shellQuote(script.string()), shellQuote(dir_.string()));
+  return kExitOutputFailed;
+}
+
 // --restart: the newest valid checkpoint of DIR (every rank reads the same file);
 // none means killed before its first one (start again) or a run that ended.
 void RunDriver::findCheckpoint() {
@@ -596,8 +612,11 @@ int RunDriver::finish() {
   if (result_.code == kExitUnstable) writeDiagnostic();
   // crack.png/.svg and stress_strain.png/.svg from the files just written; without
   // Python and matplotlib one line says how to draw them later (the data are complete).
-  if (o_.figures)
-    drawFigures("perigrain run", "run/figures.py", {dir_.string()}, "crack.png/.svg and stress_strain.png/.svg");
+  FigureWriteError figure_error;
+  if (o_.figures && !drawFigures("perigrain run", "run/figures.py", {dir_.string()},
+                                 "crack.png/.svg and stress_strain.png/.svg", &figure_error) &&
+      !figure_error.path.empty())
+    return figureFailed(figure_error);
   if (result_.code == kExitUnstable) return result_.code;
   if (!o_.quiet)
     fmt::print(stderr, "perigrain run: {} after {} steps, {} snap-backs, peak stress/sigma_m = {:.4f}, d = {:.4f}, "

@@ -189,8 +189,14 @@ def save_figure(fig, base, formats=("png", "svg"), dpi=150):
     for fmt in formats:
         path = f"{base}.{fmt}"
         tmp = path + ".tmp"
-        fig.savefig(tmp, format=fmt, dpi=dpi, metadata=_metadata(fmt))
-        os.replace(tmp, path)
+        try:
+            fig.savefig(tmp, format=fmt, dpi=dpi, metadata=_metadata(fmt))
+            os.replace(tmp, path)
+        except OSError as e:
+            if os.path.exists(tmp):
+                os.remove(tmp)
+            # The figure's name, not the temporary one, in what the caller reports.
+            raise OSError(e.errno, e.strerror, path) from e
         out.append(path)
     return out
 
