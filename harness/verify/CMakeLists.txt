@@ -3,4 +3,4 @@
 add_library(perigrain_verify STATIC verify_command.cpp verify_elastic.cpp crack_path.cpp driver_run.cpp quasi_static.cpp reference.cpp)
 target_link_libraries(perigrain_verify PUBLIC perigrain_sample perigrain_io perigrain_layouts CLI11::CLI11
   PRIVATE nlohmann_json::nlohmann_json fmt::fmt)
-perigrain_scripts(verify checks_table.py pareto_table.py figures.py)
+perigrain_scripts(verify checks_table.py pareto_table.py figures.py event_envelopes.py)
