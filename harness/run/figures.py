@@ -16,10 +16,7 @@ import sys
 HERE = os.path.dirname(os.path.abspath(__file__))
 # Installed: share/perigrain/run/ beside share/perigrain/python/; in the repository:
 # harness/run/ two levels below python/.
-for candidate in (os.path.join(HERE, "..", "python"), os.path.join(HERE, "..", "..", "python")):
-    if os.path.isdir(os.path.join(candidate, "perigrain")):
-        sys.path.insert(0, os.path.abspath(candidate))
-        break
+sys.path[:0] = [os.path.join(HERE, "..", "python"), os.path.join(HERE, "..", "..", "python")]
 
 MISSING_MODULES = 3
 WRITE_FAILED = 5

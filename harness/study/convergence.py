@@ -44,10 +44,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-for candidate in (os.path.join(HERE, "..", "python"), os.path.join(HERE, "..", "..", "python")):
-    if os.path.isdir(os.path.join(candidate, "perigrain")):
-        sys.path.insert(0, os.path.abspath(candidate))
-        break
+sys.path[:0] = [os.path.join(HERE, "..", "python"), os.path.join(HERE, "..", "..", "python")]
 from perigrain import figures as pgfig  # noqa: E402
 
 

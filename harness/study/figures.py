@@ -60,10 +60,7 @@ from matplotlib.patches import Circle  # noqa: E402
 # The perigrain package (the crack maps' colour scale, the Fig. 2 form): installed in
 # share/perigrain/python beside share/perigrain/study/, in the repository in python/.
 HERE = os.path.dirname(os.path.abspath(__file__))
-for candidate in (os.path.join(HERE, "..", "python"), os.path.join(HERE, "..", "..", "python")):
-    if os.path.isdir(os.path.join(candidate, "perigrain")):
-        sys.path.insert(0, os.path.abspath(candidate))
-        break
+sys.path[:0] = [os.path.join(HERE, "..", "python"), os.path.join(HERE, "..", "..", "python")]
 from perigrain import figures as pgfig  # noqa: E402
 
 COLOURS = {0.3: "tab:blue", 0.4: "tab:purple", 0.5: "tab:green", 0.7: "tab:red"}

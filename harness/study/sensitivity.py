@@ -26,10 +26,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 # The perigrain package (save_figure: PNG and SVG without dates, through a temporary
 # name): in share/perigrain/python once installed, in python/ in the repository.
 HERE = os.path.dirname(os.path.abspath(__file__))
-for candidate in (os.path.join(HERE, "..", "python"), os.path.join(HERE, "..", "..", "python")):
-    if os.path.isdir(os.path.join(candidate, "perigrain")):
-        sys.path.insert(0, os.path.abspath(candidate))
-        break
+sys.path[:0] = [os.path.join(HERE, "..", "python"), os.path.join(HERE, "..", "..", "python")]
 from perigrain import figures as pgfig  # noqa: E402
 
 COLUMNS = ["d", "d_std", "d_bulk", "crossed_fraction", "deflected_fraction", "bypassed_fraction"]

@@ -20,10 +20,7 @@ matplotlib.use("Agg")
 from matplotlib.figure import Figure  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-for candidate in (os.path.join(HERE, "..", "python"), os.path.join(HERE, "..", "..", "python")):
-    if os.path.isdir(os.path.join(candidate, "perigrain")):
-        sys.path.insert(0, os.path.abspath(candidate))
-        break
+sys.path[:0] = [os.path.join(HERE, "..", "python"), os.path.join(HERE, "..", "..", "python")]
 from perigrain import figures as pgfig  # noqa: E402
 
 

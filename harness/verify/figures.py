@@ -18,10 +18,7 @@ import os
 import sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-for candidate in (os.path.join(HERE, "..", "python"), os.path.join(HERE, "..", "..", "python")):
-    if os.path.isdir(os.path.join(candidate, "perigrain")):
-        sys.path.insert(0, os.path.abspath(candidate))
-        break
+sys.path[:0] = [os.path.join(HERE, "..", "python"), os.path.join(HERE, "..", "..", "python")]
 
 MISSING_MODULES = 3
 # Errors below this are drawn at it (a log axis has no zero): 0.01%.
