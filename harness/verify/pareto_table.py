@@ -55,6 +55,14 @@ def table(points, ref, mark_front):
     print()
 
 
+def check_cell(x):
+    """A check's measured value or reference: a number, a [low, high] range, or
+    n/a (JSON null: NaN, e.g. no candidate within a preset's tolerance)."""
+    if isinstance(x, list):
+        return " .. ".join(check_cell(v) for v in x)
+    return "n/a" if x is None else f"{x:g}"
+
+
 def main():
     j = json.load(open(sys.argv[1]))
     s = j["series"]["pareto"]
@@ -94,12 +102,8 @@ def main():
     print("| check | measured | reference | tolerance | pass |")
     print("|---|---|---|---|---|")
     for c in j["checks"]:
-        ref = c["reference"]
-        ref = " .. ".join(f"{r:g}" for r in ref) if isinstance(ref, list) else f"{ref:g}" if ref is not None else "n/a"
-        meas = c["measured"]
-        meas = f"{meas:g}" if meas is not None else "n/a"
-        print(f"| `{c['name']}` | {meas} | {ref} | {c['tolerance_kind']} {c['tolerance']:g} "
-              f"| {'yes' if c['pass'] else '**NO**'} |")
+        print(f"| `{c['name']}` | {check_cell(c['measured'])} | {check_cell(c['reference'])} "
+              f"| {c['tolerance_kind']} {check_cell(c['tolerance'])} | {'yes' if c['pass'] else '**NO**'} |")
 
 
 if __name__ == "__main__":
