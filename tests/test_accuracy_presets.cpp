@@ -30,7 +30,7 @@ struct Expected {
   const char* name;
   double strain_rate, kappa_fraction, damping, equilibrium_tolerance;
 };
-// docs/accuracy.md, "Accuracy presets".
+// docs/accuracy.md Sec. 7, "Accuracy against cost, and the `solver.accuracy` presets".
 constexpr Expected kDocumented[] = {
     {"fast", 1e-5, 0.05, 0.5, 3e-3},
     {"default", 7e-6, 0.05, 0.5, 3e-3},

@@ -650,7 +650,8 @@ Scene parseScene(std::string_view toml_text, const std::string& source_name,
 
 const std::vector<AccuracyPreset>& accuracyPresets() {
   // The cheapest measured settings within each tolerance of the exact quasi-static
-  // (event-solver) run of the default scene (docs/accuracy.md, "Accuracy presets").
+  // (event-solver) run of the default scene (docs/accuracy.md Sec. 7, "Accuracy
+  // against cost, and the `solver.accuracy` presets").
   static const std::vector<AccuracyPreset> presets = {
       {"fast", 1e-5, 0.05, 0.5, 3e-3, 0.10, 0.10,
        "default scene against the event solver: peak +5.7%, d +0.064, 7192 kernel passes"},
@@ -673,7 +674,7 @@ std::vector<std::string> accuracyPresetLines(const Scene& scene, bool solver_uni
   const AccuracyPreset* p = findAccuracyPreset(scene.solver.accuracy);
   if (!p) return {fmt::format("solver.accuracy = {}: unknown preset", tomlString(scene.solver.accuracy))};
   out.push_back(fmt::format("solver.accuracy = {}: peak stress within {:g}%, d within {:g} of the exact quasi-static "
-                            "run ({}; docs/accuracy.md, \"Accuracy presets\")",
+                            "run ({}; docs/accuracy.md Sec. 7)",
                             tomlString(p->name), 100 * p->peak_tolerance, p->d_tolerance, p->measured));
   const double t_unit = solver_units ? 1.0 : presetTimeUnit(scene);
   auto item = [&](std::string_view key, double value, double preset_value, std::string_view unit) {

@@ -145,7 +145,7 @@ std::string_view embeddedDefaultSceneText();
 std::string resolvedSceneToml(const Scene& s);
 
 // solver.accuracy: each preset is the set of solver settings chosen from the
-// measured accuracy against cost (docs/accuracy.md, "Accuracy presets") as the
+// measured accuracy against cost (docs/accuracy.md Sec. 7) as the
 // cheapest point that keeps the peak stress and d within the preset's tolerance
 // of the exact quasi-static run. A scene key that is
 // given (file or --set) wins over the preset; parseScene applies the preset to

@@ -897,9 +897,10 @@ void checkStability(Ctx& ctx) {
 }
 
 // ---------------------------------------------------------------- 5b/6. snap-back sweeps, accuracy vs cost
-// The converged reference of the SENT snap-back sweep, and the default settings.
+// The converged reference of the SENT snap-back sweep, and the pinned settings of
+// Sec. 2-6 (the defaults before the solver.accuracy presets).
 constexpr double kSentRefKappa = 0.0025, kSentRefRate = 5e-6;
-constexpr double kDefaultKappa = 0.01, kDefaultRate = 2e-5;
+constexpr double kPinnedKappa = 0.01, kPinnedRate = 2e-5;
 
 // The homogeneous SENT (a/W = 0.3, 12 nodes/D) at a kappa_fraction and loading rate.
 std::vector<std::string> sentControlSets(double kappa, double rate) {
@@ -945,17 +946,17 @@ void checkSentAgainstEvent(Ctx& ctx, const RunResult& ref, double big_kappa, dou
 }
 
 // (a) Homogeneous SENT (a/W = 0.3): the peak stress must converge as kappa and
-// the loading rate go to 0, and the defaults must sit within 2% of the limit.
+// the loading rate go to 0, and the pinned rate's overshoot must follow the lag law.
 void checkSnapbackSent(Ctx& ctx) {
   const RunResult ref = runDriver(ctx, "sent_ref_k0.0025_r5e-6", sentControlSets(kSentRefKappa, kSentRefRate));
-  const RunResult def = runDriver(ctx, "sent_default_k0.01_r2e-5", sentControlSets(kDefaultKappa, kDefaultRate));
+  const RunResult def = runDriver(ctx, "sent_default_k0.01_r2e-5", sentControlSets(kPinnedKappa, kPinnedRate));
   // The quasi-static error of a ramp: the sample lags the grips by about one
   // wave transit H/c, so the peak overshoots by ~ rate·(H/c)/strain_at_peak.
   const double c_wave = std::sqrt(squareLatticeModuli(3.0, 1.0).youngAxial());
-  const double predicted = kDefaultRate * (kSentSize / c_wave) / ref.strain_at_peak;
+  const double predicted = kPinnedRate * (kSentSize / c_wave) / ref.strain_at_peak;
   ctx.add({"snapback.sent_default_rate_overshoot", def.peak / ref.peak - 1, predicted, 0.5, "relative", NAN,
-           "overshoot of the peak at the default strain_rate 2e-5 (kappa 0.01) over the converged run (rate 5e-6, "
-           "kappa 0.0025): predicted rate·(H/c)/strain_at_peak",
+           "overshoot of the peak at the pinned strain_rate 2e-5 of Sec. 2-6 (kappa 0.01; the settings before the "
+           "presets) over the converged run (rate 5e-6, kappa 0.0025): predicted rate·(H/c)/strain_at_peak",
            "the lag estimate is an order-of-magnitude law (one transit time; the damping adds to it): within a "
            "factor [0.5, 1.5]"});
   const std::vector<double> kap = ctx.full ? std::vector<double>{0.0025, 0.005, 0.01, 0.02, 0.05, 0.1, 0.3}

@@ -10,7 +10,8 @@ std::vector<std::string> sceneRegimeWarnings(const Scene& scene, const DerivedCo
                                              const std::string& rate_unit) {
   std::vector<std::string> w;
   const auto& sv = scene.solver;
-  // Thresholds from `perigrain verify --full` (docs/accuracy.md, "Stability and the snap-back").
+  // Thresholds from `perigrain verify --full` (docs/accuracy.md Sec. 5, "Stability where the
+  // methods fail", and Sec. 6, "The snap-back control: kappa, loading rate, where it fails").
   if (sv.kappa_fraction > 0.05)
     w.push_back(fmt::format("solver.kappa_fraction = {} > 0.05: the crack runs far between relaxations; peak stress "
                             "and d of composites depart from the small-kappa values (docs/accuracy.md)",
