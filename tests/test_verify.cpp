@@ -9,6 +9,7 @@
 
 #include "harness/solvers/snapback/regime_warnings.hpp"
 #include "harness/scene/scene.hpp"
+#include "harness/verify/pareto.hpp"
 #include "harness/verify/reference.hpp"
 #include "harness/verify/verify_elastic.hpp"
 #include "kernel/bond_physics.hpp"
@@ -122,6 +123,30 @@ TEST(ReferenceSuite, CoversTheValidationGridAndParses) {
     for (double psi : {0.25, 1.0, 4.0})
       for (int seed : {1, 2}) EXPECT_EQ(small.count({phi, psi, seed}), 1u) << phi << " " << psi << " " << seed;
   EXPECT_EQ(small.size(), 12u);
+}
+
+// verify --pareto's preset choice: the cheapest point within both tolerances, where
+// a failed run (NaN errors) and a setting the driver warns about never count.
+TEST(Verify, CheapestWithinToleranceSkipsFailedAndWarnedRuns) {
+  using verify::ParetoCandidate;
+  const double nan = std::nan("");
+  const std::vector<ParetoCandidate> c = {
+      {0.001, 0.001, 0.10, 0.5, 1000},  // kappa_fraction above 0.05: the driver warns
+      {0.001, 0.001, 0.05, 0.2, 1100},  // damping below 0.3: warns
+      {nan, nan, 0.05, 0.5, 1200},      // a failed run
+      {0.050, 0.010, 0.05, 0.5, 1300},  // peak error over 3%
+      {0.010, 0.080, 0.05, 0.5, 1400},  // d error over 0.06
+      {0.030, 0.060, 0.05, 0.5, 9000},  // on both tolerances: within
+      {0.020, 0.040, 0.01, 1.0, 5000},  // within, cheaper
+      {0.001, 0.001, 0.05, 3.0, 5000},  // within, as cheap: the first wins
+  };
+  EXPECT_EQ(verify::cheapestWithinTolerance(c, 0.03, 0.06), 6);
+  EXPECT_EQ(verify::cheapestWithinTolerance(c, 0.10, 0.10), 3);
+  // Only the point that is alone within the tolerance: itself (a preset the sweep
+  // does not reach is the cheapest point that meets it).
+  EXPECT_EQ(verify::cheapestWithinTolerance(c, 0.005, 0.005), 7);
+  EXPECT_EQ(verify::cheapestWithinTolerance(c, 1e-4, 1e-4), -1);
+  EXPECT_EQ(verify::cheapestWithinTolerance({}, 1, 1), -1);
 }
 
 }  // namespace

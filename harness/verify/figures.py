@@ -7,7 +7,7 @@
 it writes DIR/<chart>.png and .svg (DIR: the directory of VERIFY_JSON). The
 accuracy-against-cost charts of `verify --pareto` (accuracy_pareto*.png) are drawn from
 verify.json's series.pareto: log axes of error and cost, the Pareto front as a line, the
-presets and the event solver labelled. Every other chart is drawn from verify.json's
+presets, the event solver and the default scene's slow snap-back run labelled. Every other chart is drawn from verify.json's
 "plots" (the series the built-in plotter would draw). Needs matplotlib only; exit code 3
 where it is missing (the built-in plotter's PNGs stand in).
 """
@@ -28,6 +28,7 @@ MISSING_MODULES = 3
 ERROR_FLOOR = 1e-4
 ERROR_LABEL = "error: max(|peak / peak$_{ref}$ − 1|, |d − d$_{ref}$|)"
 CANDIDATE_TONE, FRONT_TONE, PRESET_TONE, EVENT_TONE = "#7f9fbf", "#d62728", "#2ca02c", "#9467bd"
+SLOW_TONE = "#8c564b"
 
 
 def number(x):
@@ -74,10 +75,13 @@ def readable_log_ticks(axis, fmt, scale=1.0):
     axis.set_minor_formatter(NullFormatter())
 
 
-def draw_pareto(ax, points, cost_key, cost_label, title, event=None):
+def draw_pareto(ax, points, cost_key, cost_label, title, event=None, slow=None, reference_cost=None):
     """Error against cost on log axes: the snap-back candidates, their Pareto front
     (a staircase: at each cost the lowest error reachable at that cost or less), the
-    presets and the event solver labelled."""
+    presets labelled; `event`: the event solver's point (scored against a snap-back
+    reference); `slow`: a slow snap-back run that is not a candidate; `reference_cost`:
+    the cost of the reference itself when it is the event solver (error zero: a
+    vertical line)."""
     cost = lambda p: number(p.get(cost_key))
     cand = candidates(points)
     xs = [cost(p) for p in cand if not math.isnan(error_of(p))]
@@ -100,6 +104,16 @@ def draw_pareto(ax, points, cost_key, cost_label, title, event=None):
         ax.scatter([cost(event)], [error_of(event)], s=140, marker="*", color=EVENT_TONE, zorder=5,
                    label="event solver (exact quasi-static)")
         label_point(ax, cost(event), error_of(event), "event solver", EVENT_TONE)
+    if slow is not None and not math.isnan(error_of(slow)) and cost(slow) > 0:
+        ax.scatter([cost(slow)], [error_of(slow)], s=80, marker="s", facecolor="none", edgecolor=SLOW_TONE, lw=2,
+                   zorder=5, label="slow snap-back run (not a candidate)")
+        label_point(ax, cost(slow), error_of(slow), "slow snap-back", SLOW_TONE, dy=-16)
+    if reference_cost is not None and reference_cost > 0:
+        ax.axvline(reference_cost, color=EVENT_TONE, lw=1.5, ls="--", zorder=1,
+                   label="event solver: the reference (error 0)")
+        ax.annotate("event solver (reference)", (reference_cost, 0.5), xycoords=("data", "axes fraction"),
+                    xytext=(-4, 0), textcoords="offset points", rotation=90, ha="right", va="center",
+                    color=EVENT_TONE, fontsize=9, fontweight="bold")
     ax.set_xscale("log")
     ax.set_yscale("log")
     readable_log_ticks(ax.xaxis, "{:g}")
@@ -113,21 +127,20 @@ def draw_pareto(ax, points, cost_key, cost_label, title, event=None):
     ax.legend(fontsize=8, loc="upper right")
 
 
-def event_point(pareto, part):
-    """The event solver's point of part "small" (a candidate row) or "default_scene"
-    (its run, scored here against the default scene's reference as verify scores the
-    others), or None."""
-    if part == "small":
-        return next((p for p in pareto["small"]["points"] if p.get("method") == "event"), None)
-    ev = pareto.get("default_scene_event", {}).get("run")
+def event_point(pareto):
+    """The event solver's point of part A (a candidate row, scored against A's slow
+    snap-back reference), or None."""
+    return next((p for p in pareto["small"]["points"] if p.get("method") == "event"), None)
+
+
+def default_scene_reference_wall(pareto):
+    """The wall seconds of part B's reference when it is the event solver, else None."""
     ref = pareto["default_scene"]["reference"]
-    if not ev or ev.get("exit_code") != 0 or not ref.get("peak"):
-        return None
-    return dict(ev, method="event", peak_rel_err=abs(ev["peak"] / ref["peak"] - 1), d_abs_err=abs(ev["d"] - ref["d"]))
+    return number(ref.get("wall")) if ref.get("method") == "event" and ref.get("exit_code") == 0 else None
 
 
 PASSES = "cost: kernel passes (force-and-damage passes over the sample; deterministic)"
-WALL = "cost: wall seconds (one thread per run, two runs at a time)"
+WALL = "cost: wall seconds (one thread per run, two runs at a time, under load)"
 
 
 def pareto_charts(pareto, plt):
@@ -141,13 +154,15 @@ def pareto_charts(pareto, plt):
                 "(the event solver is left out: its cost is solves, not kernel passes; see the wall-time chart)")
     figs["accuracy_pareto"] = fig
     fig, ax = plt.subplots(figsize=(7.5, 5.2), layout="constrained")
+    slow = pareto["default_scene"].get("slow_snapback")
     draw_pareto(ax, b, "kernel_passes", PASSES,
-                "B: the default scene (8 × 8 D, 128 × 128 nodes) against a slow reference (rate 2e-6)")
+                "B: the default scene (8 × 8 D, 128 × 128 nodes) against the exact quasi-static event solver",
+                slow=slow)
     figs["accuracy_pareto_default_scene"] = fig
     fig, (ax_a, ax_b) = plt.subplots(1, 2, figsize=(13, 5.2), layout="constrained")
-    draw_pareto(ax_a, a, "wall", WALL, "A: 4 × 4 D (64 × 64 nodes)", event=event_point(pareto, "small"))
-    draw_pareto(ax_b, b, "wall", WALL, "B: the default scene (128 × 128 nodes)",
-                event=event_point(pareto, "default_scene"))
+    draw_pareto(ax_a, a, "wall", WALL, "A: 4 × 4 D (64 × 64 nodes)", event=event_point(pareto))
+    draw_pareto(ax_b, b, "wall", WALL, "B: the default scene (128 × 128 nodes), against the event solver",
+                slow=slow, reference_cost=default_scene_reference_wall(pareto))
     fig.suptitle("Accuracy against wall time (wall seconds scatter by ~10–20% on a shared machine)", fontsize=11)
     figs["accuracy_pareto_wall"] = fig
     fig, ax = plt.subplots(figsize=(7.5, 5.2), layout="constrained")
@@ -164,7 +179,8 @@ def pareto_charts(pareto, plt):
     ax.set_xscale("log")
     ax.set_xlabel(PASSES)
     ax.set_ylabel("crack-path distance to the reference's (mean |y$_c$ − y$_{c,ref}$|, dx)")
-    ax.set_title("Crack-path distance to the slow snap-back reference (A and B; presets on B)", fontsize=10)
+    ax.set_title("Crack-path distance to the reference's path (A: slow snap-back; B: event solver; presets on B)",
+                 fontsize=10)
     ax.grid(True, which="both", alpha=0.25)
     ax.legend(fontsize=8)
     figs["accuracy_pareto_path"] = fig

@@ -36,15 +36,17 @@ def front(points):
     return out
 
 
-def table(points, ref, mark_front):
+def table(points, ref, mark_front, extra=()):
+    """One row per point, by kernel passes; `extra`: (name, point) rows that are not
+    candidates (neither on the front nor among the sweep)."""
     on = front(points) if mark_front else set()
-    rows = sorted(range(len(points)), key=lambda i: points[i]["kernel_passes"])
+    rows = [(p["kernel_passes"], i, None, p) for i, p in enumerate(points)]
+    rows += [(p["kernel_passes"], -1, name, p) for name, p in extra]
     print("| run | rate | kappa_fraction | damping | peak / sigma_m | peak − ref | d | d − d_ref "
           "| crack path (dx) | kernel passes | wall s | front |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for i in rows:
-        p = points[i]
-        name = p["preset"] and f"**preset {p['preset']}**" or (
+    for _, i, name, p in sorted(rows, key=lambda r: (r[0], r[1])):
+        name = name or p["preset"] and f"**preset {p['preset']}**" or (
             "event solver" if p["method"] == "event" else "sweep")
         rate = "—" if p["method"] == "event" else f"{p['strain_rate']:g}"
         kap = "—" if p["method"] == "event" else f"{p['kappa_fraction']:g}"
@@ -67,36 +69,43 @@ def main():
     j = json.load(open(sys.argv[1]))
     s = j["series"]["pareto"]
     ref_a, ref_b = s["small"]["reference"], s["default_scene"]["reference"]
-    print("### Presets (default scene, 8 x 8 D)\n")
-    print("| preset | strain_rate | kappa_fraction | damping | tolerance peak / d | peak − ref | d − d_ref "
-          "| crack path (dx) | kernel passes | wall s | cheapest candidate within the tolerance |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    slow = s["default_scene"].get("slow_snapback")
+    print("### Presets (default scene, 8 x 8 D, against the event solver)\n")
+    print("| preset | strain_rate | kappa_fraction | damping | equilibrium_tolerance | tolerance peak / d "
+          "| peak − ref | d − d_ref | crack path (dx) | kernel passes | wall s "
+          "| cheapest point within the tolerance |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     pts_b = {p["preset"]: p for p in s["default_scene"]["points"] if p["preset"]}
     for p in s["presets"]:
         q = pts_b[p["name"]]
         print(f"| {p['name']} | {p['strain_rate']:g} | {p['kappa_fraction']:g} | {p['damping']:g} "
+              f"| {num(p.get('equilibrium_tolerance'), '{:g}')} "
               f"| {100 * p['peak_tolerance']:g}% / {p['d_tolerance']:g} | {pct(signed_peak(q, ref_b))} "
               f"| {q['d'] - ref_b['d']:+.3f} | {num(p['path_dist_dx'], '{:.1f}')} | {p['kernel_passes']} "
-              f"| {p['wall']:.1f} | {p['cheapest_within_tolerance']} ({num(p['cheapest_passes'], '{:.0f}')}) |")
+              f"| {p['wall']:.1f} | {p['cheapest_within_tolerance'] or 'none'} "
+              f"({num(p['cheapest_passes'], '{:.0f}')}) |")
     print()
     print(f"Default-scene reference ({' '.join(ref_b['sets'][1:])}): peak {ref_b['peak']:.4f}, "
-          f"d {ref_b['d']:.3f}, {ref_b['kernel_passes']} kernel passes, {ref_b['wall']:.0f} s.\n")
-    print("### Default scene (8 x 8 D, 128 x 128): candidates\n")
-    table(s["default_scene"]["points"], ref_b, True)
+          f"d {ref_b['d']:.3f}, {ref_b['wall']:.0f} s.\n")
+    if slow:
+        print(f"Slow snap-back run of the default scene (rate {slow['strain_rate']:g}, kappa_fraction "
+              f"{slow['kappa_fraction']:g}, damping {slow['damping']:g}; not a candidate): peak {slow['peak']:.4f} "
+              f"({pct(signed_peak(slow, ref_b))}), d {slow['d']:.3f} ({slow['d'] - ref_b['d']:+.3f}), "
+              f"{slow['kernel_passes']} kernel passes, {slow['wall']:.0f} s.\n")
+    print("### Default scene (8 x 8 D, 128 x 128): candidates against the event solver\n")
+    table(s["default_scene"]["points"], ref_b, True, [("slow snap-back", slow)] if slow else [])
     print(f"4 x 4 D reference ({' '.join(ref_a['sets'][4:])}): peak {ref_a['peak']:.4f}, d {ref_a['d']:.3f}, "
           f"{ref_a['kernel_passes']} kernel passes, {ref_a['wall']:.0f} s.\n")
     print("### 4 x 4 D sweep (64 x 64)\n")
     table(s["small"]["points"], ref_a, True)
-    ev = s.get("default_scene_event")
-    if ev:
-        r = ev["run"]
-        print(f"### Crack paths on the default scene against the event solver's\n\n"
-              f"Event solver (exact quasi-static): peak {r['peak']:.4f}, d {r['d']:.3f}, {r['wall']:.0f} s.\n")
-        print("| run | rate | damping | to the event solver's path (dx) | to the slow snap-back reference's (dx) |")
+    paths = s.get("default_scene_paths")
+    if paths:
+        print("### Crack paths on the default scene\n")
+        print("| run | rate | damping | to the event solver's path (dx) | to the slow snap-back run's (dx) |")
         print("|---|---|---|---|---|")
-        for p in sorted(ev["paths"], key=lambda p: (p["damping"], p["path_dist_event_dx"] or 0)):
+        for p in sorted(paths, key=lambda p: (p["damping"], p["path_dist_event_dx"] or 0)):
             print(f"| {p['label'] or p['name']} | {p['strain_rate']:g} | {p['damping']:g} "
-                  f"| {num(p['path_dist_event_dx'], '{:.1f}')} | {num(p['path_dist_reference_dx'], '{:.1f}')} |")
+                  f"| {num(p['path_dist_event_dx'], '{:.1f}')} | {num(p['path_dist_slow_snapback_dx'], '{:.1f}')} |")
         print()
     print("### Checks\n")
     print("| check | measured | reference | tolerance | pass |")

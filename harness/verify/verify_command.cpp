@@ -25,6 +25,7 @@
 #include "harness/io/plot.hpp"
 #include "harness/verify/crack_path.hpp"
 #include "harness/verify/driver_run.hpp"
+#include "harness/verify/pareto.hpp"
 #include "harness/verify/quasi_static.hpp"
 #include "harness/verify/reference.hpp"
 #include "harness/verify/verify_elastic.hpp"
@@ -1059,9 +1060,10 @@ void checkSnapback(Ctx& ctx) {
 // ---------------------------------------------------------------- 7. accuracy presets
 // The horizon of the default scene, and the columns a crack path skips at each side.
 constexpr double kParetoHorizon = 3;
-// The slow snap-back references: A on the 4 x 4 D cut, B on the default scene.
+// The slow snap-back runs: A's reference on the 4 x 4 D cut; on the default scene
+// (B) a second, labelled point against the event solver, B's reference.
 constexpr double kSmallRefRate = 1e-6, kSmallRefKappa = 0.0025;
-constexpr double kDefaultRefRate = 2e-6, kDefaultRefKappa = 0.05;
+constexpr double kDefaultSlowRate = 2e-6, kDefaultSlowKappa = 0.05;
 
 struct ParetoPoint {
   std::string name, label, preset, method = "snapback";
@@ -1069,7 +1071,7 @@ struct ParetoPoint {
   std::vector<std::string> sets;
   RunResult r;
   double e_peak = NAN, e_d = NAN, e_path = NAN, shared = NAN;
-  double e_path_event = NAN, shared_event = NAN;  // B: to the event solver's path
+  double e_path_second = NAN, shared_second = NAN;  // B: to the slow snap-back run's path
 };
 
 // A point of the sweep: the scene `base` at (rate r, kappa k, damping z), or
@@ -1126,25 +1128,26 @@ ordered_json pointJson(const ParetoPoint& p) {
           {"exit_code", p.r.exit_code}};
 }
 
-// Errors against the reference `ref`; with `event_path`, also the crack-path
+// Errors against the reference `ref`; with `second_path`, also the crack-path
 // distance to that path.
 ordered_json scorePoints(std::vector<ParetoPoint>& pts, const RunResult& ref,
-                         const std::vector<double>& event_path = {}) {
+                         const std::vector<double>& second_path = {}) {
   const std::vector<double> ref_path = crackPathOf(ref);
+  const bool ref_ok = ref.exit_code == 0 && ref.peak > 0;  // an unfinished reference scores nothing
   ordered_json out = ordered_json::array();
   for (auto& p : pts) {
-    p.e_peak = ref.peak > 0 && p.r.exit_code == 0 ? std::abs(p.r.peak / ref.peak - 1) : NAN;
-    p.e_d = p.r.exit_code == 0 ? std::abs(p.r.d - ref.d) : NAN;
+    p.e_peak = ref_ok && p.r.exit_code == 0 ? std::abs(p.r.peak / ref.peak - 1) : NAN;
+    p.e_d = ref_ok && p.r.exit_code == 0 ? std::abs(p.r.d - ref.d) : NAN;
     if (const std::vector<double> path = crackPathOf(p.r); !path.empty()) {
       if (!ref_path.empty()) {
         const PathDistance pd = pathDistance(path, ref_path);
         p.e_path = pd.mean_dx;
         p.shared = pd.shared;
       }
-      if (!event_path.empty()) {
-        const PathDistance pd = pathDistance(path, event_path);
-        p.e_path_event = pd.mean_dx;
-        p.shared_event = pd.shared;
+      if (!second_path.empty()) {
+        const PathDistance pd = pathDistance(path, second_path);
+        p.e_path_second = pd.mean_dx;
+        p.shared_second = pd.shared;
       }
     }
     out.push_back(pointJson(p));
@@ -1220,40 +1223,48 @@ void checkSmallReference(Ctx& ctx, const std::vector<ParetoPoint>& a, const Pare
   }
 }
 
-// The cheapest candidate of B within the preset's tolerances, among the settings
-// the driver does not warn about; null when none is.
+// The cheapest point of B (the sweep and the presets) within the preset's
+// tolerances; null when none is.
 const ParetoPoint* cheapestWithin(const std::vector<ParetoPoint>& b, const AccuracyPreset& ap) {
-  const ParetoPoint* cheapest = nullptr;
-  for (const auto& p : b)
-    if (p.preset.empty() && p.e_peak <= ap.peak_tolerance && p.e_d <= ap.d_tolerance && p.kappa <= 0.05 &&
-        p.damping >= 0.3 && (!cheapest || p.r.passes < cheapest->r.passes))
-      cheapest = &p;
-  return cheapest;
+  std::vector<ParetoCandidate> c;
+  for (const auto& p : b) c.push_back({p.e_peak, p.e_d, p.kappa, p.damping, p.r.passes});
+  const int i = cheapestWithinTolerance(c, ap.peak_tolerance, ap.d_tolerance);
+  return i < 0 ? nullptr : &b[static_cast<std::size_t>(i)];
 }
 
-// B: each preset within its tolerance of the default scene's reference, and the
-// cheapest of the candidates that meet that tolerance (5% slack in passes).
-ordered_json checkPresets(Ctx& ctx, const std::vector<ParetoPoint>& b) {
+// B: each preset within its tolerance of the event solver's run of the default
+// scene (the reference accuracyPresets() states its tolerances against), and no
+// measured point within that tolerance more than 5% cheaper.
+ordered_json checkPresets(Ctx& ctx, const std::vector<ParetoPoint>& b, const RunResult& ev) {
+  const bool ev_ok = ev.exit_code == 0;
+  const double ref_peak = ev_ok ? ev.peak : NAN, ref_d = ev_ok ? ev.d : NAN;
   ordered_json pj = ordered_json::array();
   for (const auto& ap : accuracyPresets()) {
     const auto it = std::find_if(b.begin(), b.end(), [&](const ParetoPoint& p) { return p.preset == ap.name; });
     if (it == b.end()) continue;
     const std::string n(ap.name);
-    ctx.add({"pareto.preset_" + n + "_peak", it->e_peak, 0.0, ap.peak_tolerance, "absolute", NAN,
-             fmt::format("|peak / peak_ref - 1| on the default scene; reference rate {} kappa_fraction {}",
-                         kDefaultRefRate, kDefaultRefKappa),
-             fmt::format("the tolerance the \"{}\" preset states (scene.cpp accuracyPresets)", n)});
-    ctx.add({"pareto.preset_" + n + "_d", it->e_d, 0.0, ap.d_tolerance, "absolute", NAN, "|d - d_ref| on the default scene",
-             fmt::format("the tolerance the \"{}\" preset states", n)});
+    const bool ok = it->r.exit_code == 0;
+    ctx.add({"pareto.preset_" + n + "_peak", ok ? it->r.peak : NAN, ref_peak, ap.peak_tolerance, "relative", NAN,
+             "peak / sigma_m of the exact quasi-static event solver (solver.method = event) on the default scene",
+             fmt::format("the tolerance the \"{}\" preset states against that run (scene.cpp accuracyPresets); the "
+                         "event solver is exact up to its linearised bonds (0.13%), well inside the finest 2%",
+                         n)});
+    ctx.add({"pareto.preset_" + n + "_d", ok ? it->r.d : NAN, ref_d, ap.d_tolerance, "absolute", NAN,
+             "d of the event solver's run of the default scene",
+             fmt::format("the tolerance the \"{}\" preset states against that run", n)});
     const ParetoPoint* cheapest = cheapestWithin(b, ap);
     const std::string cheapest_name = cheapest ? cheapest->label : "";
     const double c = cheapest ? static_cast<double>(cheapest->r.passes) : NAN;
     ctx.add({"pareto.preset_" + n + "_cheapest", static_cast<double>(it->r.passes), c, 0.05 * c, "at_most", NAN,
-             fmt::format("kernel passes of the cheapest candidate within the tolerance ({})", cheapest_name),
-             "the preset is the cheapest measured point that meets its tolerance among the settings the driver does "
-             "not warn about (kappa_fraction <= 0.05, damping >= 0.3); 5% slack for a preset between grid points"});
+             fmt::format("kernel passes of the cheapest measured point of the default scene (sweep and presets) "
+                         "within the tolerance: {}",
+                         cheapest ? cheapest_name : "none"),
+             "no measured setting that meets the preset's tolerance is more than 5% cheaper than the preset, among "
+             "those without a kappa or damping warning (kappa_fraction <= 0.05, damping in [0.3, 3]); the 5% keeps "
+             "a preset with a margin to its tolerance; no point within: no reference, and the check fails"});
     pj.push_back({{"name", n}, {"strain_rate", ap.strain_rate}, {"kappa_fraction", ap.kappa_fraction},
-                  {"damping", ap.damping}, {"peak_tolerance", ap.peak_tolerance}, {"d_tolerance", ap.d_tolerance},
+                  {"damping", ap.damping}, {"equilibrium_tolerance", ap.equilibrium_tolerance},
+                  {"peak_tolerance", ap.peak_tolerance}, {"d_tolerance", ap.d_tolerance},
                   {"peak_rel_err", it->e_peak}, {"d_abs_err", it->e_d}, {"path_dist_dx", it->e_path},
                   {"kernel_passes", it->r.passes}, {"wall", it->r.wall}, {"cheapest_within_tolerance", cheapest_name},
                   {"cheapest_passes", c}});
@@ -1261,26 +1272,26 @@ ordered_json checkPresets(Ctx& ctx, const std::vector<ParetoPoint>& b) {
   return pj;
 }
 
-// Every default-scene point's crack-path distance to the event solver's path
-// (and the slow snap-back reference's own).
-ordered_json pathsToEvent(const ParetoPoint& ref_b, const std::vector<ParetoPoint>& b,
-                          const std::vector<double>& ev_path) {
-  ordered_json evj = ordered_json::array();
-  const PathDistance ref_to_event = ev_path.empty() ? PathDistance{} : pathDistance(crackPathOf(ref_b.r), ev_path);
-  auto row = [&](const ParetoPoint& p, double to_event, double shared, double to_ref) {
-    evj.push_back({{"name", p.name}, {"label", p.label}, {"damping", p.damping}, {"strain_rate", p.rate},
-                   {"path_dist_event_dx", to_event}, {"path_shared", shared}, {"path_dist_reference_dx", to_ref}});
-    note("    path %-34s to the event solver's %6.2f dx, to the slow snap-back reference's %6.2f dx\n",
-                 p.name.c_str(), to_event, to_ref);
+// Every default-scene point's crack-path distance to the event solver's path and
+// to the slow snap-back run's (that run's own row first).
+ordered_json defaultScenePaths(const ParetoPoint& slow, const std::vector<ParetoPoint>& b) {
+  ordered_json out = ordered_json::array();
+  auto row = [&](const ParetoPoint& p, double to_slow) {
+    out.push_back({{"name", p.name}, {"label", p.label}, {"damping", p.damping}, {"strain_rate", p.rate},
+                   {"path_dist_event_dx", p.e_path}, {"path_shared", p.shared},
+                   {"path_dist_slow_snapback_dx", to_slow}});
+    note("    path %-34s to the event solver's %6.2f dx, to the slow snap-back run's %6.2f dx\n", p.name.c_str(),
+         p.e_path, to_slow);
   };
-  row(ref_b, ref_to_event.mean_dx, ref_to_event.shared, 0.0);
-  for (const auto& p : b) row(p, p.e_path_event, p.shared_event, p.e_path);
-  return evj;
+  row(slow, 0.0);
+  for (const auto& p : b) row(p, p.e_path_second);
+  return out;
 }
 
 ordered_json referenceJson(const ParetoPoint& p) {
-  return ordered_json{{"sets", p.sets},         {"peak", p.r.peak},   {"d", p.r.d},
-                      {"kernel_passes", p.r.passes}, {"wall", p.r.wall}, {"exit_code", p.r.exit_code}};
+  return ordered_json{{"sets", p.sets},   {"method", p.method},           {"label", p.label},
+                      {"peak", p.r.peak}, {"d", p.r.d},                   {"kernel_passes", p.r.passes},
+                      {"wall", p.r.wall}, {"exit_code", p.r.exit_code}};
 }
 
 double log10Passes(const RunResult& r) { return std::log10(std::max<double>(1, static_cast<double>(r.passes))); }
@@ -1343,42 +1354,48 @@ void wallTimeChart(Ctx& ctx, const std::vector<ParetoPoint>& a) {
 //  B. the selection: the default scene itself (8 x 8 D, 128 x 128: the quick
 //     start) at the points along A's front, the three presets (run through
 //     --set solver.accuracy=..., so that the scene resolution is what is
-//     measured) and the settings before the presets, against a slow reference on it.
+//     measured) and the settings before the presets, against the exact
+//     quasi-static event solver on it (what the presets' tolerances are stated
+//     against), with a slow snap-back run (rate 2e-6, damping 1) as a second point.
 // Errors: |peak/peak_ref - 1|, |d - d_ref| and the crack-path distance (mean
 // |y_c - y_c,ref| in dx); cost: kernel passes (noise-free), wall seconds (noisy).
 void checkPareto(Ctx& ctx) {
   note("7. accuracy presets: the accuracy-against-cost front\n");
   ParetoPoint ref_a = paretoReference("pareto_small", smallParetoScene(), kSmallRefRate, kSmallRefKappa);
   std::vector<ParetoPoint> a = smallParetoPoints();
-  ParetoPoint ref_b = paretoReference("pareto_default", kDefaultParetoScene, kDefaultRefRate, kDefaultRefKappa);
-  std::vector<ParetoPoint> b = defaultSceneParetoPoints();
-  // The exact quasi-static event solver on the default scene: a second reference,
-  // for the crack path only. The slow snap-back reference is critically damped and
-  // the presets are not, and they take other paths (docs/accuracy.md Sec. 7): the
-  // event solver says which of the two is the quasi-static one. Not a candidate
-  // (its cost is solves, not kernel passes).
+  // B's reference: the exact quasi-static event solver. Not a candidate (its cost
+  // is solves, not kernel passes).
   ParetoPoint ev_b = paretoPoint("pareto_default", kDefaultParetoScene, 0, 0, 0, "", "event");
-  ctx.runs_total = static_cast<int>(a.size() + b.size()) + 3;  // with the two references and ev_b
+  std::vector<ParetoPoint> b = defaultSceneParetoPoints();
+  // The slow snap-back run of the default scene: critically damped, its grips'
+  // drag adds to the reaction, so it is not B's reference (docs/accuracy.md Sec. 7);
+  // scored against the event solver like the candidates, and not one of them.
+  ParetoPoint slow_b = paretoReference("pareto_default", kDefaultParetoScene, kDefaultSlowRate, kDefaultSlowKappa);
+  slow_b.label = fmt::format("slow snap-back (rate {} kappa {} damping 1)", kDefaultSlowRate, kDefaultSlowKappa);
+  ctx.runs_total = static_cast<int>(a.size() + b.size()) + 3;  // with ref_a, ev_b and slow_b
   std::thread part_b([&] {
-    runPoint(ctx, ref_b);
-    runPoints(ctx, b);
     runPoint(ctx, ev_b);
+    runPoints(ctx, b);
+    runPoint(ctx, slow_b);
   });
   runPoint(ctx, ref_a);
   runPoints(ctx, a);
   part_b.join();
 
-  const std::vector<double> ev_path = crackPathOf(ev_b.r);
-  const ordered_json aj = scorePoints(a, ref_a.r), bj = scorePoints(b, ref_b.r, ev_path);
+  const std::vector<double> slow_path = crackPathOf(slow_b.r);
+  const ordered_json aj = scorePoints(a, ref_a.r), bj = scorePoints(b, ev_b.r, slow_path);
+  std::vector<ParetoPoint> slow_only = {slow_b};
+  const ordered_json slow_j = scorePoints(slow_only, ev_b.r).at(0);
   checkSmallReference(ctx, a, ref_a);
-  const ordered_json pj = checkPresets(ctx, b);
-  const ordered_json evj = pathsToEvent(ref_b, b, ev_path);
-  ctx.series["pareto"] = {{"small", {{"reference", referenceJson(ref_a)}, {"points", aj}}},
-                          {"default_scene", {{"reference", referenceJson(ref_b)}, {"points", bj}}},
-                          {"default_scene_event", {{"run", referenceJson(ev_b)}, {"paths", evj}}},
-                          {"presets", pj}};
+  const ordered_json pj = checkPresets(ctx, b, ev_b.r);
+  const ordered_json paths = defaultScenePaths(slow_only[0], b);
+  ctx.series["pareto"] = {
+      {"small", {{"reference", referenceJson(ref_a)}, {"points", aj}}},
+      {"default_scene", {{"reference", referenceJson(ev_b)}, {"slow_snapback", slow_j}, {"points", bj}}},
+      {"default_scene_paths", paths},
+      {"presets", pj}};
   paretoChart(ctx, "accuracy_pareto.png", a, "A: default scene cut to 4x4 D (64x64), ref. rate 1e-6");
-  paretoChart(ctx, "accuracy_pareto_default_scene.png", b, "B: default scene 8x8 D (128x128), ref. rate 2e-6");
+  paretoChart(ctx, "accuracy_pareto_default_scene.png", b, "B: default scene 8x8 D (128x128), ref. event solver");
   pathDistanceChart(ctx, a, b);
   wallTimeChart(ctx, a);
 }

@@ -4,7 +4,9 @@ plotter where the figure scripts cannot run.
 
 - verify's accuracy-against-cost charts (harness/verify/figures.py) on a verify.json
   whose front is known: log axes, the front as a staircase line through exactly the
-  points no cheaper point beats, the presets and the event solver labelled;
+  points no cheaper point beats, the presets, the event solver and the slow snap-back
+  run labelled; pareto_table.py's tables of the same file, n/a where a check has no
+  reference or tolerance;
 - `perigrain verify --only elasticity`: verify.json's "plots", PNG + SVG drawn by the
   script, the per-section and per-check progress lines, --quiet; with no Python the
   built-in plotter's PNGs and the line that says why;
@@ -40,7 +42,8 @@ def verify_figures_module():
 
 def point(passes, e_peak, e_d, wall, method="snapback", preset="", path=1.0):
     return {"method": method, "preset": preset, "kernel_passes": passes, "wall": wall, "peak_rel_err": e_peak,
-            "d_abs_err": e_d, "path_dist_dx": path, "peak": 0.2, "d": 0.8}
+            "d_abs_err": e_d, "path_dist_dx": path, "peak": 0.2, "d": 0.8, "strain_rate": 1e-5,
+            "kappa_fraction": 0.05, "damping": 0.5, "label": ""}
 
 
 def pareto_series():
@@ -52,11 +55,14 @@ def pareto_series():
     default = [point(4000, 0.26, 0.01, 8.0), point(6000, 0.033, 0.007, 8.0), point(10000, 0.008, 0.012, 11.0),
                point(5382, 0.166, 0.013, 6.0, preset="fast"), point(6602, 0.033, 0.007, 8.1, preset="default"),
                point(9942, 0.008, 0.012, 10.8, preset="fine")]
-    ref = {"peak": 0.16, "d": 0.85, "kernel_passes": 48000, "wall": 88.0, "exit_code": 0, "sets": []}
-    return {"small": {"reference": dict(ref, peak=0.2), "points": small},
-            "default_scene": {"reference": ref, "points": default},
-            "default_scene_event": {"run": {"peak": 0.1622, "d": 0.801, "wall": 208.0, "exit_code": 0}, "paths": []},
-            "presets": []}
+    ref = {"peak": 0.2, "d": 0.85, "kernel_passes": 48000, "wall": 88.0, "exit_code": 0, "sets": [],
+           "method": "snapback"}
+    event = {"peak": 0.1622, "d": 0.801, "kernel_passes": 14000, "wall": 208.0, "exit_code": 0,
+             "sets": ["output.snapshots=0", "solver.method=event"], "method": "event"}
+    slow = dict(point(12130, 0.066, 0.003, 20.6), strain_rate=2e-6, kappa_fraction=0.05, damping=1.0)
+    return {"small": {"reference": ref, "points": small},
+            "default_scene": {"reference": event, "slow_snapback": slow, "points": default},
+            "default_scene_paths": [], "presets": []}
 
 
 def texts(ax):
@@ -74,10 +80,18 @@ def check_pareto_charts(work):
     wall_a, wall_b = figs["accuracy_pareto_wall"].axes[:2]
     for ax in (wall_a, wall_b, figs["accuracy_pareto"].axes[0], figs["accuracy_pareto_default_scene"].axes[0]):
         check(ax.get_xscale() == "log" and ax.get_yscale() == "log", f"{ax.get_title()}: log axes of error and cost")
-    check("event solver" in texts(wall_a) and "event solver" in texts(wall_b), "the event solver labelled")
+    check("event solver" in texts(wall_a), "A: the event solver's point labelled")
+    check("event solver (reference)" in texts(wall_b), f"B: the event solver marked as the reference: {texts(wall_b)}")
+    check([ln.get_xdata()[0] for ln in wall_b.lines if "reference" in ln.get_label()] == [208.0],
+          "B: the reference's wall time is a vertical line")
     check({"fast", "default", "fine"} <= set(texts(wall_b)), f"the presets labelled: {texts(wall_b)}")
-    check({"fast", "default", "fine"} <= set(texts(figs["accuracy_pareto_default_scene"].axes[0])),
-          "the presets labelled on the kernel-pass chart")
+    b = figs["accuracy_pareto_default_scene"].axes[0]
+    check({"fast", "default", "fine", "slow snap-back"} <= set(texts(b)),
+          f"the presets and the slow snap-back run labelled on the kernel-pass chart: {texts(b)}")
+    check("slow snap-back" in texts(wall_b), "the slow snap-back run labelled on B's wall-time chart")
+    slow = [c for c in b.collections if c.get_label().startswith("slow snap-back")]
+    check(len(slow) == 1 and [list(x) for x in slow[0].get_offsets()] == [[12130, 0.066]],
+          "the slow snap-back run at its passes and error, not among the candidates")
     a = figs["accuracy_pareto"].axes[0]
     line = [ln for ln in a.lines if ln.get_label() == "Pareto front"]
     check(len(line) == 1, "the front is one line")
@@ -85,10 +99,8 @@ def check_pareto_charts(work):
           "the front line goes through the front points")
     check(line[0].get_drawstyle() == "steps-post", "the front is a staircase: at each cost the best error so far")
     check("event solver" not in texts(a), "no event point on the kernel-pass chart (its cost is solves)")
-    # The event point of the default scene is scored against that scene's reference.
-    ev = vf.event_point(s, "default_scene")
-    check(abs(ev["peak_rel_err"] - abs(0.1622 / 0.16 - 1)) < 1e-12 and abs(ev["d_abs_err"] - 0.049) < 1e-12,
-          f"the default-scene event point: {ev}")
+    check(vf.pareto_front(vf.candidates(s["default_scene"]["points"]), lambda p: p["kernel_passes"])
+          == [(4000, 0.26), (6000, 0.033), (10000, 0.012)], "B's front: the sweep only")
     for f in figs.values():
         plt.close(f)
     # The script on a verify.json with only series.pareto (as older verify runs wrote).
@@ -102,6 +114,35 @@ def check_pareto_charts(work):
     for name in figs:
         for ext in ("png", "svg"):
             check(os.path.getsize(os.path.join(d, f"{name}.{ext}")) > 1000, f"{name}.{ext} drawn")
+
+
+def check_pareto_table(work):
+    """pareto_table.py on the same series, with a check that has no reference and no
+    tolerance (JSON null: no point within a preset's tolerance) and one with a range."""
+    s = pareto_series()
+    s["presets"] = [{"name": "fine", "strain_rate": 7e-6, "kappa_fraction": 0.05, "damping": 0.5,
+                     "equilibrium_tolerance": 1e-3, "peak_tolerance": 0.02, "d_tolerance": 0.02,
+                     "path_dist_dx": 1.0, "kernel_passes": 9942, "wall": 10.8, "cheapest_within_tolerance": "",
+                     "cheapest_passes": None}]
+    s["default_scene_paths"] = [{"name": "x", "label": "preset fine", "damping": 0.5, "strain_rate": 7e-6,
+                                 "path_dist_event_dx": 2.5, "path_shared": 1.0, "path_dist_slow_snapback_dx": None}]
+    checks = [{"name": "pareto.preset_fine_cheapest", "measured": 9942, "reference": None, "tolerance": None,
+               "tolerance_kind": "at_most", "pass": False},
+              {"name": "a.range", "measured": 0.5, "reference": [0.25, 1.0], "tolerance": 0.1,
+               "tolerance_kind": "within", "pass": True}]
+    path = os.path.join(work, "pareto_table.json")
+    with open(path, "w") as f:
+        json.dump({"series": {"pareto": s}, "checks": checks}, f)
+    p = subprocess.run([sys.executable, os.path.join(REPO, "harness", "verify", "pareto_table.py"), path],
+                       capture_output=True, text=True)
+    check(p.returncode == 0, f"pareto_table.py: exit {p.returncode}\n{p.stderr}")
+    out = p.stdout
+    check("| `pareto.preset_fine_cheapest` | 9942 | n/a | at_most n/a | **NO** |" in out, f"null reference:\n{out}")
+    check("| `a.range` | 0.5 | 0.25 .. 1 | within 0.1 | yes |" in out, f"a range reference:\n{out}")
+    check("| fine | 7e-06 | 0.05 | 0.5 | 0.001 | 2% / 0.02 | +23.3% | -0.001 | 1.0 | 9942 | 10.8 | none (n/a) |" in out,
+          f"the preset row against the event solver (peak 0.1622, d 0.801; the point: 0.2, 0.8):\n{out}")
+    check("| slow snap-back | 2e-06 | 0.05 | 1 |" in out and "| preset fine | 7e-06 | 0.5 | 2.5 | n/a |" in out,
+          f"the slow snap-back row and the crack-path table:\n{out}")
 
 
 def run_verify(perigrain, out, extra=(), env=None):
@@ -160,9 +201,10 @@ def main():
     shutil.rmtree(work, ignore_errors=True)
     os.makedirs(work)
     check_pareto_charts(work)
+    check_pareto_table(work)
     check_pack(perigrain, work)
     check_verify(perigrain, work)
-    print("figures: verify's Pareto charts and section charts, pack's picture, and the built-in fallbacks")
+    print("figures: verify's Pareto charts and tables, section charts, pack's picture, and the built-in fallbacks")
     shutil.rmtree(work)
 
 
