@@ -163,7 +163,8 @@ def pareto_charts(pareto, plt):
     draw_pareto(ax_a, a, "wall", WALL, "A: 4 × 4 D (64 × 64 nodes)", event=event_point(pareto))
     draw_pareto(ax_b, b, "wall", WALL, "B: the default scene (128 × 128 nodes), against the event solver",
                 slow=slow, reference_cost=default_scene_reference_wall(pareto))
-    fig.suptitle("Accuracy against wall time (wall seconds scatter by ~10–20% on a shared machine)", fontsize=11)
+    fig.suptitle("Accuracy against wall time (under load on a shared machine: identical runs differ by up to ~3×)",
+                 fontsize=11)
     figs["accuracy_pareto_wall"] = fig
     fig, ax = plt.subplots(figsize=(7.5, 5.2), layout="constrained")
     for pts, name, tone in ((a, "A: 4 × 4 D runs", CANDIDATE_TONE), (b, "B: default-scene runs", "#ff7f0e")):
