@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The README's ParaView instructions, headless: a small run's fields.xmf opened in
+# The README's ParaView instructions, headless: the default run's fields.xmf opened in
 # ParaView's three XDMF readers by pvbatch (check_fields.py), every step loaded and
 # compared with fields.h5, the damage rendered to a PNG.
 #   run_pvbatch.sh PERIGRAIN_BIN WORK_DIR      (exit 77 = skipped: no pvbatch)
@@ -16,8 +16,8 @@ if ! /usr/bin/python3 -c "import paraview, h5py" 2> /dev/null; then
   exit 77
 fi
 rm -rf "$work" && mkdir -p "$work"
-"$bin" run --out "$work/run" --quiet --no-figures --set sample.width=3 --set sample.height=3 \
-  --set sample.nodes_per_diameter=8 --set sample.notch_length=0.5 --set output.snapshots=4
+# The embedded default scene, as the README's instructions open it (every snapshot).
+"$bin" run --out "$work/run" --quiet --no-figures
 script=$(dirname "$0")/check_fields.py
 # Debian's pvbatch renders through GLX: without a display, a virtual one.
 if [ -z "${DISPLAY:-}" ] && command -v xvfb-run > /dev/null; then

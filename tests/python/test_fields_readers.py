@@ -3,7 +3,8 @@
 TimeSeriesReader on every snapshot against h5py, the XDMF's declared shapes and
 number types against the HDF5 datasets (what ParaView's classic XDMF Reader goes
 by), the units and the phase legend in the files, the 0-1 damage fraction, and SI
-times and lengths against the nondimensional run of the same physics.
+times and lengths against the nondimensional run of the same physics; on two small runs
+and on the default scene's run.
 
     test_fields_readers.py PERIGRAIN_BIN WORK_DIR
 """
@@ -107,10 +108,11 @@ def main():
     perigrain, work = sys.argv[1], sys.argv[2]
     shutil.rmtree(work, ignore_errors=True)
     os.makedirs(work)
-    nd, si = os.path.join(work, "nd"), os.path.join(work, "si")
+    nd, si, default = os.path.join(work, "nd"), os.path.join(work, "si"), os.path.join(work, "default")
     run(perigrain, nd, SMALL, ["--no-figures"])
     run(perigrain, si, SMALL + SI, ["--no-figures"])
-    for d in (nd, si):
+    run(perigrain, default, [], ["--no-figures"])  # the embedded default scene, every snapshot
+    for d in (nd, si, default):
         with h5py.File(os.path.join(d, "fields.h5"), "r") as f:
             check_units_and_legend(f)
             check_xmf_declarations(d, f)
@@ -126,7 +128,7 @@ def main():
             check(np.array_equal(b[k]["displacement"][()], a[k]["displacement"][()] * 2.0**-10),
                   f"{k}: SI displacement in metres")
             check(np.array_equal(b[k]["damage"][()], a[k]["damage"][()]), f"{k}: same damage")
-    print("fields readers: meshio and h5py agree on every snapshot of both runs")
+    print("fields readers: meshio and h5py agree on every snapshot of the small runs and the default run")
     shutil.rmtree(work)
 
 
