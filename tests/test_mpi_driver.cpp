@@ -21,6 +21,8 @@ namespace fs = std::filesystem;
 
 namespace {
 
+const bool kMpiAllowed = perigrain_test::allowMpiAsRootAndOversubscribed();
+
 using perigrain_test::readFile;
 using perigrain_test::summaryValue;
 

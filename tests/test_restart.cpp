@@ -32,6 +32,8 @@ using namespace perigrain_test;
 
 namespace {
 
+const bool kMpiAllowed = perigrain_test::allowMpiAsRootAndOversubscribed();
+
 const std::string& kScene = kCheckpointedScene;
 
 json readJson(const fs::path& p) { return json::parse(readFile(p), nullptr, false); }

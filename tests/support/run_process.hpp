@@ -193,6 +193,16 @@ inline std::set<std::string> listTree(const fs::path& dir) {
   return out;
 }
 
+// Open MPI refuses to run as root and to start more ranks than cores unless told so:
+// ci/env.sh tells every test; a test binary that starts mpiexec and is run alone (or
+// by ctest, whose discovered tests get only the first entry of an ENVIRONMENT list)
+// sets the same, keeping any value already there.
+inline bool allowMpiAsRootAndOversubscribed() {
+  for (const char* v : {"OMPI_ALLOW_RUN_AS_ROOT", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "OMPI_MCA_rmaps_base_oversubscribe"})
+    setenv(v, "1", 0);
+  return true;
+}
+
 inline bool contains(const std::string& hay, const std::string& needle) { return hay.find(needle) != std::string::npos; }
 
 #ifdef PERIGRAIN_BIN
