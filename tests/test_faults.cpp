@@ -73,14 +73,6 @@ class Faults : public ::testing::Test {
 
 json readJson(const fs::path& p) { return json::parse(readFile(p), nullptr, false); }
 
-std::vector<std::string> lines(const std::string& text) {
-  std::vector<std::string> out;
-  std::istringstream in(text);
-  for (std::string l; std::getline(in, l);)
-    if (!l.empty()) out.push_back(l);
-  return out;
-}
-
 // Starts `perigrain args...` in `cwd` without waiting (stdout/stderr to files).
 pid_t spawnPerigrain(const std::vector<std::string>& args, const fs::path& cwd, const fs::path& log) {
   std::vector<std::string> argv_strings{PERIGRAIN_BIN};
@@ -114,7 +106,7 @@ TEST_F(Faults, ReusedOutputDirectoryIsRefusedUnlessOverwrite) {
   EXPECT_EQ(again.exit_code, 2) << again.describe();
   EXPECT_TRUE(contains(again.err, "holds another run's outputs")) << again.err;
   EXPECT_TRUE(contains(again.err, "--overwrite")) << again.err;
-  EXPECT_EQ(lines(again.err).size(), 1u) << again.err;
+  EXPECT_EQ(nonEmptyLines(again.err).size(), 1u) << again.err;
   EXPECT_EQ(readFile(dir / "summary.json"), summary) << "a refused run changed the first run's summary";
   EXPECT_EQ(listTree(dir), before);
 
@@ -181,7 +173,7 @@ TEST_F(Faults, FullFileSystemEndsWithItsOwnCodeAndRestartContinues) {
     const fs::path dir = fs::path(fs_root) / "run";
     const ProcResult r = run({"run", "scene.toml", "--quiet", "--out", dir.string()});
     ASSERT_EQ(r.exit_code, 5) << r.describe();
-    const auto err = lines(r.err);
+    const auto err = nonEmptyLines(r.err);
     ASSERT_EQ(err.size(), 1u) << r.err;
     EXPECT_TRUE(std::regex_search(err[0], std::regex("error: .*'" + dir.string() + "/[a-z0-9_.]+'")))
         << "names the file: " << err[0];

@@ -62,14 +62,6 @@ std::map<std::string, std::string> faultEnv(const Fault& f, const fs::path& dir)
   return env;
 }
 
-std::vector<std::string> lines(const std::string& text) {
-  std::vector<std::string> out;
-  std::istringstream in(text);
-  for (std::string l; std::getline(in, l);)
-    if (!l.empty()) out.push_back(l);
-  return out;
-}
-
 json readJson(const fs::path& p) { return json::parse(readFile(p), nullptr, false); }
 
 class InjectedFaults : public ::testing::TestWithParam<Fault> {
@@ -92,7 +84,7 @@ class InjectedFaults : public ::testing::TestWithParam<Fault> {
 
 // history.csv with every row as wide as its header.
 void expectCompleteCsv(const fs::path& p) {
-  const auto rows = lines(readFile(p));
+  const auto rows = nonEmptyLines(readFile(p));
   ASSERT_FALSE(rows.empty()) << p;
   const auto columns = std::count(rows[0].begin(), rows[0].end(), ',');
   for (const auto& r : rows) EXPECT_EQ(std::count(r.begin(), r.end(), ','), columns) << p << ": " << r;
@@ -108,7 +100,7 @@ TEST_P(InjectedFaults, EndsWithItsOwnCodeAndOneLineAndCanGoOn) {
   const fs::path dir = root_ / "run";
   const ProcResult r = run({"run", "scene.toml", "--quiet", "--no-figures", "--out", dir.string()}, faultEnv(f, dir));
   ASSERT_EQ(r.exit_code, 5) << r.describe();
-  const auto err = lines(r.err);
+  const auto err = nonEmptyLines(r.err);
   ASSERT_EQ(err.size(), 1u) << r.err;
   EXPECT_TRUE(std::regex_search(err[0], std::regex("error: .*'" + dir.string() + "/[a-z0-9_.]*" + f.path)))
       << "names the file: " << err[0];
@@ -215,7 +207,7 @@ TEST_P(InjectedFigureFaults, EndWithItsOwnCodeAndTheCommandThatDrawsThem) {
   const fs::path dir = root_ / "run";
   const ProcResult r = run({"run", "scene.toml", "--quiet", "--out", dir.string()}, faultEnv(f, dir));
   ASSERT_EQ(r.exit_code, 5) << r.describe();
-  const auto err = lines(r.err);
+  const auto err = nonEmptyLines(r.err);
   ASSERT_EQ(err.size(), 1u) << r.err;
   EXPECT_TRUE(std::regex_search(err[0], std::regex("error: cannot write '" + dir.string() + "/[a-z_.]*" + f.path)))
       << "names the figure: " << err[0];

@@ -97,7 +97,7 @@ std::optional<FigureWriteError> writeErrorIn(const std::string& output) {
   std::smatch m;
   std::optional<FigureWriteError> e;
   for (std::sregex_iterator it(output.begin(), output.end(), line), end; it != end; ++it)
-    e = FigureWriteError{(*it)[1].str(), std::stoi((*it)[2].str())};
+    e = FigureWriteError{(*it)[1].str(), std::stoi((*it)[2].str()), {}};
   return e;
 }
 }  // namespace
@@ -107,10 +107,18 @@ bool drawFigures(const std::string& who, const std::string& relative, const std:
   const fs::path script = installedScript(relative);
   std::string output;
   const int code = script.empty() ? -2 : runScript(script, args, output);
-  const std::optional<FigureWriteError> failed_write =
+  std::optional<FigureWriteError> failed_write =
       code == kScriptWriteFailed ? writeErrorIn(output) : std::optional<FigureWriteError>();
+  // The command that draws them later names a Python that may run: not one that could not.
+  const std::string python = code != -1                          ? pythonInterpreter()
+                             : pythonInterpreter() != kDebianPython ? std::string(kDebianPython)
+                                                                    : std::string("python3");
+  std::string later = fmt::format("{} {}", python,
+                                  shellQuote(script.empty() ? fmt::format("share/perigrain/{}", relative) : script.string()));
+  for (const auto& a : args) later += fmt::format(" {}", shellQuote(a));
   if (failed_write && write_error) {
     *write_error = *failed_write;
+    write_error->command = later;
     return false;
   }
   // The script's own words, but for a missing module or a failed write: the line
@@ -129,13 +137,6 @@ bool drawFigures(const std::string& who, const std::string& relative, const std:
     why = fmt::format("cannot write '{}': {}", failed_write->path, std::strerror(failed_write->error_number));
   else
     why = fmt::format("the figure script failed (exit code {})", code);
-  // The command that draws them later names a Python that may run: not one that could not.
-  const std::string python = code != -1                          ? pythonInterpreter()
-                             : pythonInterpreter() != kDebianPython ? std::string(kDebianPython)
-                                                                    : std::string("python3");
-  std::string later = fmt::format("{} {}", python,
-                                  shellQuote(script.empty() ? fmt::format("share/perigrain/{}", relative) : script.string()));
-  for (const auto& a : args) later += fmt::format(" {}", shellQuote(a));
   fmt::print(stderr, "{}: {} not drawn: {}; to draw them later: {}\n", who, figures, why, later);
   return false;
 }

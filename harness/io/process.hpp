@@ -29,10 +29,12 @@ inline constexpr int kScriptMissingModules = 3;
 // stderr reads `figures: cannot write 'PATH' (errno N): TEXT`.
 inline constexpr int kScriptWriteFailed = 5;
 
-// The figure a script could not write, and the errno of the failed write.
+// The figure a script could not write, the errno of the failed write, and the
+// command that draws the figures once the cause is gone.
 struct FigureWriteError {
   std::string path;
   int error_number = 0;
+  std::string command;
 };
 
 // Runs `python script args...` and waits for it, its stdout and stderr kept in

@@ -197,6 +197,7 @@ class RunDriver {
   }
   int outputFailed(const FileError& e);
   int figureFailed(const FigureWriteError& e);
+  void printWriteFailure(const FileError& e, const std::string& then) const;
   double memoryEstimateBytes() const {
     return static_cast<double>(event_memory_ ? event_memory_->total() : run_memory_.total());
   }
@@ -422,19 +423,24 @@ std::string remedyFor(int error_number) {
 }
 }  // namespace
 
-// An output or checkpoint could not be written: one line naming the file and the
-// reason, the space free there against what the run's outputs take, and how to
-// go on. A summary.json saying so is attempted (it fails too on a full disk).
-// Under MPI the other ranks may wait in a collective: the job ends with the code.
-int RunDriver::outputFailed(const FileError& e) {
-  const std::int64_t need = outputSizeOf(scene_).peak_bytes;
+// The one line of an output that could not be written: the file and the reason,
+// the space free there against what the run's outputs take, what to do about the
+// error and `then` how to go on.
+void RunDriver::printWriteFailure(const FileError& e, const std::string& then) const {
   const std::int64_t free_bytes = freeBytesAt(e.path());
+  fmt::print(stderr, "perigrain run: error: {}; {} free there, the run's outputs take about {:.1f} MB; {} {}\n", e.what(),
+             free_bytes >= 0 ? fmt::format("{:.1f} MB", free_bytes / 1e6) : std::string("unknown space"),
+             outputSizeOf(scene_).peak_bytes / 1e6, remedyFor(e.errorNumber()), then);
+}
+
+// An output or checkpoint could not be written: the line above, going on by a
+// restart from the checkpoint left or a run again. A summary.json saying so is
+// attempted (it fails too on a full disk). Under MPI the other ranks may wait in a
+// collective: the job ends with the code.
+int RunDriver::outputFailed(const FileError& e) {
   const bool checkpoint = fs::exists(dir_ / kCheckpointName) || fs::exists(dir_ / kCheckpointPrevName);
-  fmt::print(stderr, "perigrain run: error: {}; {} free there, the run's outputs take about {:.1f} MB; {}\n", e.what(),
-             free_bytes >= 0 ? fmt::format("{:.1f} MB", free_bytes / 1e6) : std::string("unknown space"), need / 1e6,
-             fmt::format("{} {}", remedyFor(e.errorNumber()),
-                         checkpoint ? fmt::format("continue with --restart {}", dir_.string())
-                                    : std::string("run again with --overwrite")));
+  printWriteFailure(e, checkpoint ? fmt::format("continue with --restart {}", dir_.string())
+                                  : std::string("run again with --overwrite"));
   try {
     nlohmann::ordered_json j;
     j["full_failure"] = false;
@@ -448,18 +454,10 @@ int RunDriver::outputFailed(const FileError& e) {
   return kExitOutputFailed;
 }
 
-// A figure could not be written: the same one line as any output that could not,
-// with the command that draws the figures once the cause is gone (the data files
-// and summary.json are complete, the checkpoints gone).
+// A figure could not be written: the same line, going on by the command that draws
+// the figures (the data files and summary.json are complete, the checkpoints gone).
 int RunDriver::figureFailed(const FigureWriteError& e) {
-  const FileError error("cannot write", e.path, e.error_number);
-  const std::int64_t free_bytes = freeBytesAt(e.path);
-  const fs::path script = installedScript("run/figures.py");
-  fmt::print(stderr, "perigrain run: error: {}; {} free there, the run's outputs take about {:.1f} MB; {} draw the "
-                     "figures: {} {} {}\n",
-             error.what(), free_bytes >= 0 ? fmt::format("{:.1f} MB", free_bytes / 1e6) : std::string("unknown space"),
-             outputSizeOf(scene_).peak_bytes / 1e6, remedyFor(e.error_number), pythonInterpreter(),
-             shellQuote(script.string()), shellQuote(dir_.string()));
+  printWriteFailure(FileError("cannot write", e.path, e.error_number), "draw the figures: " + e.command);
   return kExitOutputFailed;
 }
 

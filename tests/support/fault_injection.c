@@ -77,35 +77,17 @@ ssize_t writev(int fd, const struct iovec* v, int count) {
 
 static mode_t modeOf(int flags, va_list ap) { return (flags & (O_CREAT | O_TMPFILE)) ? va_arg(ap, mode_t) : 0; }
 
-int open(const char* path, int flags, ...) {
-  va_list ap;
-  va_start(ap, flags);
-  const mode_t mode = modeOf(flags, ap);
-  va_end(ap);
-  if (opensForWriting(flags) && strikes(path, 1)) return errno = EACCES, -1;
-  return NEXT(open)(path, flags, mode);
-}
-int open64(const char* path, int flags, ...) {
-  va_list ap;
-  va_start(ap, flags);
-  const mode_t mode = modeOf(flags, ap);
-  va_end(ap);
-  if (opensForWriting(flags) && strikes(path, 1)) return errno = EACCES, -1;
-  return NEXT(open64)(path, flags, mode);
-}
-int openat(int dir, const char* path, int flags, ...) {
-  va_list ap;
-  va_start(ap, flags);
-  const mode_t mode = modeOf(flags, ap);
-  va_end(ap);
-  if (opensForWriting(flags) && strikes(path, 1)) return errno = EACCES, -1;
-  return NEXT(openat)(dir, path, flags, mode);
-}
-int openat64(int dir, const char* path, int flags, ...) {
-  va_list ap;
-  va_start(ap, flags);
-  const mode_t mode = modeOf(flags, ap);
-  va_end(ap);
-  if (opensForWriting(flags) && strikes(path, 1)) return errno = EACCES, -1;
-  return NEXT(openat64)(dir, path, flags, mode);
-}
+/* The four ways of opening a file, each failing with EACCES where the fault says so. */
+#define OPEN_WRAPPER(name, ...)                                                 \
+  {                                                                             \
+    va_list ap;                                                                 \
+    va_start(ap, flags);                                                        \
+    const mode_t mode = modeOf(flags, ap);                                      \
+    va_end(ap);                                                                 \
+    if (opensForWriting(flags) && strikes(path, 1)) return errno = EACCES, -1; \
+    return NEXT(name)(__VA_ARGS__, flags, mode);                                \
+  }
+int open(const char* path, int flags, ...) OPEN_WRAPPER(open, path)
+int open64(const char* path, int flags, ...) OPEN_WRAPPER(open64, path)
+int openat(int dir, const char* path, int flags, ...) OPEN_WRAPPER(openat, dir, path)
+int openat64(int dir, const char* path, int flags, ...) OPEN_WRAPPER(openat64, dir, path)

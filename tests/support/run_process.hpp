@@ -203,6 +203,15 @@ inline bool allowMpiAsRootAndOversubscribed() {
   return true;
 }
 
+// The non-empty lines of a text (a captured stderr).
+inline std::vector<std::string> nonEmptyLines(const std::string& text) {
+  std::vector<std::string> out;
+  std::istringstream in(text);
+  for (std::string l; std::getline(in, l);)
+    if (!l.empty()) out.push_back(l);
+  return out;
+}
+
 inline bool contains(const std::string& hay, const std::string& needle) { return hay.find(needle) != std::string::npos; }
 
 #ifdef PERIGRAIN_BIN
