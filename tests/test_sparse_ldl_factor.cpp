@@ -227,27 +227,50 @@ TEST(SparseLdlFactor, DetachingNodeIsReportedNearSingular) {
 
 // The kept solve solves the matrix, bitwise the same for 1, 2 and 3 threads
 // (a simplicial factor: no BLAS and no threads in the numerics).
+// The backward pass runs subtrees of the elimination tree on the threads: the
+// same bits on 1, 2 and 3 threads (the lattice is large enough that 2 and 3
+// threads do split it under the fill-reducing orderings), before and after downdates (which the pass's copy of
+// the factor follows), and the matrix solved.
 TEST(SparseLdlFactor, KeptSolveSolvesTheMatrixBitwiseAcrossThreads) {
-  SpringLattice lat(40, 36, 1e-3, 8);
-  const std::vector<double> v = lat.values();
-  const std::vector<double> b = randomVector(lat.n, 9);
+  SpringLattice lat(64, 60, 1e-3, 8);
+  std::vector<double> b = randomVector(lat.n, 9);
   for (SparseLdlOrdering ordering : kOrderings) {
-    SparseLdlFactor ldl(lat.n, lat.outer.data(), lat.inner.data(), ordering);
-    ldl.factorize(v.data());
-    ldl.setRightHandSide(b.data());
-    const int saved = omp_get_max_threads();
-    std::vector<std::vector<double>> xs;
-    for (int threads : {1, 2, 3}) {
-      omp_set_num_threads(threads);
-      std::vector<double> x(lat.n);
-      ldl.solveKept(x.data());
-      xs.push_back(std::move(x));
+    SpringLattice l = lat;
+    std::vector<double> bb = b;
+    SparseLdlFactor ldl(l.n, l.outer.data(), l.inner.data(), ordering);
+    ldl.factorize(l.values().data());
+    ldl.setRightHandSide(bb.data());
+    std::mt19937_64 rng(17);
+    for (int round = 0; round < 2; ++round) {
+      const int saved = omp_get_max_threads();
+      std::vector<std::vector<double>> xs;
+      for (int threads : {1, 2, 3}) {
+        omp_set_num_threads(threads);
+        std::vector<double> x(l.n);
+        ldl.solveKept(x.data());
+        if (threads == 1)
+          EXPECT_EQ(ldl.lastBackwardTasks(), 0);
+        else if (ordering != SparseLdlOrdering::kGiven)  // the lattice's own numbering is banded: one chain
+          EXPECT_GT(ldl.lastBackwardTasks(), 1) << "threads " << threads;
+        xs.push_back(std::move(x));
+      }
+      omp_set_num_threads(saved);
+      for (std::size_t t = 1; t < xs.size(); ++t)
+        EXPECT_EQ(std::memcmp(xs[t].data(), xs[0].data(), sizeof(double) * l.n), 0)
+            << "threads " << t + 1 << ", round " << round;
+      const std::vector<double> ax = l.multiply(xs[0]);
+      EXPECT_LT(maxDiff(ax, bb), 1e-10 * maxAbs(bb)) << "round " << round;
+      for (int k = 0; k < 40; ++k) {  // then break springs
+        std::size_t sp;
+        do sp = rng() % l.springs.size();
+        while (!l.intact[sp]);
+        l.intact[sp] = 0;
+        int rows[4];
+        double c[4];
+        l.column(sp, rows, c);
+        ASSERT_TRUE(ldl.downdate(rows, c, nullptr, 4).ok);
+      }
     }
-    omp_set_num_threads(saved);
-    for (std::size_t t = 1; t < xs.size(); ++t)
-      EXPECT_EQ(std::memcmp(xs[t].data(), xs[0].data(), sizeof(double) * lat.n), 0) << "threads " << t + 1;
-    const std::vector<double> ax = lat.multiply(xs[0]);
-    EXPECT_LT(maxDiff(ax, b), 1e-10 * maxAbs(b));
   }
 }
 

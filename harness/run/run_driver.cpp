@@ -265,11 +265,6 @@ void RunDriver::prepareScene() {
     refuseIfRunMemoryExceeds(run_memory_, available_, scene_.source);
     return;
   }
-  // The event loop runs on EventOptions::threads (one). Set before the first
-  // parallel region, so that OpenMP's pool is no larger than the loop's teams: an
-  // idle larger pool made every region of the one-thread loop cost milliseconds
-  // on shared cores (docs/performance.md, "Event solver").
-  omp_set_num_threads(eventOptionsOf(scene_).threads);
   refuseIfEventMemoryExceeds(
       eventMemoryModel(std::lround(scene_.sample.width * scene_.sample.nodes_per_diameter),
                        std::lround(scene_.sample.height * scene_.sample.nodes_per_diameter), scene_.sample.horizon,

@@ -18,7 +18,7 @@ namespace {
 // nodes, 15.8 at 64 × 64, 24.8 at 352 × 352 (docs/performance.md, "Event
 // solver"); the model is a lower bound, so it takes less than the smallest.
 constexpr double kModelFill = 10.0;
-constexpr double kBytesPerFactorEntry = 8 + 4;  // value and row index
+constexpr double kBytesPerFactorEntry = 8 + 4 + 8;  // value, row index, the backward pass's copy of the value
 constexpr double kMiB = 1024.0 * 1024.0;
 // The measured peak resident set of event runs is up to 1.25 times the estimate
 // (allocation slack, transient copies; docs/performance.md): a scene fits when

@@ -246,6 +246,7 @@ struct EventLinearSystem::Impl {
 
   void pcg(const Eigen::Map<const Eigen::VectorXd>& b, Eigen::VectorXd& xe,
            const std::function<void(const double*, double*)>* matrix_free, CgStats& st, EventLinearTotals& totals);
+  Eigen::VectorXd solve_residual, solve_x, pcg_r, pcg_z, pcg_p, pcg_q;
 
   void precondition(const Eigen::VectorXd& r, Eigen::VectorXd& z) const {
     if (direct)
@@ -366,7 +367,12 @@ CgStats EventLinearSystem::solve(const std::vector<double>& rhs, std::vector<dou
   const auto t0 = Clock::now();
   Eigen::Map<const Eigen::VectorXd> b(rhs.data(), n);
   Eigen::Map<Eigen::VectorXd> x(xv.data(), n);
-  Eigen::VectorXd r(n), z(n), p(n), q(n), xe = x;
+  // The solve's vectors live as long as the system: allocated per event, they
+  // were fresh pages every time (page faults, and the heap trimmed back after).
+  Eigen::VectorXd& r = m.solve_residual;
+  Eigen::VectorXd& xe = m.solve_x;
+  r.resize(n);
+  xe = x;
   const double bnorm = std::sqrt(deterministicDot(b.data(), b.data(), n));
   ++totals_.solves;
   if (!(bnorm > 0.0)) {
@@ -393,7 +399,8 @@ void EventLinearSystem::Impl::pcg(const Eigen::Map<const Eigen::VectorXd>& b, Ei
                                   EventLinearTotals& totals) {
   Impl& m = *this;
   auto apply = [&](const Eigen::VectorXd& v, Eigen::VectorXd& y) { m.apply(v.data(), y.data(), matrix_free, totals); };
-  Eigen::VectorXd r(n), z(n), p(n), q(n);
+  Eigen::VectorXd &r = pcg_r, &z = pcg_z, &p = pcg_p, &q = pcg_q;
+  for (Eigen::VectorXd* v : {&r, &z, &p, &q}) v->resize(n);
   const double bnorm = std::sqrt(deterministicDot(b.data(), b.data(), n));
   const double target = m.opt.tolerance * bnorm;
   for (int restart = 0; restart < 4 && !st.converged; ++restart) {

@@ -164,17 +164,20 @@ namespace perigrain {
 
 struct EventOptions {
   EventLinearOptions linear;
-  // Threads of the event loop (run, solveAndProbe). One: most of an event is the
-  // factor's sequential work (the downdate and the backward pass), and on shared
-  // cores the other parts' parallel regions cost more than they save
-  // (docs/performance.md, "Event solver"). Any count gives the same bits.
-  int threads = 1;
+  // Threads of the event loop (run, solveAndProbe); 0: the run's OpenMP
+  // threads (OMP_NUM_THREADS). Most of an event is the factor's work: the
+  // downdate is sequential, the backward pass runs the elimination tree's
+  // subtrees on the threads (docs/performance.md, "Event solver"). Any count
+  // gives the same bits.
+  int threads = 0;
 };
 
 // Sets the OpenMP thread count for a scope and restores it after.
 class ScopedThreadCount {
  public:
-  explicit ScopedThreadCount(int threads) : saved_(omp_get_max_threads()) { omp_set_num_threads(std::max(1, threads)); }
+  explicit ScopedThreadCount(int threads) : saved_(omp_get_max_threads()) {
+    if (threads > 0) omp_set_num_threads(threads);
+  }
   ~ScopedThreadCount() { omp_set_num_threads(saved_); }
   ScopedThreadCount(const ScopedThreadCount&) = delete;
   ScopedThreadCount& operator=(const ScopedThreadCount&) = delete;
@@ -319,7 +322,7 @@ class EventSolver {
   const EventLinearTotals& linearTotals() const { return system_->totals(); }
   const EventLinearSystem& system() const { return *system_; }
   double unitStrain() const { return unit_strain_; }
-  int threads() const { return opt_.threads; }
+  int threads() const { return opt_.threads > 0 ? opt_.threads : omp_get_max_threads(); }
   // The current unit solution (lambda = 1), padded arrays.
   const std::vector<double>& unitUx() const { return u1_x_; }
   const std::vector<double>& unitUy() const { return u1_y_; }

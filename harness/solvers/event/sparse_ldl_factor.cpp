@@ -1,9 +1,14 @@
 // SparseLdlFactor on CHOLMOD: simplicial LDL', rank-one downdates with the kept
-// forward solution (cholmod_updown_solve), solves with reused workspace
-// (cholmod_solve2). See sparse_ldl_factor.hpp.
+// forward solution (cholmod_updown_solve), forward solves with reused workspace
+// (cholmod_solve2), and a backward pass of its own over CHOLMOD's columns (one
+// per event, the solver's dominant cost). See sparse_ldl_factor.hpp.
 #include "harness/solvers/event/sparse_ldl_factor.hpp"
 
 #include <cholmod.h>
+#if defined(__AVX2__) && defined(__FMA__)
+#include <immintrin.h>
+#endif
+#include <omp.h>
 #include <pthread.h>
 #include <signal.h>
 
@@ -49,9 +54,11 @@ namespace {
 // as maxrank doubles) and per solve (X, Y, E: one double each).
 constexpr int kMaxRank = 2;  // the smallest CHOLMOD allows; every downdate here is rank one
 constexpr std::int64_t kWorkspaceBytesPerUnknown = 4 * 4 + 8 * kMaxRank + 3 * 8;
-// Column arrays of a simplicial factor (p, nz, next, prev, Perm, ColCount, IPerm)
-// and of the symbolic copy kept for refactorisations (Perm, ColCount).
-constexpr std::int64_t kColumnBytesPerUnknown = 7 * 4 + 2 * 4;
+// Column arrays of a simplicial factor (p, nz, next, prev, Perm, ColCount, IPerm),
+// of the symbolic copy kept for refactorisations (Perm, ColCount), and of the
+// backward pass (two positions in its copy, the supernode, p and nz as found,
+// its result; at most one supernode per column with eight entries each).
+constexpr std::int64_t kColumnBytesPerUnknown = 7 * 4 + 2 * 4 + (2 * 8 + 3 * 4 + 8) + (6 * 4 + 2 * 8);
 
 std::string statusText(int status) {
   switch (status) {
@@ -87,13 +94,30 @@ struct SparseLdlFactor::Impl {
   cholmod_dense* ws_y = nullptr;
   cholmod_dense* ws_e = nullptr;
   bool has_rhs = false;
-  cholmod_dense* xp = nullptr;         // the backward pass's result, pivot order
   std::vector<int> pinv;               // unknown -> pivot position
   std::vector<char> on_path;
   std::vector<int> path;
   std::vector<double> d_old;
   SparseLdlSize size;
   int n = 0;
+  // The backward pass's schedule, from the factor's pattern (fixed by the
+  // analysis; a downdate keeps it): supernode s holds columns
+  // super_start[s]..super_start[s+1]-1 and super_below[s] rows below them; its
+  // subtree the supernodes super_first[s]..s of the postorder, super_work[s]
+  // entries of L; children in compressed rows.
+  std::vector<int> super_start, super_below, super_first, child_start, children, roots;
+  std::vector<std::int64_t> super_work;
+  bool postordered = false;
+  // L's values once more, in the order the backward pass reads them (one
+  // forward stream through memory; CHOLMOD's columns lie in the opposite
+  // order), kept current column by column after every downdate.
+  std::vector<double> ordered_values;
+  std::vector<std::int64_t> super_offset, column_below_at, column_pivot_at;
+  std::vector<int> column_super;             // supernode of each column
+  std::vector<int> pattern_lp, pattern_nz;  // where the schedule found each column
+  mutable std::int64_t backward_tasks = 0;  // subtrees the last backward pass ran as tasks of their own
+  mutable std::vector<std::vector<double>> workspace;  // per thread: x of the rows below a supernode, its sums
+  std::vector<double> xp_work;                         // the backward pass's result, pivot order
 
   void require(bool ok, const char* what) const {
     if (!ok || cm.status < CHOLMOD_OK)
@@ -109,6 +133,12 @@ struct SparseLdlFactor::Impl {
   // *y = L^-1·P·b (one forward pass); x = P'·L'^-1·D^-1·y (one backward pass).
   void forward(const double* b, cholmod_dense** y);
   void backward(cholmod_dense* y, double* x);
+  void buildSchedule();
+  void backwardSupernode(int s, const double* y, double* x, double* gathered) const;
+  void copyColumn(int j);
+  void copyAllColumns();
+  int super_of_column(int j) const { return column_super[j]; }
+  void backwardSubtree(int top, const double* y, double* x, std::int64_t cutoff) const;
   double pivot(int j) const {
     return static_cast<const double*>(factor->x)[static_cast<const int*>(factor->p)[j]];
   }
@@ -160,8 +190,10 @@ SparseLdlFactor::SparseLdlFactor(int n, const int* outer, const int* inner, Spar
   m.size.n = n;
   m.size.factor_nonzeros = lnz;
   m.size.flops = m.cm.fl;
-  m.size.factor_bytes = lnz * (8 + 4) + kColumnBytesPerUnknown * n;
-  m.size.workspace_bytes = kWorkspaceBytesPerUnknown * n;
+  // Values and row indices, and the values once more in the backward pass's order.
+  m.size.factor_bytes = lnz * (8 + 4 + 8) + kColumnBytesPerUnknown * n;
+  // CHOLMOD's, and one gather buffer per thread (at most n entries).
+  m.size.workspace_bytes = (kWorkspaceBytesPerUnknown + 8 * std::max(1, omp_get_max_threads())) * n;
   // cholmod_factorize permutes A (a transposed copy of its lower triangle) unless
   // the ordering is the identity; the numeric pass needs one more double per unknown.
   const std::int64_t lower = (outer[n] + n) / 2;
@@ -176,7 +208,7 @@ SparseLdlFactor::SparseLdlFactor(int n, const int* outer, const int* inner, Spar
 
 SparseLdlFactor::~SparseLdlFactor() {
   Impl& m = *impl_;
-  for (cholmod_dense** d : {&m.kept, &m.delta_b, &m.pb, &m.other, &m.xp, &m.ws_y, &m.ws_e})
+  for (cholmod_dense** d : {&m.kept, &m.delta_b, &m.pb, &m.other, &m.ws_y, &m.ws_e})
     cholmod_free_dense(d, &m.cm);
   cholmod_free_sparse(&m.c, &m.cm);
   cholmod_free_factor(&m.factor, &m.cm);
@@ -206,6 +238,7 @@ void SparseLdlFactor::factorize(const double* values) {
   m.require(ok != 0, "numeric factorisation");
   if (m.factor->is_super || m.factor->is_ll)
     throw std::logic_error("sparse LDL' factor: CHOLMOD did not return a simplicial LDL' factor");
+  m.copyAllColumns();
   m.has_rhs = false;
 }
 
@@ -220,11 +253,225 @@ void SparseLdlFactor::Impl::forward(const double* b, cholmod_dense** y) {
   require(ok != 0, "forward solve");
 }
 
+namespace {
+// Entries ahead of the one in use that a dot product asks the memory for.
+constexpr int kPrefetchDistance = 512;
+
+// sum_k a[k]·b[k] as sixteen partial sums (lane k mod 16; the tail goes to
+// lanes 0, 1, ...), combined pairwise in a fixed tree: a fixed function of
+// the two arrays, the same bits with and without the vector unit.
+double fixedOrderDot(const double* a, const double* b, int count) {
+  alignas(32) double acc[16];
+  int k = 0;
+#if defined(__AVX2__) && defined(__FMA__)
+  __m256d s0 = _mm256_setzero_pd(), s1 = s0, s2 = s0, s3 = s0;
+  for (; k + 16 <= count; k += 16) {
+    __builtin_prefetch(a + k + kPrefetchDistance);
+    __builtin_prefetch(a + k + kPrefetchDistance + 8);
+    s0 = _mm256_fmadd_pd(_mm256_loadu_pd(a + k), _mm256_loadu_pd(b + k), s0);
+    s1 = _mm256_fmadd_pd(_mm256_loadu_pd(a + k + 4), _mm256_loadu_pd(b + k + 4), s1);
+    s2 = _mm256_fmadd_pd(_mm256_loadu_pd(a + k + 8), _mm256_loadu_pd(b + k + 8), s2);
+    s3 = _mm256_fmadd_pd(_mm256_loadu_pd(a + k + 12), _mm256_loadu_pd(b + k + 12), s3);
+  }
+  _mm256_store_pd(acc, s0);
+  _mm256_store_pd(acc + 4, s1);
+  _mm256_store_pd(acc + 8, s2);
+  _mm256_store_pd(acc + 12, s3);
+#else
+  std::fill(acc, acc + 16, 0.0);
+  for (; k + 16 <= count; k += 16)
+    for (int t = 0; t < 16; ++t) acc[t] = std::fma(a[k + t], b[k + t], acc[t]);
+#endif
+  for (int t = 0; k + t < count; ++t) acc[t] = std::fma(a[k + t], b[k + t], acc[t]);
+  double h[8];
+  for (int t = 0; t < 8; ++t) h[t] = acc[t] + acc[t + 8];
+  return ((h[0] + h[1]) + (h[2] + h[3])) + ((h[4] + h[5]) + (h[6] + h[7]));
+}
+}  // namespace
+
+// One supernode S = columns j0..j1 of L'·x = D^-1·y, from the copy of its
+// values in backward-pass order (see copyColumn): x_R of the rows R below S
+// gathered once, every column's sum over R (columns j0..j1, one contiguous dot
+// product each), then the triangle within S, last column first.
+void SparseLdlFactor::Impl::backwardSupernode(int s, const double* y, double* x, double* gathered) const {
+  const int* lp = static_cast<const int*>(factor->p);
+  const int* li = static_cast<const int*>(factor->i);
+  const int j0 = super_start[s], j1 = super_start[s + 1] - 1;
+  const int below = super_below[s];
+  const int* rows = li + lp[j1] + 1;
+  for (int t = 0; t < below; ++t) gathered[t] = x[rows[t]];
+  double* sums = gathered + below;
+  const double* v = ordered_values.data() + super_offset[s];
+  for (int j = j0; j <= j1; ++j, v += below) sums[j - j0] = fixedOrderDot(v, gathered, below);
+  for (int j = j1; j >= j0; --j) {
+    const int within = j1 - j;
+    x[j] = y[j] / v[0] - (sums[j - j0] + fixedOrderDot(v + 1, x + j + 1, within));
+    v += 1 + within;
+  }
+}
+
+// The subtree of supernodes rooted at `top`: its chain of single children in
+// turn, then its children's subtrees, those with more than `cutoff` entries of L
+// as tasks of their own (a supernode needs only its ancestors, done before the
+// task starts). Each thread gathers into its own workspace; no task scheduling
+// point falls inside one supernode.
+void SparseLdlFactor::Impl::backwardSubtree(int top, const double* y, double* x, std::int64_t cutoff) const {
+  double* gathered = workspace[omp_get_thread_num()].data();
+  int s = top;
+  while (super_work[s] > cutoff) {
+    backwardSupernode(s, y, x, gathered);
+    const int c0 = child_start[s], c1 = child_start[s + 1];
+    if (c1 - c0 == 1) {
+      s = children[c0];
+      continue;
+    }
+    for (int c = c0; c < c1; ++c) {
+      const int k = children[c];
+      if (super_work[k] > cutoff) {
+#pragma omp atomic
+        ++backward_tasks;
+#pragma omp task firstprivate(k) default(shared)
+        backwardSubtree(k, y, x, cutoff);
+      }
+    }
+    gathered = workspace[omp_get_thread_num()].data();
+    for (int c = c0; c < c1; ++c) {
+      const int k = children[c];
+      if (super_work[k] <= cutoff)
+        for (int q = k; q >= super_first[k]; --q) backwardSupernode(q, y, x, gathered);
+    }
+    return;
+  }
+  for (int q = s; q >= super_first[s]; --q) backwardSupernode(q, y, x, gathered);
+}
+
+// Fundamental supernodes (column j+1 is j's parent and its pattern is j's
+// without row j+1), their elimination tree, the size of each subtree, and
+// where each column's values go in the backward pass's copy. The tree is
+// CHOLMOD's postorder, so a subtree is a contiguous range of supernodes; where
+// it is not, the backward pass stays sequential.
+void SparseLdlFactor::Impl::buildSchedule() {
+  const int* lp = static_cast<const int*>(factor->p);
+  const int* li = static_cast<const int*>(factor->i);
+  const int* lnz = static_cast<const int*>(factor->nz);
+  auto nests = [&](int j) {  // column j+1's rows are column j's after its first two
+    if (j + 1 >= n || parent(j) != j + 1 || lnz[j + 1] != lnz[j] - 1) return false;
+    return std::equal(li + lp[j] + 1, li + lp[j] + lnz[j], li + lp[j + 1]);
+  };
+  super_start.clear();
+  std::vector<int> super_of(n);
+  for (int j = 0; j < n;) {
+    int j1 = j;
+    while (nests(j1)) ++j1;
+    for (int q = j; q <= j1; ++q) super_of[q] = static_cast<int>(super_start.size());
+    super_start.push_back(j);
+    j = j1 + 1;
+  }
+  const int ns = static_cast<int>(super_start.size());
+  super_start.push_back(n);
+  super_below.assign(ns, 0);
+  super_work.assign(ns, 0);
+  super_first.resize(ns);
+  std::vector<int> parent_of(ns, -1), count(ns, 0), size(ns, 1);
+  std::size_t widest = 0;
+  postordered = true;
+  for (int s = 0; s < ns; ++s) {
+    const int j0 = super_start[s], j1 = super_start[s + 1] - 1;
+    super_below[s] = lnz[j1] - 1;
+    widest = std::max(widest, static_cast<std::size_t>(super_below[s] + j1 - j0 + 1));
+    for (int j = j0; j <= j1; ++j) super_work[s] += lnz[j];
+    super_first[s] = s;
+  }
+  for (int s = 0; s < ns; ++s) {  // children before parents
+    const int pj = parent(super_start[s + 1] - 1);
+    if (pj < 0) continue;
+    const int p = super_of[pj];
+    parent_of[s] = p;
+    if (p <= s) postordered = false;
+    ++count[p];
+    super_work[p] += super_work[s];
+    size[p] += size[s];
+    super_first[p] = std::min(super_first[p], super_first[s]);
+  }
+  for (int s = 0; s < ns; ++s) postordered = postordered && s - super_first[s] + 1 == size[s];
+  child_start.assign(ns + 1, 0);
+  for (int s = 0; s < ns; ++s) child_start[s + 1] = child_start[s] + count[s];
+  children.assign(child_start[ns], 0);
+  std::vector<int> fill(child_start.begin(), child_start.end() - 1);
+  roots.clear();
+  for (int s = 0; s < ns; ++s) {
+    if (parent_of[s] < 0)
+      roots.push_back(s);
+    else
+      children[fill[parent_of[s]]++] = s;
+  }
+  // The copy's order is the pass's: supernodes last first; in each, the parts
+  // below S of columns j0..j1, then pivot and triangle of columns j1..j0.
+  super_offset.assign(ns, 0);
+  column_below_at.assign(n, 0);
+  column_pivot_at.assign(n, 0);
+  std::int64_t at = 0;
+  for (int s = ns - 1; s >= 0; --s) {
+    const int j0 = super_start[s], j1 = super_start[s + 1] - 1;
+    super_offset[s] = at;
+    for (int j = j0; j <= j1; ++j) {
+      column_below_at[j] = at;
+      at += super_below[s];
+    }
+    for (int j = j1; j >= j0; --j) {
+      column_pivot_at[j] = at;
+      at += 1 + (j1 - j);
+    }
+  }
+  ordered_values.assign(static_cast<std::size_t>(at), 0.0);
+  column_super = std::move(super_of);
+  workspace.assign(std::max(1, omp_get_max_threads()), std::vector<double>(widest));
+  pattern_lp.assign(lp, lp + n);
+  pattern_nz.assign(lnz, lnz + n);
+  xp_work.assign(n, 0.0);
+}
+
+// Column j's values into the backward pass's copy: pivot and the rows within
+// its supernode, then the rows below it.
+void SparseLdlFactor::Impl::copyColumn(int j) {
+  const double* lx = static_cast<const double*>(factor->x) + static_cast<const int*>(factor->p)[j];
+  const int within = super_start[super_of_column(j) + 1] - 1 - j;
+  const int count = static_cast<const int*>(factor->nz)[j];
+  std::copy(lx, lx + 1 + within, ordered_values.data() + column_pivot_at[j]);
+  std::copy(lx + 1 + within, lx + count, ordered_values.data() + column_below_at[j]);
+}
+
+void SparseLdlFactor::Impl::copyAllColumns() {
+  if (super_start.empty()) buildSchedule();
+  for (int j = 0; j < n; ++j) copyColumn(j);
+}
+
 void SparseLdlFactor::Impl::backward(cholmod_dense* y, double* x) {
-  const int ok = cholmod_solve2(CHOLMOD_DLt, factor, y, nullptr, &xp, nullptr, &ws_y, &ws_e, &cm);
-  require(ok != 0, "backward solve");
+  const int threads = std::max(1, omp_get_max_threads());
+  if (static_cast<int>(workspace.size()) < threads) {
+    const std::size_t widest = workspace.empty() ? 0 : workspace[0].size();
+    workspace.resize(threads, std::vector<double>(widest));
+  }
+  const double* yv = static_cast<const double*>(y->x);
+  double* v = xp_work.data();
+  // Subtrees below a sixteenth of each thread's share run whole on one thread.
+  const std::int64_t total = size.factor_nonzeros;
+  const std::int64_t cutoff = std::max<std::int64_t>(total / (16 * threads), 1 << 14);
+  const int ns = static_cast<int>(super_start.size()) - 1;
+  backward_tasks = 0;
+  if (threads > 1 && postordered && total > 4 * cutoff) {
+#pragma omp parallel default(shared)
+#pragma omp single
+    for (auto it = roots.rbegin(); it != roots.rend(); ++it) {
+      const int r = *it;
+#pragma omp task firstprivate(r) default(shared)
+      backwardSubtree(r, yv, v, cutoff);
+    }
+  } else {
+    double* gathered = workspace[0].data();
+    for (int s = ns - 1; s >= 0; --s) backwardSupernode(s, yv, v, gathered);
+  }
   const int* perm = static_cast<const int*>(factor->Perm);
-  const double* v = static_cast<const double*>(xp->x);
   for (int k = 0; k < n; ++k) x[perm[k]] = v[k];
 }
 
@@ -267,10 +514,15 @@ SparseLdlDowndate SparseLdlFactor::downdate(const int* rows, const double* value
   for (int e = 0; e < count; ++e) db[entries[e].first] = 0.0;
   r.ok = ok != 0 && m.cm.status == CHOLMOD_OK && !m.factor->is_super && !m.factor->is_ll;
   double log_ratio = 0.0;
+  const int* lp = static_cast<const int*>(m.factor->p);
+  const int* lnz = static_cast<const int*>(m.factor->nz);
   for (std::size_t q = 0; q < m.path.size(); ++q) {
     const int j = m.path[q];
     m.on_path[j] = 0;
     if (!r.ok) continue;
+    if (lp[j] != m.pattern_lp[j] || lnz[j] != m.pattern_nz[j])
+      throw std::logic_error("sparse LDL' factor: a downdate moved a column of the factor");
+    m.copyColumn(j);
     const double d = m.pivot(j);
     if (!(d > 0.0) || !std::isfinite(d)) {
       r.ok = false;
@@ -286,6 +538,8 @@ SparseLdlDowndate SparseLdlFactor::downdate(const int* rows, const double* value
   }
   return r;
 }
+
+std::int64_t SparseLdlFactor::lastBackwardTasks() const { return impl_->backward_tasks; }
 
 void SparseLdlFactor::solveKept(double* x) {
   Impl& m = *impl_;

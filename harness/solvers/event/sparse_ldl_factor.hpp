@@ -8,9 +8,11 @@
 // of earlier breaks.
 //
 // Determinism: the ordering is fixed by the pattern alone (see SparseLdlOrdering),
-// the factor is simplicial (no BLAS, no threads), and the numeric factorisation,
-// downdates and triangular solves are sequential, so the same matrix gives the
-// same bits on every run, layout and thread count.
+// the factor is simplicial (no BLAS), the numeric factorisation, downdates and
+// forward solves are sequential, and the backward pass runs independent subtrees
+// of the elimination tree on the OpenMP threads with each column's sum in a
+// fixed order, so the same matrix gives the same bits on every run, layout and
+// thread count.
 #pragma once
 
 #include <cstdint>
@@ -30,7 +32,7 @@ struct SparseLdlSize {
   std::int64_t n = 0;                   // unknowns
   std::int64_t factor_nonzeros = 0;     // nnz(L) including the diagonal D
   double flops = 0;                     // of one numeric factorisation (CHOLMOD's LL' count)
-  std::int64_t factor_bytes = 0;        // the numeric factor (values, row indices, column arrays)
+  std::int64_t factor_bytes = 0;        // the numeric factor (values, row indices, column arrays) and its copy in backward-pass order
   std::int64_t workspace_bytes = 0;     // update/solve workspace held between events
   std::int64_t factorize_peak_bytes = 0;  // transient during a factorisation (permuted copy of A)
 };
@@ -72,6 +74,9 @@ class SparseLdlFactor {
   void solveKept(double* x);
   // x = (L·D·L')^-1 b for another b (x and b may not alias); the kept one stays.
   void solve(const double* b, double* x);
+  // Subtrees of the elimination tree that the last backward pass ran as tasks
+  // of their own (0: it ran on one thread).
+  std::int64_t lastBackwardTasks() const;
 
  private:
   struct Impl;
