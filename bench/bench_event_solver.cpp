@@ -20,7 +20,6 @@
 //   factorize_seconds      one numeric factorisation; downdate_/backward_/
 //                          check_s_per_event: where an event's time goes
 #include <benchmark/benchmark.h>
-#include <omp.h>
 #include <fstream>
 #include <sstream>
 #include <string>
@@ -56,10 +55,7 @@ double peakResidentBytes() {
 
 template <class L>
 void BM_EventSolve(benchmark::State& state) {
-  // As `perigrain run` does for the event solver: the loop's thread count
-  // (EventOptions::threads) before any parallel region, so that the OpenMP pool
-  // is no larger than its teams.
-  omp_set_num_threads(EventOptions{}.threads);
+  // On the process's OpenMP threads (OMP_NUM_THREADS), as `perigrain run`.
   resetPeakResidentSet();
   const int side = static_cast<int>(state.range(0));
   const int events = static_cast<int>(state.range(1));

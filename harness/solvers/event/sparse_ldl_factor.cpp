@@ -110,8 +110,9 @@ struct SparseLdlFactor::Impl {
   bool postordered = false;
   // L's values once more, in the order the backward pass reads them (one
   // forward stream through memory; CHOLMOD's columns lie in the opposite
-  // order), kept current column by column after every downdate.
-  std::vector<double> ordered_values;
+  // order), a supernode copied again when a factorisation or downdate changed it.
+  mutable std::vector<double> ordered_values;
+  mutable std::vector<char> super_changed;  // the copy of this supernode is stale
   std::vector<std::int64_t> super_offset, column_below_at, column_pivot_at;
   std::vector<int> column_super;             // supernode of each column
   std::vector<int> pattern_lp, pattern_nz;  // where the schedule found each column
@@ -135,8 +136,8 @@ struct SparseLdlFactor::Impl {
   void backward(cholmod_dense* y, double* x);
   void buildSchedule();
   void backwardSupernode(int s, const double* y, double* x, double* gathered) const;
-  void copyColumn(int j);
-  void copyAllColumns();
+  void copyColumn(int j) const;
+  void markAllChanged();
   int super_of_column(int j) const { return column_super[j]; }
   void backwardSubtree(int top, const double* y, double* x, std::int64_t cutoff) const;
   double pivot(int j) const {
@@ -238,7 +239,7 @@ void SparseLdlFactor::factorize(const double* values) {
   m.require(ok != 0, "numeric factorisation");
   if (m.factor->is_super || m.factor->is_ll)
     throw std::logic_error("sparse LDL' factor: CHOLMOD did not return a simplicial LDL' factor");
-  m.copyAllColumns();
+  m.markAllChanged();
   m.has_rhs = false;
 }
 
@@ -290,7 +291,9 @@ double fixedOrderDot(const double* a, const double* b, int count) {
 }  // namespace
 
 // One supernode S = columns j0..j1 of L'·x = D^-1·y, from the copy of its
-// values in backward-pass order (see copyColumn): x_R of the rows R below S
+// values in backward-pass order (see copyColumn; a supernode whose values a
+// factorisation or downdate changed is copied first, by the thread that then
+// reads it, while the values pass through its cache): x_R of the rows R below S
 // gathered once, every column's sum over R (columns j0..j1, one contiguous dot
 // product each), then the triangle within S, last column first.
 void SparseLdlFactor::Impl::backwardSupernode(int s, const double* y, double* x, double* gathered) const {
@@ -298,6 +301,10 @@ void SparseLdlFactor::Impl::backwardSupernode(int s, const double* y, double* x,
   const int* li = static_cast<const int*>(factor->i);
   const int j0 = super_start[s], j1 = super_start[s + 1] - 1;
   const int below = super_below[s];
+  if (super_changed[s]) {
+    for (int j = j0; j <= j1; ++j) copyColumn(j);
+    super_changed[s] = 0;
+  }
   const int* rows = li + lp[j1] + 1;
   for (int t = 0; t < below; ++t) gathered[t] = x[rows[t]];
   double* sums = gathered + below;
@@ -424,6 +431,7 @@ void SparseLdlFactor::Impl::buildSchedule() {
     }
   }
   ordered_values.assign(static_cast<std::size_t>(at), 0.0);
+  super_changed.assign(ns, 1);
   column_super = std::move(super_of);
   workspace.assign(std::max(1, omp_get_max_threads()), std::vector<double>(widest));
   pattern_lp.assign(lp, lp + n);
@@ -433,7 +441,7 @@ void SparseLdlFactor::Impl::buildSchedule() {
 
 // Column j's values into the backward pass's copy: pivot and the rows within
 // its supernode, then the rows below it.
-void SparseLdlFactor::Impl::copyColumn(int j) {
+void SparseLdlFactor::Impl::copyColumn(int j) const {
   const double* lx = static_cast<const double*>(factor->x) + static_cast<const int*>(factor->p)[j];
   const int within = super_start[super_of_column(j) + 1] - 1 - j;
   const int count = static_cast<const int*>(factor->nz)[j];
@@ -441,9 +449,9 @@ void SparseLdlFactor::Impl::copyColumn(int j) {
   std::copy(lx + 1 + within, lx + count, ordered_values.data() + column_below_at[j]);
 }
 
-void SparseLdlFactor::Impl::copyAllColumns() {
+void SparseLdlFactor::Impl::markAllChanged() {
   if (super_start.empty()) buildSchedule();
-  for (int j = 0; j < n; ++j) copyColumn(j);
+  std::fill(super_changed.begin(), super_changed.end(), 1);
 }
 
 void SparseLdlFactor::Impl::backward(cholmod_dense* y, double* x) {
@@ -460,12 +468,17 @@ void SparseLdlFactor::Impl::backward(cholmod_dense* y, double* x) {
   const int ns = static_cast<int>(super_start.size()) - 1;
   backward_tasks = 0;
   if (threads > 1 && postordered && total > 4 * cutoff) {
+    // The main tree's root on the calling thread: the top separators, which
+    // every downdate (on this thread) changes, stay in its cache.
 #pragma omp parallel default(shared)
-#pragma omp single
-    for (auto it = roots.rbegin(); it != roots.rend(); ++it) {
-      const int r = *it;
+#pragma omp master
+    {
+      for (std::size_t k = 0; k + 1 < roots.size(); ++k) {
+        const int r = roots[k];
 #pragma omp task firstprivate(r) default(shared)
-      backwardSubtree(r, yv, v, cutoff);
+        backwardSubtree(r, yv, v, cutoff);
+      }
+      backwardSubtree(roots.back(), yv, v, cutoff);
     }
   } else {
     double* gathered = workspace[0].data();
@@ -522,7 +535,7 @@ SparseLdlDowndate SparseLdlFactor::downdate(const int* rows, const double* value
     if (!r.ok) continue;
     if (lp[j] != m.pattern_lp[j] || lnz[j] != m.pattern_nz[j])
       throw std::logic_error("sparse LDL' factor: a downdate moved a column of the factor");
-    m.copyColumn(j);
+    m.super_changed[m.column_super[j]] = 1;
     const double d = m.pivot(j);
     if (!(d > 0.0) || !std::isfinite(d)) {
       r.ok = false;
