@@ -291,9 +291,7 @@ double fixedOrderDot(const double* a, const double* b, int count) {
 }  // namespace
 
 // One supernode S = columns j0..j1 of L'·x = D^-1·y, from the copy of its
-// values in backward-pass order (see copyColumn; a supernode whose values a
-// factorisation or downdate changed is copied first, by the thread that then
-// reads it, while the values pass through its cache): x_R of the rows R below S
+// values in backward-pass order (see copyColumn): x_R of the rows R below S
 // gathered once, every column's sum over R (columns j0..j1, one contiguous dot
 // product each), then the triangle within S, last column first.
 void SparseLdlFactor::Impl::backwardSupernode(int s, const double* y, double* x, double* gathered) const {
@@ -301,10 +299,6 @@ void SparseLdlFactor::Impl::backwardSupernode(int s, const double* y, double* x,
   const int* li = static_cast<const int*>(factor->i);
   const int j0 = super_start[s], j1 = super_start[s + 1] - 1;
   const int below = super_below[s];
-  if (super_changed[s]) {
-    for (int j = j0; j <= j1; ++j) copyColumn(j);
-    super_changed[s] = 0;
-  }
   const int* rows = li + lp[j1] + 1;
   for (int t = 0; t < below; ++t) gathered[t] = x[rows[t]];
   double* sums = gathered + below;
@@ -467,6 +461,14 @@ void SparseLdlFactor::Impl::backward(cholmod_dense* y, double* x) {
   const std::int64_t cutoff = std::max<std::int64_t>(total / (16 * threads), 1 << 14);
   const int ns = static_cast<int>(super_start.size()) - 1;
   backward_tasks = 0;
+  // The supernodes a factorisation or downdate changed, copied by this thread,
+  // which wrote them and still holds them in its cache: copied by another, they
+  // would move to its core and back for the next downdate.
+  for (int s = 0; s < ns; ++s)
+    if (super_changed[s]) {
+      for (int j = super_start[s]; j < super_start[s + 1]; ++j) copyColumn(j);
+      super_changed[s] = 0;
+    }
   if (threads > 1 && postordered && total > 4 * cutoff) {
     // The main tree's root on the calling thread: the top separators, which
     // every downdate (on this thread) changes, stay in its cache.
