@@ -111,8 +111,11 @@ struct SparseLdlFactor::Impl {
   // L's values once more, in the order the backward pass reads them (one
   // forward stream through memory; CHOLMOD's columns lie in the opposite
   // order), a supernode copied again when a factorisation or downdate changed it.
-  mutable std::vector<double> ordered_values;
-  mutable std::vector<char> super_changed;  // the copy of this supernode is stale
+  std::vector<double> ordered_values;
+  std::vector<char> super_changed;         // since the last backward pass
+  std::vector<char> super_changed_before;  // between the two passes before
+  std::vector<char> super_in_place;        // the pass reads it from CHOLMOD's columns
+  mutable std::vector<char> super_thread;  // the last pass ran it on the calling thread (0) or another (1)
   std::vector<std::int64_t> super_offset, column_below_at, column_pivot_at;
   std::vector<int> column_super;             // supernode of each column
   std::vector<int> pattern_lp, pattern_nz;  // where the schedule found each column
@@ -136,8 +139,9 @@ struct SparseLdlFactor::Impl {
   void backward(cholmod_dense* y, double* x);
   void buildSchedule();
   void backwardSupernode(int s, const double* y, double* x, double* gathered) const;
-  void copyColumn(int j) const;
+  void copyColumn(int j);
   void markAllChanged();
+  void refreshCopy();
   int super_of_column(int j) const { return column_super[j]; }
   void backwardSubtree(int top, const double* y, double* x, std::int64_t cutoff) const;
   double pivot(int j) const {
@@ -302,12 +306,17 @@ void SparseLdlFactor::Impl::backwardSupernode(int s, const double* y, double* x,
   const int* rows = li + lp[j1] + 1;
   for (int t = 0; t < below; ++t) gathered[t] = x[rows[t]];
   double* sums = gathered + below;
-  const double* v = ordered_values.data() + super_offset[s];
-  for (int j = j0; j <= j1; ++j, v += below) sums[j - j0] = fixedOrderDot(v, gathered, below);
+  // The same values, hence the same bits, from the copy or in place.
+  const double* lx = static_cast<const double*>(factor->x);
+  const bool in_place = super_in_place[s];
+  super_thread[s] = static_cast<char>(std::min(omp_get_thread_num(), 1));
+  for (int j = j0; j <= j1; ++j) {
+    const double* v = in_place ? lx + lp[j] + 1 + (j1 - j) : ordered_values.data() + column_below_at[j];
+    sums[j - j0] = fixedOrderDot(v, gathered, below);
+  }
   for (int j = j1; j >= j0; --j) {
-    const int within = j1 - j;
-    x[j] = y[j] / v[0] - (sums[j - j0] + fixedOrderDot(v + 1, x + j + 1, within));
-    v += 1 + within;
+    const double* v = in_place ? lx + lp[j] : ordered_values.data() + column_pivot_at[j];
+    x[j] = y[j] / v[0] - (sums[j - j0] + fixedOrderDot(v + 1, x + j + 1, j1 - j));
   }
 }
 
@@ -426,6 +435,9 @@ void SparseLdlFactor::Impl::buildSchedule() {
   }
   ordered_values.assign(static_cast<std::size_t>(at), 0.0);
   super_changed.assign(ns, 1);
+  super_changed_before.assign(ns, 0);
+  super_in_place.assign(ns, 0);
+  super_thread.assign(ns, 0);
   column_super = std::move(super_of);
   workspace.assign(std::max(1, omp_get_max_threads()), std::vector<double>(widest));
   pattern_lp.assign(lp, lp + n);
@@ -435,7 +447,7 @@ void SparseLdlFactor::Impl::buildSchedule() {
 
 // Column j's values into the backward pass's copy: pivot and the rows within
 // its supernode, then the rows below it.
-void SparseLdlFactor::Impl::copyColumn(int j) const {
+void SparseLdlFactor::Impl::copyColumn(int j) {
   const double* lx = static_cast<const double*>(factor->x) + static_cast<const int*>(factor->p)[j];
   const int within = super_start[super_of_column(j) + 1] - 1 - j;
   const int count = static_cast<const int*>(factor->nz)[j];
@@ -446,6 +458,30 @@ void SparseLdlFactor::Impl::copyColumn(int j) const {
 void SparseLdlFactor::Impl::markAllChanged() {
   if (super_start.empty()) buildSchedule();
   std::fill(super_changed.begin(), super_changed.end(), 1);
+  std::fill(super_changed_before.begin(), super_changed_before.end(), 0);  // a new factor: copy it all
+}
+
+// Before a backward pass: the supernodes that a factorisation or downdate
+// changed since the last pass are copied into the pass's order, except those
+// changed before that pass too (the top separators, on every downdate's path):
+// copied each time, they cost more than they save, so the pass reads them in
+// place until they stop changing, if the last pass ran them on this thread
+// too. Copied by this thread, which wrote them and still holds them in its
+// cache: read or copied by another, they would move to its core and back for
+// the next downdate.
+void SparseLdlFactor::Impl::refreshCopy() {
+  const int ns = static_cast<int>(super_start.size()) - 1;
+  for (int s = 0; s < ns; ++s) {
+    const bool changed = super_changed[s];
+    if (changed && super_changed_before[s] && super_thread[s] == 0) {
+      super_in_place[s] = 1;
+    } else if (changed || super_in_place[s]) {
+      for (int j = super_start[s]; j < super_start[s + 1]; ++j) copyColumn(j);
+      super_in_place[s] = 0;
+    }
+    super_changed_before[s] = changed;
+    super_changed[s] = 0;
+  }
 }
 
 void SparseLdlFactor::Impl::backward(cholmod_dense* y, double* x) {
@@ -461,14 +497,7 @@ void SparseLdlFactor::Impl::backward(cholmod_dense* y, double* x) {
   const std::int64_t cutoff = std::max<std::int64_t>(total / (16 * threads), 1 << 14);
   const int ns = static_cast<int>(super_start.size()) - 1;
   backward_tasks = 0;
-  // The supernodes a factorisation or downdate changed, copied by this thread,
-  // which wrote them and still holds them in its cache: copied by another, they
-  // would move to its core and back for the next downdate.
-  for (int s = 0; s < ns; ++s)
-    if (super_changed[s]) {
-      for (int j = super_start[s]; j < super_start[s + 1]; ++j) copyColumn(j);
-      super_changed[s] = 0;
-    }
+  refreshCopy();
   if (threads > 1 && postordered && total > 4 * cutoff) {
     // The main tree's root on the calling thread: the top separators, which
     // every downdate (on this thread) changes, stay in its cache.
