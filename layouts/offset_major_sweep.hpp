@@ -32,9 +32,12 @@
 // that keeps oy_f + 2 rows of forward offset f (what the partners still read).
 // The box alone decides what is computed and written, never the order in which
 // a node sums its bonds, so the result does not depend on the thread count or
-// the strip width. Each row and forward offset is cut into segments whose bonds
-// share one class (one classify call on the inputs all of them have) and are all
-// intact, or not: each takes a lean loop variant (LoopKind).
+// the strip width. A row and forward offset whose classes change only a few
+// times is cut into runs of one class (one classify call on the inputs all their
+// bonds have); any other takes a class per bond (one vectorised classify loop,
+// selects in the loop), so that it stays one loop. Both are cut again into
+// segments whose bonds are all intact, or not: each takes a lean loop variant
+// (LoopKind).
 //
 // Damage bookkeeping is BreakLog::record (kernel/kernel_view.hpp) at the one
 // evaluation: each end that lies in the box counts the bond; the slot is
@@ -173,10 +176,12 @@ class OffsetMajorSweep {
 
  private:
   using Segment = StencilSweepSegment;
-  // A block of 64 owners with this many changes of class or more takes a class
-  // per bond (a vectorised classify loop and selects) instead of short loops;
-  // measured on 36-node grains: 2 -> 1.49, 4 -> 1.58, 8 -> 1.73 ns per bond.
-  static constexpr int kMaxRunsPerBlock = 2;
+  // A row and offset with at most this many class cuts, all kStateBlock apart,
+  // takes one loop per run; any other takes a class per bond over the whole row
+  // in one loop. Runs of grain-scale length cost more than the selects: each loop
+  // ends in a scalar remainder (homogeneous rows cut into runs of 16, 19, 32
+  // owners: 0.82, 0.98, 0.71 against 0.65 ns per bond uncut, under load).
+  static constexpr int kMaxSparseCuts = 4;
 
   template <class T>
   static T* grown(std::vector<T>& v, std::size_t n) {
@@ -372,19 +377,23 @@ class OffsetMajorSweep {
 
   // Fills segs_ for row ly, forward index f (owners jrow + [0, n)) and returns
   // their number; also intact_ (lanes of blocks with a broken or absent bond)
-  // and cls_ (blocks with per-bond classes).
+  // and cls_ (rows with per-bond classes).
   int segment(int ly, int f, std::size_t jrow, int n) {
-    const int ncut = classCuts(ly, f, n);
     nseg_ = 0;
     // Few, far apart cuts (a homogeneous row: none, or one where the partners
     // leave the grid): one class per run and the state bits a word at a time;
-    // only blocks with a broken or absent bond expand their lanes.
-    bool sparse = ncut <= 4;
+    // only blocks with a broken or absent bond expand their lanes. Two rows with
+    // more than 2·kMaxSparseCuts changes of (phase, grain) between them (their
+    // box columns and the reach either side) are taken per bond without merging
+    // their cuts: exact either way, and the merge is the costlier part then.
+    bool sparse = changes(ly)[0] + changes(ly + plan_.oy[f])[0] <= 2 * kMaxSparseCuts;
+    const int ncut = sparse ? classCuts(ly, f, n) : 0;
+    sparse = sparse && ncut <= kMaxSparseCuts;
     for (int c = 1; c < ncut && sparse; ++c) sparse = cuts_[c] - cuts_[c - 1] >= kStateBlock;
     if (sparse)
       segmentSparse(f, jrow, n, ncut);
     else
-      segmentDense(f, jrow, n);
+      segmentPerBond(f, jrow, n);
     return nseg_;
   }
 
@@ -458,32 +467,14 @@ class OffsetMajorSweep {
     }
   }
 
-  void segmentDense(int f, std::size_t jrow, int n) {
-    int q = 0;         // next cut
-    int run_cls = -1;  // class of the run that holds the current column (-1: not known)
+  // Classes that change often along the row: a class per bond for the whole row
+  // (one vectorised classify loop), so that the row stays one loop (as many
+  // segments as intact / not-intact stretches).
+  void segmentPerBond(int f, std::size_t jrow, int n) {
+    classifyEach(jrow, plan_.delta[f], n, cls_);
     for (int w = 0; w < n; w += kStateBlock) {
       BlockBits block = blockBits(f, jrow, w, n);
-      const int m = block.m;
-      if (cuts_[q] == w) {  // a run starts with the block
-        run_cls = -1;
-        ++q;
-      }
-      int q1 = q;
-      while (cuts_[q1] < w + m) ++q1;
-      if (q1 - q >= kMaxRunsPerBlock) {  // (phase, grain) changes often here: a class per bond
-        classifyEach(jrow + w, plan_.delta[f], m, cls_ + w);
-        append(w, w + m, -1, allIntact(block, 0, m));
-        run_cls = -1;
-      } else {
-        for (int a = w; q <= q1; ++q) {  // runs [a, cuts_[q]) inside the block; the last ends with it
-          const int b = q < q1 ? cuts_[q] : w + m;
-          if (run_cls < 0) run_cls = v_.classOf(jrow + a, partnerOf(jrow + a, f));
-          append(a, b, run_cls, allIntact(block, a - w, b - w));
-          if (q < q1) run_cls = -1;
-          a = b;
-        }
-      }
-      q = q1;
+      append(w, w + block.m, -1, allIntact(block, 0, block.m));
     }
   }
 
