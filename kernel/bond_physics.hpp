@@ -44,7 +44,8 @@ inline double toughness(double E, double G) { return std::sqrt(E * G); }
 constexpr double deformedComponent(double xi, double u_i, double u_j) { return xi + (u_j - u_i); }
 
 // Deformed bond length r = |xi + eta|, from the deformed bond vector y = xi + eta.
-inline double deformedLength(double yx, double yy) { return std::sqrt(std::fma(yx, yx, yy * yy)); }
+// Always inlined, like bondResponse: a call left inside a sweep loop keeps it scalar.
+[[gnu::always_inline]] inline double deformedLength(double yx, double yy) { return std::sqrt(std::fma(yx, yx, yy * yy)); }
 
 // Eq. 2: s = (|xi + eta| - |xi|)/|xi|, as (r - |xi|)·(1/|xi|). |xi| is computed by
 // deformedLength() of the reference vector itself (HorizonStencil::length), so an

@@ -46,6 +46,7 @@
 #pragma once
 #include <algorithm>
 #include <array>
+#include <bit>
 #include <cstddef>
 #include <cstdint>
 #include <cstring>
@@ -114,14 +115,15 @@ inline constexpr auto kNibbleLanes = [] {
 // time so that each variant is a lean vectorised loop.
 struct LoopKind {
   bool evaluate = false;    // evaluates the forward bonds j -> j + xi_f of row ly...
-  bool one_class = false;   //   ...which all have one class (else a class per bond)
+  bool one_class = false;   //   ...which all have one class (else a class per bond)...
+  bool three_classes = false;  //   ...and inter-grain bonds have the interface's k and s0
   bool all_intact = false;  //   ...which are all intact (else an intact bit per bond)
   bool accumulate = false;  // sums k = 2f, 2f + 1 into the nodes of row ly - 1...
   int negated = 0;          //   ...the first `negated` of the two reading y negated (backward k)
   bool first = false;       //   ...starting each sum at +0.0 (f == 0)
 };
-inline constexpr LoopKind evaluating(bool one_class, bool all_intact) {
-  return {.evaluate = true, .one_class = one_class, .all_intact = all_intact};
+inline constexpr LoopKind evaluating(bool one_class, bool all_intact, bool three_classes = false) {
+  return {.evaluate = true, .one_class = one_class, .three_classes = three_classes, .all_intact = all_intact};
 }
 inline constexpr LoopKind summing(LoopKind kind, int negated, bool first) {
   kind.accumulate = true;
@@ -159,6 +161,12 @@ class OffsetMajorSweep {
     cls_ = grown(scratch.cls, cols);
     segs_ = grown(scratch.segs, cols);
     cuts_ = grown(scratch.cuts, cols);
+    // Inter-grain bonds take the interface's values unless overridden
+    // (kernel/materials.hpp): then the per-bond loops select among three
+    // constants, one select less per constant (BM_ForceAndDamage<GridStencilLayout,
+    // Grains>/n:700, one thread, under load: 0.86 against 0.98 ns per bond).
+    const auto same = [](double a, double b) { return std::bit_cast<std::uint64_t>(a) == std::bit_cast<std::uint64_t>(b); };
+    inter_grain_as_interface_ = same(v.k_of_class[3], v.k_of_class[2]) && same(v.s0_of_class[3], v.s0_of_class[2]);
   }
 
   void run() {
@@ -358,8 +366,12 @@ class OffsetMajorSweep {
         any_break = sg.all_intact ? loopOver<evaluating(true, true), kAccumulate>(st, m, negs, f == 0)
                                   : loopOver<evaluating(true, false), kAccumulate>(st, m, negs, f == 0);
       } else {
-        any_break = sg.all_intact ? loopOver<evaluating(false, true), kAccumulate>(st, m, negs, f == 0)
-                                  : loopOver<evaluating(false, false), kAccumulate>(st, m, negs, f == 0);
+        if (inter_grain_as_interface_)
+          any_break = sg.all_intact ? loopOver<evaluating(false, true, true), kAccumulate>(st, m, negs, f == 0)
+                                    : loopOver<evaluating(false, false, true), kAccumulate>(st, m, negs, f == 0);
+        else
+          any_break = sg.all_intact ? loopOver<evaluating(false, true), kAccumulate>(st, m, negs, f == 0)
+                                    : loopOver<evaluating(false, false), kAccumulate>(st, m, negs, f == 0);
       }
       if (any_break) [[unlikely]]
         recordBreaks(f, ly, jrow, w, m);
@@ -489,11 +501,14 @@ class OffsetMajorSweep {
       cls[t] = static_cast<std::int32_t>(BondPhysics::classify(phj[t], grj[t], phj[t + d], grj[t + d]));
   }
 
+  // loopOver and loop are always inlined: with the per-bond variants gcc
+  // otherwise leaves some loops out of line (and the one-class loop slower,
+  // 0.69 against 0.63 ns per bond on the homogeneous sample, under load).
   // The loop variant for the accumulation's sign pattern: negs = how many of
   // k = 2f, 2f + 1 are backward; f == 0 (negs == 2) starts each node's sums at
   // +0.0, as the visitor's zeroed fx.
   template <LoopKind kKind, bool kAccumulate>
-  std::uint64_t loopOver(const Step& st, int m, int negs, bool first) {
+  [[gnu::always_inline]] std::uint64_t loopOver(const Step& st, int m, int negs, bool first) {
     if constexpr (!kAccumulate) {
       return loop<kKind>(st, m);
     } else {
@@ -504,7 +519,7 @@ class OffsetMajorSweep {
   }
 
   template <LoopKind kKind>
-  std::uint64_t loop(const Step& st, int m) {
+  [[gnu::always_inline]] std::uint64_t loop(const Step& st, int m) {
     static_assert(kBondClassCount == 4, "the class -> (k, s0) selects below list every class");
     const double k0 = v_.k_of_class[0], k1 = v_.k_of_class[1], k2 = v_.k_of_class[2], k3 = v_.k_of_class[3];
     const double q0 = v_.s0_of_class[0], q1 = v_.s0_of_class[1], q2 = v_.s0_of_class[2], q3 = v_.s0_of_class[3];
@@ -532,10 +547,16 @@ class OffsetMajorSweep {
         const double yx = deformedComponent(st.xx, ux[t], ux[t + d]);
         const double yy = deformedComponent(st.xy, uy[t], uy[t + d]);
         double kc = st.kc, s0c = st.s0c;
-        if constexpr (!kKind.one_class) {  // k_of_class[c], s0_of_class[c], as selects
+        if constexpr (!kKind.one_class) {  // k_of_class[c], s0_of_class[c], as selects on c's two bits
           const std::int32_t c = cls[t];
-          kc = c == 0 ? k0 : c == 1 ? k1 : c == 2 ? k2 : k3;
-          s0c = c == 0 ? q0 : c == 1 ? q1 : c == 2 ? q2 : q3;
+          const bool b0 = (c & 1) != 0, b1 = (c & 2) != 0;
+          if constexpr (kKind.three_classes) {  // classes 2 and 3 share their constants: one select less
+            kc = b1 ? k2 : (b0 ? k1 : k0);
+            s0c = b1 ? q2 : (b0 ? q1 : q0);
+          } else {
+            kc = b1 ? (b0 ? k3 : k2) : (b0 ? k1 : k0);
+            s0c = b1 ? (b0 ? q3 : q2) : (b0 ? q1 : q0);
+          }
         }
         const BondResponse b = bondResponse(yx, yy, st.l0, st.il0, kc);
         // sweptBond as bitwise masks, not short-circuit: the (possibly trapping)
@@ -571,6 +592,7 @@ class OffsetMajorSweep {
   NodeBox box_;
   BreakLog& log_;
   int F_ = 0, reach_ = 0, col0_ = 0, width_ = 0, base_row_ = 0, nseg_ = 0;
+  bool inter_grain_as_interface_ = false;
   std::array<int, SweepPlan::kMaxForward> ring_depth_{};
   std::array<std::size_t, SweepPlan::kMaxForward> ring_off_{};
   double* ring_ = nullptr;

@@ -42,7 +42,9 @@ struct Sample {
 // Disks of grain phase that overlap (inter-grain bonds), holes, a notch, and
 // garbage (NaN) displacements on every void node: the sweep evaluates absent
 // bonds too and must drop them exactly as the visitor skips them.
-Sample makeSample(double m, int nx, int ny, bool halo, std::uint64_t seed) {
+// inter_grain: materials whose inter-grain bonds have their own k and s0, not
+// the interface's (the per-bond loops then select among all four classes).
+Sample makeSample(double m, int nx, int ny, bool halo, std::uint64_t seed, bool inter_grain = false) {
   const double dx = 0.05;
   HorizonStencil h(m, dx);
   const int g = h.ghostWidth();
@@ -69,7 +71,9 @@ Sample makeSample(double m, int nx, int ny, bool halo, std::uint64_t seed) {
         }
       if (uniform() < 0.01) nodes.phase[i] = kPhaseVoid;
     }
-  BondPhysics physics(testing::testMaterials(0.5, 2.0), dx, h.horizon());
+  MaterialModel materials = testing::testMaterials(0.5, 2.0);
+  if (inter_grain) materials.inter_grain = PairOverride{0.8, 0.6e-4};
+  BondPhysics physics(materials, dx, h.horizon());
   Notch notch{(sd.x0 + 0.3 * nx) * dx, (sd.y0 + 0.5 * ny) * dx};
   return {sd, h, std::move(nodes), notch, std::move(physics)};
 }
@@ -182,9 +186,9 @@ void expectPassIdentical(const Sample& s, const Layout& layout, const BondState&
 }
 
 template <class Layout>
-void everyBox(double m) {
+void everyBox(double m, bool inter_grain = false) {
   for (bool halo : {false, true}) {
-    Sample s = makeSample(m, 70, 40, halo, 11 + static_cast<std::uint64_t>(4 * m) + halo);
+    Sample s = makeSample(m, 70, 40, halo, 11 + static_cast<std::uint64_t>(4 * m) + halo, inter_grain);
     perturb(s, 5 + halo);
     const Layout layout = makeLayout<Layout>(s);
     const BondState start = initialState(layout, s, 3);
@@ -215,6 +219,16 @@ INSTANTIATE_TEST_SUITE_P(HorizonFactors, StencilFast, ::testing::Values(3.0, 2.5
 // word; the mask sweep took 64/W = 0 owners per word and stopped on a division
 // by zero (SIGFPE) at the first block with a broken or absent bond.
 TEST(StencilFastPasses, MaskWiderThanOneWordMatchesGenericVisitor) { everyBox<HorizonMaskLayout>(7.0); }
+
+// Inter-grain bonds with their own constants (a per-pair override): the sweep
+// cannot fold them into the interface class.
+TEST(StencilFastPasses, InterGrainOverrideMatchesGenericVisitor) {
+  Sample s = makeSample(3.0, 10, 10, false, 1, true);
+  ASSERT_NE(s.physics.constants(BondClass::InterGrain).k, s.physics.constants(BondClass::Interface).k);
+  ASSERT_NE(s.physics.constants(BondClass::InterGrain).s0, s.physics.constants(BondClass::Interface).s0);
+  everyBox<GridStencilLayout>(3.0, true);
+  everyBox<HorizonMaskLayout>(3.0, true);
+}
 
 // Several passes in a row on the same fields: damage accumulates and broken
 // bonds stay broken the same way on both paths.
