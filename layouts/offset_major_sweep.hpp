@@ -32,9 +32,12 @@
 // that keeps oy_f + 2 rows of forward offset f (what the partners still read).
 // The box alone decides what is computed and written, never the order in which
 // a node sums its bonds, so the result does not depend on the thread count or
-// the strip width. Each row and forward offset is cut into segments whose bonds
-// share one class (one classify call on the inputs all of them have) and are all
-// intact, or not: each takes a lean loop variant (LoopKind).
+// the strip width. A row and forward offset whose classes change only a few
+// times is cut into runs of one class (one classify call on the inputs all their
+// bonds have); any other takes a class per bond (one vectorised classify loop,
+// selects in the loop), so that it stays one loop. Both are cut again into
+// segments whose bonds are all intact, or not: each takes a lean loop variant
+// (LoopKind).
 //
 // Damage bookkeeping is BreakLog::record (kernel/kernel_view.hpp) at the one
 // evaluation: each end that lies in the box counts the bond; the slot is
@@ -43,6 +46,7 @@
 #pragma once
 #include <algorithm>
 #include <array>
+#include <bit>
 #include <cstddef>
 #include <cstdint>
 #include <cstring>
@@ -111,14 +115,15 @@ inline constexpr auto kNibbleLanes = [] {
 // time so that each variant is a lean vectorised loop.
 struct LoopKind {
   bool evaluate = false;    // evaluates the forward bonds j -> j + xi_f of row ly...
-  bool one_class = false;   //   ...which all have one class (else a class per bond)
+  bool one_class = false;   //   ...which all have one class (else a class per bond)...
+  bool three_classes = false;  //   ...and inter-grain bonds have the interface's k and s0
   bool all_intact = false;  //   ...which are all intact (else an intact bit per bond)
   bool accumulate = false;  // sums k = 2f, 2f + 1 into the nodes of row ly - 1...
   int negated = 0;          //   ...the first `negated` of the two reading y negated (backward k)
   bool first = false;       //   ...starting each sum at +0.0 (f == 0)
 };
-inline constexpr LoopKind evaluating(bool one_class, bool all_intact) {
-  return {.evaluate = true, .one_class = one_class, .all_intact = all_intact};
+inline constexpr LoopKind evaluating(bool one_class, bool all_intact, bool three_classes = false) {
+  return {.evaluate = true, .one_class = one_class, .three_classes = three_classes, .all_intact = all_intact};
 }
 inline constexpr LoopKind summing(LoopKind kind, int negated, bool first) {
   kind.accumulate = true;
@@ -156,6 +161,12 @@ class OffsetMajorSweep {
     cls_ = grown(scratch.cls, cols);
     segs_ = grown(scratch.segs, cols);
     cuts_ = grown(scratch.cuts, cols);
+    // Inter-grain bonds take the interface's values unless overridden
+    // (kernel/materials.hpp): then the per-bond loops select among three
+    // constants, one select less per constant (BM_ForceAndDamage<GridStencilLayout,
+    // Grains>/n:700, one thread, under load: 0.86 against 0.98 ns per bond).
+    const auto same = [](double a, double b) { return std::bit_cast<std::uint64_t>(a) == std::bit_cast<std::uint64_t>(b); };
+    inter_grain_as_interface_ = same(v.k_of_class[3], v.k_of_class[2]) && same(v.s0_of_class[3], v.s0_of_class[2]);
   }
 
   void run() {
@@ -173,10 +184,12 @@ class OffsetMajorSweep {
 
  private:
   using Segment = StencilSweepSegment;
-  // A block of 64 owners with this many changes of class or more takes a class
-  // per bond (a vectorised classify loop and selects) instead of short loops;
-  // measured on 36-node grains: 2 -> 1.49, 4 -> 1.58, 8 -> 1.73 ns per bond.
-  static constexpr int kMaxRunsPerBlock = 2;
+  // A row and offset with at most this many class cuts, all kStateBlock apart,
+  // takes one loop per run; any other takes a class per bond over the whole row
+  // in one loop. Runs of grain-scale length cost more than the selects: each loop
+  // ends in a scalar remainder (homogeneous rows cut into runs of 16, 19, 32
+  // owners: 0.82, 0.98, 0.71 against 0.65 ns per bond uncut, under load).
+  static constexpr int kMaxSparseCuts = 4;
 
   template <class T>
   static T* grown(std::vector<T>& v, std::size_t n) {
@@ -353,8 +366,12 @@ class OffsetMajorSweep {
         any_break = sg.all_intact ? loopOver<evaluating(true, true), kAccumulate>(st, m, negs, f == 0)
                                   : loopOver<evaluating(true, false), kAccumulate>(st, m, negs, f == 0);
       } else {
-        any_break = sg.all_intact ? loopOver<evaluating(false, true), kAccumulate>(st, m, negs, f == 0)
-                                  : loopOver<evaluating(false, false), kAccumulate>(st, m, negs, f == 0);
+        if (inter_grain_as_interface_)
+          any_break = sg.all_intact ? loopOver<evaluating(false, true, true), kAccumulate>(st, m, negs, f == 0)
+                                    : loopOver<evaluating(false, false, true), kAccumulate>(st, m, negs, f == 0);
+        else
+          any_break = sg.all_intact ? loopOver<evaluating(false, true), kAccumulate>(st, m, negs, f == 0)
+                                    : loopOver<evaluating(false, false), kAccumulate>(st, m, negs, f == 0);
       }
       if (any_break) [[unlikely]]
         recordBreaks(f, ly, jrow, w, m);
@@ -372,19 +389,23 @@ class OffsetMajorSweep {
 
   // Fills segs_ for row ly, forward index f (owners jrow + [0, n)) and returns
   // their number; also intact_ (lanes of blocks with a broken or absent bond)
-  // and cls_ (blocks with per-bond classes).
+  // and cls_ (rows with per-bond classes).
   int segment(int ly, int f, std::size_t jrow, int n) {
-    const int ncut = classCuts(ly, f, n);
     nseg_ = 0;
     // Few, far apart cuts (a homogeneous row: none, or one where the partners
     // leave the grid): one class per run and the state bits a word at a time;
-    // only blocks with a broken or absent bond expand their lanes.
-    bool sparse = ncut <= 4;
+    // only blocks with a broken or absent bond expand their lanes. Two rows with
+    // more than 2·kMaxSparseCuts changes of (phase, grain) between them (their
+    // box columns and the reach either side) are taken per bond without merging
+    // their cuts: exact either way, and the merge is the costlier part then.
+    bool sparse = changes(ly)[0] + changes(ly + plan_.oy[f])[0] <= 2 * kMaxSparseCuts;
+    const int ncut = sparse ? classCuts(ly, f, n) : 0;
+    sparse = sparse && ncut <= kMaxSparseCuts;
     for (int c = 1; c < ncut && sparse; ++c) sparse = cuts_[c] - cuts_[c - 1] >= kStateBlock;
     if (sparse)
       segmentSparse(f, jrow, n, ncut);
     else
-      segmentDense(f, jrow, n);
+      segmentPerBond(f, jrow, n);
     return nseg_;
   }
 
@@ -458,32 +479,14 @@ class OffsetMajorSweep {
     }
   }
 
-  void segmentDense(int f, std::size_t jrow, int n) {
-    int q = 0;         // next cut
-    int run_cls = -1;  // class of the run that holds the current column (-1: not known)
+  // Classes that change often along the row: a class per bond for the whole row
+  // (one vectorised classify loop), so that the row stays one loop (as many
+  // segments as intact / not-intact stretches).
+  void segmentPerBond(int f, std::size_t jrow, int n) {
+    classifyEach(jrow, plan_.delta[f], n, cls_);
     for (int w = 0; w < n; w += kStateBlock) {
       BlockBits block = blockBits(f, jrow, w, n);
-      const int m = block.m;
-      if (cuts_[q] == w) {  // a run starts with the block
-        run_cls = -1;
-        ++q;
-      }
-      int q1 = q;
-      while (cuts_[q1] < w + m) ++q1;
-      if (q1 - q >= kMaxRunsPerBlock) {  // (phase, grain) changes often here: a class per bond
-        classifyEach(jrow + w, plan_.delta[f], m, cls_ + w);
-        append(w, w + m, -1, allIntact(block, 0, m));
-        run_cls = -1;
-      } else {
-        for (int a = w; q <= q1; ++q) {  // runs [a, cuts_[q]) inside the block; the last ends with it
-          const int b = q < q1 ? cuts_[q] : w + m;
-          if (run_cls < 0) run_cls = v_.classOf(jrow + a, partnerOf(jrow + a, f));
-          append(a, b, run_cls, allIntact(block, a - w, b - w));
-          if (q < q1) run_cls = -1;
-          a = b;
-        }
-      }
-      q = q1;
+      append(w, w + block.m, -1, allIntact(block, 0, block.m));
     }
   }
 
@@ -498,11 +501,14 @@ class OffsetMajorSweep {
       cls[t] = static_cast<std::int32_t>(BondPhysics::classify(phj[t], grj[t], phj[t + d], grj[t + d]));
   }
 
+  // loopOver and loop are always inlined: with the per-bond variants gcc
+  // otherwise leaves some loops out of line (and the one-class loop slower,
+  // 0.69 against 0.63 ns per bond on the homogeneous sample, under load).
   // The loop variant for the accumulation's sign pattern: negs = how many of
   // k = 2f, 2f + 1 are backward; f == 0 (negs == 2) starts each node's sums at
   // +0.0, as the visitor's zeroed fx.
   template <LoopKind kKind, bool kAccumulate>
-  std::uint64_t loopOver(const Step& st, int m, int negs, bool first) {
+  [[gnu::always_inline]] std::uint64_t loopOver(const Step& st, int m, int negs, bool first) {
     if constexpr (!kAccumulate) {
       return loop<kKind>(st, m);
     } else {
@@ -513,7 +519,7 @@ class OffsetMajorSweep {
   }
 
   template <LoopKind kKind>
-  std::uint64_t loop(const Step& st, int m) {
+  [[gnu::always_inline]] std::uint64_t loop(const Step& st, int m) {
     static_assert(kBondClassCount == 4, "the class -> (k, s0) selects below list every class");
     const double k0 = v_.k_of_class[0], k1 = v_.k_of_class[1], k2 = v_.k_of_class[2], k3 = v_.k_of_class[3];
     const double q0 = v_.s0_of_class[0], q1 = v_.s0_of_class[1], q2 = v_.s0_of_class[2], q3 = v_.s0_of_class[3];
@@ -541,10 +547,16 @@ class OffsetMajorSweep {
         const double yx = deformedComponent(st.xx, ux[t], ux[t + d]);
         const double yy = deformedComponent(st.xy, uy[t], uy[t + d]);
         double kc = st.kc, s0c = st.s0c;
-        if constexpr (!kKind.one_class) {  // k_of_class[c], s0_of_class[c], as selects
+        if constexpr (!kKind.one_class) {  // k_of_class[c], s0_of_class[c], as selects on c's two bits
           const std::int32_t c = cls[t];
-          kc = c == 0 ? k0 : c == 1 ? k1 : c == 2 ? k2 : k3;
-          s0c = c == 0 ? q0 : c == 1 ? q1 : c == 2 ? q2 : q3;
+          const bool b0 = (c & 1) != 0, b1 = (c & 2) != 0;
+          if constexpr (kKind.three_classes) {  // classes 2 and 3 share their constants: one select less
+            kc = b1 ? k2 : (b0 ? k1 : k0);
+            s0c = b1 ? q2 : (b0 ? q1 : q0);
+          } else {
+            kc = b1 ? (b0 ? k3 : k2) : (b0 ? k1 : k0);
+            s0c = b1 ? (b0 ? q3 : q2) : (b0 ? q1 : q0);
+          }
         }
         const BondResponse b = bondResponse(yx, yy, st.l0, st.il0, kc);
         // sweptBond as bitwise masks, not short-circuit: the (possibly trapping)
@@ -580,6 +592,7 @@ class OffsetMajorSweep {
   NodeBox box_;
   BreakLog& log_;
   int F_ = 0, reach_ = 0, col0_ = 0, width_ = 0, base_row_ = 0, nseg_ = 0;
+  bool inter_grain_as_interface_ = false;
   std::array<int, SweepPlan::kMaxForward> ring_depth_{};
   std::array<std::size_t, SweepPlan::kMaxForward> ring_off_{};
   double* ring_ = nullptr;
