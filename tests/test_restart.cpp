@@ -85,9 +85,11 @@ class Restart : public ::testing::Test {
 TEST_F(Restart, AfterSigkillWithAnotherLayoutAndThreadsIsBitwiseIdentical) {
   const fs::path ref = reference();
   const fs::path dir = work() / "killed";
-  // SIGKILL once two checkpoints exist (and a little later: mid-way between two).
+  // SIGKILL once two checkpoints exist (and a little later: mid-way between two;
+  // the whole run's physics takes ~0.3 s on an idle core, so a later kill could
+  // land after the run had removed its checkpoints, while it drew its figures).
   const ProcResult killed = run({"run", "scene.toml", "--quiet", "--out", dir.string()}, {},
-                                SignalPlan{SIGKILL, dir / "ckpt.prev.bin", 0.2});
+                                SignalPlan{SIGKILL, dir / "ckpt.prev.bin", 0.02});
   ASSERT_EQ(killed.term_signal, SIGKILL) << "the run ended before it was killed: " << killed.describe();
   ASSERT_TRUE(fs::exists(dir / "ckpt.bin"));
   const ProcResult r = run({"run", "--restart", dir.string(), "--layout", "csr"}, {{"OMP_NUM_THREADS", "2"}});
@@ -103,7 +105,7 @@ TEST_F(Restart, SigtermWritesACheckpointAndTheRunContinues) {
   const fs::path ref = reference();
   const fs::path dir = work() / "stopped";
   const ProcResult stopped = run({"run", "scene.toml", "--quiet", "--out", dir.string()}, {},
-                                 SignalPlan{SIGTERM, dir / "ckpt.bin", 0.1});
+                                 SignalPlan{SIGTERM, dir / "ckpt.bin", 0.02});
   ASSERT_EQ(stopped.exit_code, 128 + SIGTERM) << stopped.describe();
   ASSERT_TRUE(fs::exists(dir / "ckpt.bin"));
   const json s = readJson(dir / "summary.json");
@@ -365,7 +367,7 @@ TEST(SignalStop, EventSolverStopsCleanly) {
   fs::remove_all(root);
   writeFile(root / "scene.toml", kScene);
   const fs::path out = root / "out";
-  // 64 x 64 nodes: thousands of events (minutes), stopped half a second after its start.
+  // 64 x 64 nodes: thousands of events (seconds), stopped half a second after its start.
   const ProcResult r = runPerigrain({"run", "scene.toml", "--quiet", "--out", "out", "--set", "solver.method=event",
                                      "--set", "sample.width=8", "--set", "sample.height=8"},
                                     root, root / "capture", {}, 300, SignalPlan{SIGTERM, out / "fields.h5.partial", 0.5});
