@@ -246,6 +246,8 @@ struct EventLinearSystem::Impl {
 
   void pcg(const Eigen::Map<const Eigen::VectorXd>& b, Eigen::VectorXd& xe,
            const std::function<void(const double*, double*)>* matrix_free, CgStats& st, EventLinearTotals& totals);
+  // The solves' vectors live as long as the system: allocated per event, they
+  // were fresh pages every time (page faults, and the heap trimmed back after).
   Eigen::VectorXd solve_residual, solve_x, pcg_r, pcg_z, pcg_p, pcg_q;
 
   void precondition(const Eigen::VectorXd& r, Eigen::VectorXd& z) const {
@@ -367,8 +369,6 @@ CgStats EventLinearSystem::solve(const std::vector<double>& rhs, std::vector<dou
   const auto t0 = Clock::now();
   Eigen::Map<const Eigen::VectorXd> b(rhs.data(), n);
   Eigen::Map<Eigen::VectorXd> x(xv.data(), n);
-  // The solve's vectors live as long as the system: allocated per event, they
-  // were fresh pages every time (page faults, and the heap trimmed back after).
   Eigen::VectorXd& r = m.solve_residual;
   Eigen::VectorXd& xe = m.solve_x;
   r.resize(n);

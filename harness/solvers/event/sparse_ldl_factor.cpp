@@ -57,8 +57,9 @@ constexpr std::int64_t kWorkspaceBytesPerUnknown = 4 * 4 + 8 * kMaxRank + 3 * 8;
 // Column arrays of a simplicial factor (p, nz, next, prev, Perm, ColCount, IPerm),
 // of the symbolic copy kept for refactorisations (Perm, ColCount), and of the
 // backward pass (two positions in its copy, the supernode, p and nz as found,
-// its result; at most one supernode per column with eight entries each).
-constexpr std::int64_t kColumnBytesPerUnknown = 7 * 4 + 2 * 4 + (2 * 8 + 3 * 4 + 8) + (6 * 4 + 2 * 8);
+// its result; at most one supernode per column: six int arrays, its work, four
+// flags).
+constexpr std::int64_t kColumnBytesPerUnknown = 7 * 4 + 2 * 4 + (2 * 8 + 3 * 4 + 8) + (6 * 4 + 8 + 4);
 
 std::string statusText(int status) {
   switch (status) {
@@ -116,10 +117,11 @@ struct SparseLdlFactor::Impl {
   std::vector<char> super_changed_before;  // between the two passes before
   std::vector<char> super_in_place;        // the pass reads it from CHOLMOD's columns
   mutable std::vector<char> super_thread;  // the last pass ran it on the calling thread (0) or another (1)
-  std::vector<std::int64_t> super_offset, column_below_at, column_pivot_at;
+  std::vector<std::int64_t> column_below_at, column_pivot_at;
   std::vector<int> column_super;             // supernode of each column
   std::vector<int> pattern_lp, pattern_nz;  // where the schedule found each column
   mutable std::int64_t backward_tasks = 0;  // subtrees the last backward pass ran as tasks of their own
+  std::size_t gather_width = 0;                        // the most rows below a supernode plus its columns
   mutable std::vector<std::vector<double>> workspace;  // per thread: x of the rows below a supernode, its sums
   std::vector<double> xp_work;                         // the backward pass's result, pivot order
 
@@ -142,7 +144,6 @@ struct SparseLdlFactor::Impl {
   void copyColumn(int j);
   void markAllChanged();
   void refreshCopy();
-  int super_of_column(int j) const { return column_super[j]; }
   void backwardSubtree(int top, const double* y, double* x, std::int64_t cutoff) const;
   double pivot(int j) const {
     return static_cast<const double*>(factor->x)[static_cast<const int*>(factor->p)[j]];
@@ -323,8 +324,8 @@ void SparseLdlFactor::Impl::backwardSupernode(int s, const double* y, double* x,
 // The subtree of supernodes rooted at `top`: its chain of single children in
 // turn, then its children's subtrees, those with more than `cutoff` entries of L
 // as tasks of their own (a supernode needs only its ancestors, done before the
-// task starts). Each thread gathers into its own workspace; no task scheduling
-// point falls inside one supernode.
+// task starts). Each thread gathers into its own workspace (a task is tied to
+// its thread); no task scheduling point falls inside one supernode.
 void SparseLdlFactor::Impl::backwardSubtree(int top, const double* y, double* x, std::int64_t cutoff) const {
   double* gathered = workspace[omp_get_thread_num()].data();
   int s = top;
@@ -344,7 +345,6 @@ void SparseLdlFactor::Impl::backwardSubtree(int top, const double* y, double* x,
         backwardSubtree(k, y, x, cutoff);
       }
     }
-    gathered = workspace[omp_get_thread_num()].data();
     for (int c = c0; c < c1; ++c) {
       const int k = children[c];
       if (super_work[k] <= cutoff)
@@ -417,13 +417,11 @@ void SparseLdlFactor::Impl::buildSchedule() {
   }
   // The copy's order is the pass's: supernodes last first; in each, the parts
   // below S of columns j0..j1, then pivot and triangle of columns j1..j0.
-  super_offset.assign(ns, 0);
   column_below_at.assign(n, 0);
   column_pivot_at.assign(n, 0);
   std::int64_t at = 0;
   for (int s = ns - 1; s >= 0; --s) {
     const int j0 = super_start[s], j1 = super_start[s + 1] - 1;
-    super_offset[s] = at;
     for (int j = j0; j <= j1; ++j) {
       column_below_at[j] = at;
       at += super_below[s];
@@ -439,7 +437,8 @@ void SparseLdlFactor::Impl::buildSchedule() {
   super_in_place.assign(ns, 0);
   super_thread.assign(ns, 0);
   column_super = std::move(super_of);
-  workspace.assign(std::max(1, omp_get_max_threads()), std::vector<double>(widest));
+  gather_width = widest;
+  workspace.clear();
   pattern_lp.assign(lp, lp + n);
   pattern_nz.assign(lnz, lnz + n);
   xp_work.assign(n, 0.0);
@@ -449,7 +448,7 @@ void SparseLdlFactor::Impl::buildSchedule() {
 // its supernode, then the rows below it.
 void SparseLdlFactor::Impl::copyColumn(int j) {
   const double* lx = static_cast<const double*>(factor->x) + static_cast<const int*>(factor->p)[j];
-  const int within = super_start[super_of_column(j) + 1] - 1 - j;
+  const int within = super_start[column_super[j] + 1] - 1 - j;
   const int count = static_cast<const int*>(factor->nz)[j];
   std::copy(lx, lx + 1 + within, ordered_values.data() + column_pivot_at[j]);
   std::copy(lx + 1 + within, lx + count, ordered_values.data() + column_below_at[j]);
@@ -486,10 +485,7 @@ void SparseLdlFactor::Impl::refreshCopy() {
 
 void SparseLdlFactor::Impl::backward(cholmod_dense* y, double* x) {
   const int threads = std::max(1, omp_get_max_threads());
-  if (static_cast<int>(workspace.size()) < threads) {
-    const std::size_t widest = workspace.empty() ? 0 : workspace[0].size();
-    workspace.resize(threads, std::vector<double>(widest));
-  }
+  if (static_cast<int>(workspace.size()) < threads) workspace.resize(threads, std::vector<double>(gather_width));
   const double* yv = static_cast<const double*>(y->x);
   double* v = xp_work.data();
   // Subtrees below a sixteenth of each thread's share run whole on one thread.
