@@ -10,8 +10,10 @@
 //                side-by-side deck, tools/lammps/run_side_by_side.sh)
 // Benchmarks:
 //   BM_ForceAndDamage  one force-and-damage pass (computeForcesAndDamage)
-//   BM_TimeStep        one explicit step: Verlet drift, the pass, kick (what
-//                      advanceOneStep does)
+//   BM_TimeStep        one explicit step: Verlet drift, the pass, kick, as
+//                      advanceOneStep takes it (fused into the sweep where the
+//                      layout offers it, kernel/time_step.hpp)
+//   BM_TimeStepThreePasses  the same step as three passes (advanceOneStepUnfused)
 //   BM_HaloPack        the halo exchange of ux, uy as harness/ runs it
 //                      (kernel/halo_pack.hpp): pack towards the eight neighbours,
 //                      unpack from them; one subdomain, periodic (it exchanges
@@ -35,6 +37,7 @@
 #include "kernel/force_kernel.hpp"
 #include "kernel/halo_pack.hpp"
 #include "kernel/integrator.hpp"
+#include "kernel/time_step.hpp"
 #include "layouts/layout_registry.hpp"
 
 namespace perigrain {
@@ -154,7 +157,7 @@ void BM_ForceAndDamage(benchmark::State& bs) {
   omp_set_num_threads(1);
 }
 
-template <class L, class Kind>
+template <class L, class Kind, bool kThreePasses = false>
 void BM_TimeStep(benchmark::State& bs) {
   const int n = static_cast<int>(bs.range(0)), threads = static_cast<int>(bs.range(1));
   BenchSample<Kind> s(n, 3.0);
@@ -168,9 +171,9 @@ void BM_TimeStep(benchmark::State& bs) {
   computeForcesAndDamage(*layout, s.physics, s.nodes, state, owned);
   std::int64_t broken = 0;
   for (auto _ : bs) {
-    verletFirstHalf(s.nodes, s.physics, s.sd, owned, p);
-    broken += computeForcesAndDamage(*layout, s.physics, s.nodes, state, owned).total();
-    verletSecondHalf(s.nodes, s.physics, s.sd, owned, p);
+    broken += (kThreePasses ? advanceOneStepUnfused(*layout, s.physics, s.nodes, state, p)
+                            : advanceOneStep(*layout, s.physics, s.nodes, state, p))
+                  .total();
     benchmark::ClobberMemory();
   }
   bs.counters["broken"] = static_cast<double>(broken);
@@ -244,6 +247,11 @@ template <class L, class Kind>
 void addStep(void (*sizes)(benchmark::internal::Benchmark*)) {
   benchmark::RegisterBenchmark(benchName<L, Kind>("BM_TimeStep").c_str(), BM_TimeStep<L, Kind>)->Apply(sizes);
 }
+template <class L, class Kind>
+void addThreePassStep(void (*sizes)(benchmark::internal::Benchmark*)) {
+  benchmark::RegisterBenchmark(benchName<L, Kind>("BM_TimeStepThreePasses").c_str(), BM_TimeStep<L, Kind, true>)
+      ->Apply(sizes);
+}
 
 void registerBenchmarks() {
   // The pass over grid sizes, every layout.
@@ -252,6 +260,7 @@ void registerBenchmarks() {
   RegisteredLayouts::forEach([](auto l) { addPass<typename decltype(l)::type, Grains>(bigGrid); });
   // A full time step.
   RegisteredLayouts::forEach([](auto l) { addStep<typename decltype(l)::type, Homogeneous>(bigGrid); });
+  addThreePassStep<GridStencilLayout, Homogeneous>(bigGrid);
   // The LAMMPS deck (tools/lammps/run_side_by_side.sh): 500 x 500, 0.1% tension.
   addStep<GridStencilLayout, Tensile>(lammpsGrid);
   // The halo exchange (one thread: each rank packs its own halo).

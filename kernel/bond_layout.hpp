@@ -110,6 +110,27 @@ struct EvaluateOnceLayoutArchetype : BondLayoutArchetype {
 };
 static_assert(EvaluateOnceLayout<EvaluateOnceLayoutArchetype>);
 
+// ---- FusedStepLayout: a sweep the time step can ride along -------------------------
+// sweepForces(view, box, scratch, log, hooks) is the same pass, and it calls
+//  - hooks.rowsRead(r) before it first reads the displacements of a row <= r (r
+//    increasing; a box cut into column strips starts again at each strip), and
+//  - hooks.rowDone(ly, lx0, lx1) once fx, fy of row ly of box, columns [lx0, lx1),
+//    are final,
+// so that the Verlet halves run row by row while the row is in cache
+// (fusedTimeStep, kernel/time_step.hpp). The pass never reads velocities.
+struct RowHooksArchetype {
+  void rowsRead(int /*r*/) {}
+  void rowDone(int /*ly*/, int /*lx0*/, int /*lx1*/) {}
+};
+using NoRowHooks = RowHooksArchetype;  // the plain pass
+
+template <class L>
+concept FusedStepLayout =
+    EvaluateOnceLayout<L> && requires(const L& layout, const KernelView& view, NodeBox box,
+                                      typename L::SweepScratch& scratch, BreakLog& log, RowHooksArchetype& hooks) {
+      layout.sweepForces(view, box, scratch, log, hooks);
+    };
+
 // ---- OffsetMajorLayout: the state bits the offset-major sweep reads ------------------
 // The offset-major sweep (layouts/offset_major_sweep.hpp) evaluates the bonds of
 // one row of owners along one forward offset f at a time and reads their state

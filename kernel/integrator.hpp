@@ -41,61 +41,76 @@ inline void checkTimeStep(double dt, double dt_crit, bool force) {
                                 " (Silling & Askari 2005); lower solver.dt_factor below 1 or set solver.force_dt = true");
 }
 
-namespace detail {
-inline std::array<double, 256> inverseMassTable(const BondPhysics& physics) {
-  std::array<double, 256> t{};
-  for (int p = 0; p < 256; ++p) {
-    const double m = physics.nodeMassOf(static_cast<std::uint8_t>(p));
-    t[p] = m > 0.0 ? 1.0 / m : 0.0;
-  }
-  return t;
-}
-}  // namespace detail
+// The step's constants, and 1/m of the two materials (any phase but the matrix
+// and void is grain, BondPhysics::nodeMassOf): selected per node, not looked up,
+// so that the row loops vectorise.
+struct VerletNode {
+  double h = 0, dt = 0, damping = 0, inv_denominator = 1, inv_mass_matrix = 0, inv_mass_grain = 0;
+  VerletNode(const VerletParameters& p, const BondPhysics& physics)
+      : h(0.5 * p.dt), dt(p.dt), damping(p.damping), inv_denominator(1.0 / (1.0 + p.damping * (0.5 * p.dt))),
+        inv_mass_matrix(1.0 / physics.nodeMassOf(kPhaseMatrix)), inv_mass_grain(1.0 / physics.nodeMassOf(kPhaseGrain)) {}
+};
 
-// Calls node(i, 1/m_i) for every node of `box` that has material (not void),
-// the rows shared among the OpenMP threads. Each thread runs its own copy of
-// `node`, so that the constants it holds stay in registers (read through a
-// pointer, a double could alias the fields the loop stores and be reloaded at
-// every node).
-template <class Node>
-void forEachMassiveNode(const NodeFields& n, const BondPhysics& physics, const Subdomain& sd, NodeBox box,
-                        const Node& node) {
-  const auto inv_mass = detail::inverseMassTable(physics);
-#pragma omp parallel
-  {
-    Node mine = node;
-#pragma omp for schedule(static)
-    for (int ly = box.ly0; ly < box.ly1; ++ly)
-      for (int lx = box.lx0; lx < box.lx1; ++lx) {
-        const std::size_t i = sd.index(lx, ly);
-        if (n.phase[i] != kPhaseVoid) mine(i, inv_mass[n.phase[i]]);
-      }
+// One half of the step over columns [lx0, lx1) of row ly, on the calling thread:
+// the arithmetic of the scheme above, written once (the whole-box halves below
+// and the fused step of kernel/time_step.hpp call it). kDrift: v(n+1/2), u(n+1);
+// kKick: v(n+1). A void node keeps its fields, a grip node its y (the caller's).
+// Every node is computed and the kept values selected, so that the loop has no
+// branch and vectorises; the values written are the branchy loop's bits.
+enum class VerletHalf { kDrift, kKick };
+template <VerletHalf kHalf>
+inline void verletRow(NodeFields& n, const Subdomain& sd, VerletNode vn, int ly, int lx0, int lx1) {
+  const std::size_t first = sd.index(lx0, ly);
+  const int count = lx1 - lx0;
+  double* __restrict ux = n.ux.data() + first;
+  double* __restrict uy = n.uy.data() + first;
+  double* __restrict vx = n.vx.data() + first;
+  double* __restrict vy = n.vy.data() + first;
+  const double* __restrict fx = n.fx.data() + first;
+  const double* __restrict fy = n.fy.data() + first;
+  const std::uint8_t* __restrict phase = n.phase.data() + first;
+  const std::uint8_t* __restrict constraint = n.constraint.data() + first;
+  const double h = vn.h, dt = vn.dt, damping = vn.damping, inv_denominator = vn.inv_denominator;
+  const double im_matrix = vn.inv_mass_matrix, im_grain = vn.inv_mass_grain;
+#pragma GCC ivdep
+  for (int t = 0; t < count; ++t) {
+    const std::uint8_t p = phase[t];
+    const bool moves = p != kPhaseVoid, moves_y = moves && constraint[t] == kFree;
+    const double im = p == kPhaseMatrix ? im_matrix : im_grain;
+    if constexpr (kHalf == VerletHalf::kDrift) {
+      const double vxn = vx[t] + h * (fx[t] * im - damping * vx[t]);
+      const double vyn = vy[t] + h * (fy[t] * im - damping * vy[t]);
+      const double uxn = ux[t] + dt * vxn, uyn = uy[t] + dt * vyn;
+      vx[t] = moves ? vxn : vx[t];
+      ux[t] = moves ? uxn : ux[t];
+      vy[t] = moves_y ? vyn : vy[t];
+      uy[t] = moves_y ? uyn : uy[t];
+    } else {
+      const double vxn = (vx[t] + h * (fx[t] * im)) * inv_denominator;
+      const double vyn = (vy[t] + h * (fy[t] * im)) * inv_denominator;
+      vx[t] = moves ? vxn : vx[t];
+      vy[t] = moves_y ? vyn : vy[t];
+    }
   }
+}
+
+// The half over the rows of `box`, shared among the OpenMP threads.
+template <VerletHalf kHalf>
+void verletHalf(NodeFields& n, const BondPhysics& physics, const Subdomain& sd, NodeBox box,
+                const VerletParameters& p) {
+  const VerletNode vn(p, physics);
+#pragma omp parallel for schedule(static)
+  for (int ly = box.ly0; ly < box.ly1; ++ly) verletRow<kHalf>(n, sd, vn, ly, box.lx0, box.lx1);
 }
 
 inline void verletFirstHalf(NodeFields& n, const BondPhysics& physics, const Subdomain& sd, NodeBox box,
                             const VerletParameters& p) {
-  // The constants by value (see forEachMassiveNode).
-  const double h = 0.5 * p.dt, dt = p.dt, damping = p.damping;
-  forEachMassiveNode(n, physics, sd, box, [&n, h, dt, damping](std::size_t i, double im) {
-    n.vx[i] = n.vx[i] + h * (n.fx[i] * im - damping * n.vx[i]);
-    n.ux[i] = n.ux[i] + dt * n.vx[i];
-    if (n.constraint[i] != kFree) return;
-    n.vy[i] = n.vy[i] + h * (n.fy[i] * im - damping * n.vy[i]);
-    n.uy[i] = n.uy[i] + dt * n.vy[i];
-  });
+  verletHalf<VerletHalf::kDrift>(n, physics, sd, box, p);
 }
 
 inline void verletSecondHalf(NodeFields& n, const BondPhysics& physics, const Subdomain& sd, NodeBox box,
                              const VerletParameters& p) {
-  const double h = 0.5 * p.dt;
-  const double inv_denominator = 1.0 / (1.0 + p.damping * h);
-  // The constants by value (see forEachMassiveNode).
-  forEachMassiveNode(n, physics, sd, box, [&n, h, inv_denominator](std::size_t i, double im) {
-    n.vx[i] = (n.vx[i] + h * (n.fx[i] * im)) * inv_denominator;
-    if (n.constraint[i] != kFree) return;
-    n.vy[i] = (n.vy[i] + h * (n.fy[i] * im)) * inv_denominator;
-  });
+  verletHalf<VerletHalf::kKick>(n, physics, sd, box, p);
 }
 
 // Kinetic energy of the owned nodes, summed exactly.

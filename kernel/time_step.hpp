@@ -3,6 +3,9 @@
 // interior bonds, finish halo, boundary strips, apply breaks, kick. kernel/
 // knows nothing of MPI: the halo is any object with start() and finish().
 #pragma once
+#include <omp.h>
+
+#include <algorithm>
 #include <array>
 #include <chrono>
 #include <cstdint>
@@ -13,11 +16,93 @@
 
 namespace perigrain {
 
+namespace detail {
+
+// The Verlet halves of one thread's row block, run by the sweep's row hooks
+// (FusedStepLayout): a row is drifted just before the sweep first reads it and
+// kicked as soon as its forces are final. The rows other threads read (ceil(m)
+// at each end of the block) are drifted before the sweeps start (driftEdges, then
+// a barrier); the rest only this thread reads.
+class VerletRowHooks {
+ public:
+  VerletRowHooks(NodeFields& nodes, const Subdomain& sd, const VerletNode& vn, NodeBox block, int reach)
+      : n_(nodes), sd_(sd), vn_(vn), block_(block) {
+    inner0_ = std::min(block.ly0 + reach, block.ly1);
+    inner1_ = std::max(block.ly1 - reach, inner0_);
+    next_ = inner0_;
+  }
+  void driftEdges() {
+    for (int ly = block_.ly0; ly < inner0_; ++ly) drift(ly);
+    for (int ly = inner1_; ly < block_.ly1; ++ly) drift(ly);
+  }
+  void rowsRead(int r) {
+    for (; next_ <= r && next_ < inner1_; ++next_) drift(next_);
+  }
+  void rowDone(int ly, int lx0, int lx1) { verletRow<VerletHalf::kKick>(n_, sd_, vn_, ly, lx0, lx1); }
+
+ private:
+  void drift(int ly) { verletRow<VerletHalf::kDrift>(n_, sd_, vn_, ly, block_.lx0, block_.lx1); }
+
+  NodeFields& n_;
+  const Subdomain& sd_;
+  VerletNode vn_;
+  NodeBox block_;
+  int inner0_ = 0, inner1_ = 0, next_ = 0;
+};
+
+}  // namespace detail
+
+// Drift, force pass and kick of the owned box in one parallel region: each
+// thread's rows are drifted and kicked inside its sweep (detail::VerletRowHooks).
+// Per node the same arithmetic as the three separate passes, and every row is
+// drifted before any bond reads it, so the same bits.
+template <FusedStepLayout L>
+BreakCounts fusedTimeStep(const L& layout, const BondPhysics& physics, NodeFields& nodes, BondState& state,
+                          const VerletParameters& p) {
+  const Subdomain& sd = layout.subdomain();
+  const NodeBox owned = NodeBox::owned(sd);
+  const KernelView view(nodes, physics, layout.horizon(), sd, state);
+  const VerletNode vn(p, physics);
+  const int threads = omp_get_max_threads(), reach = layout.horizon().ghostWidth();
+  std::vector<BreakLog> logs(threads, BreakLog(view));
+  const auto scratch = layout.sweepScratch(threads);
+#pragma omp parallel num_threads(threads)
+  {
+    const int t = omp_get_thread_num();
+    detail::VerletRowHooks hooks(nodes, sd, vn, threadBlock(owned, t, omp_get_num_threads()), reach);
+    hooks.driftEdges();
+#pragma omp barrier
+    if (!owned.empty()) layout.sweepForces(view, threadBlock(owned, t, omp_get_num_threads()), scratch[t], logs[t], hooks);
+  }
+  BreakCounts total;
+  for (const BreakLog& log : logs) {
+    total += log.counts();
+    for (std::size_t slot : log.brokenSlots()) state.breakBond(slot);
+  }
+  return total;
+}
+
 // Advances free nodes by one step. Prescribed (grip) displacements must be set
 // by the caller before the call; they enter the forces of this step.
 template <BondLayout L>
 BreakCounts advanceOneStep(const L& layout, const BondPhysics& physics, NodeFields& nodes, BondState& state,
                            const VerletParameters& p) {
+  if constexpr (FusedStepLayout<L>) {
+    return fusedTimeStep(layout, physics, nodes, state, p);
+  } else {
+    const NodeBox owned = NodeBox::owned(layout.subdomain());
+    verletFirstHalf(nodes, physics, layout.subdomain(), owned, p);
+    const BreakCounts broken = computeForcesAndDamage(layout, physics, nodes, state, owned);
+    verletSecondHalf(nodes, physics, layout.subdomain(), owned, p);
+    return broken;
+  }
+}
+
+// The step as three passes (drift, forces, kick) for every layout: the reference
+// the fused step is tested against.
+template <BondLayout L>
+BreakCounts advanceOneStepUnfused(const L& layout, const BondPhysics& physics, NodeFields& nodes, BondState& state,
+                                  const VerletParameters& p) {
   const NodeBox owned = NodeBox::owned(layout.subdomain());
   verletFirstHalf(nodes, physics, layout.subdomain(), owned, p);
   const BreakCounts broken = computeForcesAndDamage(layout, physics, nodes, state, owned);
@@ -94,13 +179,27 @@ BreakCounts overlappedForcePass(const L& layout, const BondPhysics& physics, Nod
   return total;
 }
 
-// One step: drift, overlapped force pass, kick.
+// One step: drift, overlapped force pass, kick. A subdomain with no neighbour
+// (nothing to overlap) takes the fused step, whose time is all `interior`.
 template <BondLayout L, class Halo>
 BreakCounts advanceOneStepOverlapped(const L& layout, const BondPhysics& physics, NodeFields& nodes, BondState& state,
                                      const VerletParameters& p, const OverlapBoxes& boxes, Halo& halo,
                                      StepTimers* timers = nullptr) {
   using Clock = std::chrono::steady_clock;
   const NodeBox owned = NodeBox::owned(layout.subdomain());
+  if constexpr (FusedStepLayout<L>) {
+    if (boxes.boundary.empty()) {
+      const auto t0 = Clock::now();
+      halo.start();
+      const BreakCounts broken = fusedTimeStep(layout, physics, nodes, state, p);
+      halo.finish();
+      if (timers) {
+        timers->interior += std::chrono::duration<double>(Clock::now() - t0).count();
+        ++timers->steps;
+      }
+      return broken;
+    }
+  }
   auto t0 = Clock::now();
   verletFirstHalf(nodes, physics, layout.subdomain(), owned, p);
   auto t1 = Clock::now();

@@ -132,12 +132,12 @@ inline constexpr LoopKind summing(LoopKind kind, int negated, bool first) {
   return kind;
 }
 
-template <RowStateBits Bits>
+template <RowStateBits Bits, class Hooks>
 class OffsetMajorSweep {
  public:
   OffsetMajorSweep(const KernelView& v, const SweepPlan& plan, Bits& bits, NodeBox box,
-                   StencilSweepScratch& scratch, BreakLog& log)
-      : v_(v), plan_(plan), sd_(*v.subdomain), bits_(bits), box_(box), log_(log) {
+                   StencilSweepScratch& scratch, BreakLog& log, Hooks& hooks)
+      : v_(v), plan_(plan), sd_(*v.subdomain), bits_(bits), box_(box), log_(log), hooks_(hooks) {
     F_ = plan.F;
     reach_ = plan.reach;
     col0_ = box.lx0 - reach_;
@@ -173,13 +173,17 @@ class OffsetMajorSweep {
     for (int r = base_row_; r < base_row_ + reach_; ++r) computeChanges(r);
     for (int ly = base_row_; ly < box_.ly1; ++ly) {
       computeChanges(ly + reach_);  // rows ly .. ly + reach hold the partners of row ly
+      hooks_.rowsRead(ly + reach_);
       edges(ly);
-      if (ly - 1 >= box_.ly0)
+      if (ly - 1 >= box_.ly0) {
         row<true, true>(ly);
-      else
+        hooks_.rowDone(ly - 1, box_.lx0, box_.lx1);
+      } else {
         row<true, false>(ly);
+      }
     }
     row<false, true>(box_.ly1);  // accumulates the last row
+    hooks_.rowDone(box_.ly1 - 1, box_.lx0, box_.lx1);
   }
 
  private:
@@ -591,6 +595,7 @@ class OffsetMajorSweep {
   Bits& bits_;
   NodeBox box_;
   BreakLog& log_;
+  Hooks& hooks_;
   int F_ = 0, reach_ = 0, col0_ = 0, width_ = 0, base_row_ = 0, nseg_ = 0;
   bool inter_grain_as_interface_ = false;
   std::array<int, SweepPlan::kMaxForward> ring_depth_{};
@@ -608,9 +613,9 @@ class OffsetMajorSweep {
 // Forces and damage of the nodes of `box` (one thread's share of a pass), by the
 // sweep above, reading the state bits through `bits`; boxes wider than
 // kStencilStripWidth are cut into column strips.
-template <RowStateBits Bits>
+template <RowStateBits Bits, class Hooks>
 void offsetMajorSweepForces(const KernelView& v, const SweepPlan& plan, Bits& bits, NodeBox box,
-                            StencilSweepScratch& scratch, BreakLog& log) {
+                            StencilSweepScratch& scratch, BreakLog& log, Hooks& hooks) {
   if (box.empty()) return;
   const int width = box.lx1 - box.lx0;
   const int strips = (width + kStencilStripWidth - 1) / kStencilStripWidth;
@@ -618,7 +623,7 @@ void offsetMajorSweepForces(const KernelView& v, const SweepPlan& plan, Bits& bi
     NodeBox b = box;
     b.lx0 = box.lx0 + static_cast<int>(static_cast<long>(width) * s / strips);
     b.lx1 = box.lx0 + static_cast<int>(static_cast<long>(width) * (s + 1) / strips);
-    detail::OffsetMajorSweep<Bits>(v, plan, bits, b, scratch, log).run();
+    detail::OffsetMajorSweep<Bits, Hooks>(v, plan, bits, b, scratch, log, hooks).run();
   }
 }
 
@@ -631,8 +636,14 @@ class OffsetMajorSweepPass {
   using SweepScratch = StencilSweepScratch;
   std::span<SweepScratch> sweepScratch(int threads) const { return scratch_.forThreads(threads); }
   void sweepForces(const KernelView& v, NodeBox box, SweepScratch& scratch, BreakLog& log) const {
+    NoRowHooks none;
+    sweepForces(v, box, scratch, log, none);
+  }
+  // With the time step's row hooks (FusedStepLayout, kernel/bond_layout.hpp).
+  template <class Hooks>
+  void sweepForces(const KernelView& v, NodeBox box, SweepScratch& scratch, BreakLog& log, Hooks& hooks) const {
     auto bits = static_cast<const L&>(*this).rowBits(*v.state);
-    offsetMajorSweepForces(v, plan_, bits, box, scratch, log);
+    offsetMajorSweepForces(v, plan_, bits, box, scratch, log, hooks);
   }
 
  protected:

@@ -817,7 +817,9 @@ TEST_F(DriverEndToEnd, TimeSplitAccountsForTheWallTime) {
     }
     EXPECT_EQ(keys, phases);
     EXPECT_GT(t["seconds"]["force_pass"].get<double>(), 0.0);
-    EXPECT_GT(t["seconds"]["integration"].get<double>(), 0.0);
+    // One subdomain, stencil layout: the Verlet halves run inside the sweep
+    // (fusedTimeStep, kernel/time_step.hpp) and are charged to force_pass.
+    EXPECT_EQ(t["seconds"]["integration"].get<double>(), 0.0);
     EXPECT_LE(sum, wall);
     EXPECT_GE(sum, (1.0 - kUnattributedShare) * wall) << t.dump(2);
     EXPECT_NEAR(t.at("unattributed").get<double>(), wall - sum, 1e-9 * wall);

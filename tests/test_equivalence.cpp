@@ -1,6 +1,9 @@
 // Identical physics means bitwise identical: the three layouts and 1 or 2
 // OpenMP threads must give the same forces, displacements, broken-bond sets and
 // n(x) after hundreds of steps with breaking on a random heterogeneous sample.
+// The reference takes the step as three passes (drift, forces, kick); the
+// layouts whose sweep carries the Verlet halves (fusedTimeStep) are checked
+// against it.
 #include <gtest/gtest.h>
 #include <omp.h>
 
@@ -32,8 +35,10 @@ testing::TestSampleOptions sampleOptions() {
 
 // Pull the top grip up at a constant rate from a pre-strain near the matrix's
 // critical stretch, so that bonds of every class break within a few hundred steps.
+enum class Step { kFusedWhereOffered, kThreePasses };
+
 template <class Layout>
-RunResult runPull(int threads, int steps) {
+RunResult runPull(int threads, int steps, Step how = Step::kFusedWhereOffered) {
   omp_set_num_threads(threads);
   auto s = testing::makeTestSample(sampleOptions());
   BondPhysics physics(testing::testMaterials(0.5, 2.0), s.sd.dx, s.horizon.horizon());
@@ -60,7 +65,8 @@ RunResult runPull(int threads, int steps) {
   for (int n = 0; n < steps; ++n) {
     strain += 2e-3 * s0;
     impose(strain);
-    r.broken += advanceOneStep(layout, physics, s.nodes, state, {dt, 0.02 / dt});
+    r.broken += how == Step::kThreePasses ? advanceOneStepUnfused(layout, physics, s.nodes, state, {dt, 0.02 / dt})
+                                          : advanceOneStep(layout, physics, s.nodes, state, {dt, 0.02 / dt});
   }
   for (int ly = 0; ly < s.sd.ny; ++ly)
     for (int lx = 0; lx < s.sd.nx; ++lx)
@@ -86,6 +92,7 @@ void expectIdentical(const RunResult& ref, const RunResult& r, const char* what)
   EXPECT_TRUE(bitwiseEqual(ref.nodes.ux, r.nodes.ux)) << what << ": ux differs";
   EXPECT_TRUE(bitwiseEqual(ref.nodes.uy, r.nodes.uy)) << what << ": uy differs";
   EXPECT_TRUE(bitwiseEqual(ref.nodes.vx, r.nodes.vx)) << what << ": vx differs";
+  EXPECT_TRUE(bitwiseEqual(ref.nodes.vy, r.nodes.vy)) << what << ": vy differs";
   EXPECT_TRUE(bitwiseEqual(ref.nodes.fx, r.nodes.fx)) << what << ": fx differs";
   EXPECT_TRUE(bitwiseEqual(ref.nodes.fy, r.nodes.fy)) << what << ": fy differs";
   EXPECT_TRUE(bitwiseEqual(ref.nodes.damage, r.nodes.damage)) << what << ": n(x) differs";
@@ -98,10 +105,22 @@ class Equivalence : public ::testing::Test {
  protected:
   static constexpr int kSteps = 300;
   static const RunResult& reference() {
-    static const RunResult r = runPull<Stencil>(1, kSteps);
+    static const RunResult r = runPull<Stencil>(1, kSteps, Step::kThreePasses);
     return r;
   }
 };
+
+static_assert(FusedStepLayout<GridStencilLayout> && FusedStepLayout<HorizonMaskLayout>);
+
+TEST_F(Equivalence, FusedStepIsTheThreePassStepBitwise) {
+  expectIdentical(reference(), runPull<Stencil>(1, kSteps), "stencil fused x1");
+  expectIdentical(reference(), runPull<Stencil>(3, kSteps), "stencil fused x3");
+  expectIdentical(reference(), runPull<Mask>(3, kSteps), "mask fused x3");
+  // Blocks of fewer rows than the horizon reaches (48 rows on 20 threads): every
+  // row is drifted before the sweeps start.
+  expectIdentical(reference(), runPull<Stencil>(20, kSteps), "stencil fused x20");
+  expectIdentical(reference(), runPull<Mask>(2, kSteps, Step::kThreePasses), "mask three passes x2");
+}
 
 TEST_F(Equivalence, ReferenceRunBreaksBondsOfEveryClass) {
   const RunResult& r = reference();
