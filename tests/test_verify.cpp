@@ -2,6 +2,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <numbers>
 #include <set>
 #include <string>
 #include <tuple>
@@ -9,6 +10,7 @@
 
 #include "harness/solvers/snapback/regime_warnings.hpp"
 #include "harness/scene/scene.hpp"
+#include "harness/verify/lefm_lattice.hpp"
 #include "harness/verify/pareto.hpp"
 #include "harness/verify/reference.hpp"
 #include "harness/verify/verify_elastic.hpp"
@@ -147,6 +149,49 @@ TEST(Verify, CheapestWithinToleranceSkipsFailedAndWarnedRuns) {
   EXPECT_EQ(verify::cheapestWithinTolerance(c, 0.005, 0.005), 7);
   EXPECT_EQ(verify::cheapestWithinTolerance(c, 1e-4, 1e-4), -1);
   EXPECT_EQ(verify::cheapestWithinTolerance({}, 1, 1), -1);
+}
+
+// The K-field cell: the first break must not depend on where the field is
+// prescribed (1/R convergence: 1.0662 at R = 30 dx, 1.0639 at 60 dx), and lies
+// within a few % of Griffith's K_c = sqrt(E' G_line).
+TEST(VerifyLefm, KFieldFirstBreakIndependentOfCellSize) {
+  const double a = verify::kFieldInitiation(30, 3.0, 0).first, b = verify::kFieldInitiation(60, 3.0, 0).first;
+  EXPECT_NEAR(a / b, 1.0, 0.004);
+  const verify::AnisotropicKField f(verify::squareLatticeModuli(3.0, 1.0));
+  EXPECT_NEAR(b / std::sqrt(f.effectiveModulus() * verify::lineFractureEnergyFactor(3.0, 0, 1)), 1.03, 0.01);
+}
+
+// E' of the cubic lattice lies below E_x (the lattice is softer in shear than an
+// isotropic sheet with its E_x and nu_x); the field's crack faces open symmetrically.
+TEST(VerifyLefm, AnisotropicFieldModulusAndOpening) {
+  const verify::CubicModuli c = verify::squareLatticeModuli(3.0, 1.0);
+  const verify::AnisotropicKField f(c);
+  EXPECT_NEAR(f.effectiveModulus() / c.youngAxial(), 0.9774, 1e-3);
+  double ux = 0, uy = 0, lx = 0, ly = 0;
+  f.displacement(-1.0, 1e-9, ux, uy);
+  f.displacement(-1.0, -1e-9, lx, ly);
+  EXPECT_GT(uy, 0.0);
+  EXPECT_NEAR(uy, -ly, 1e-6);  // mode I: symmetric opening
+  EXPECT_NEAR(ux, lx, 1e-6);
+  f.displacement(1.0, 0.0, ux, uy);
+  EXPECT_NEAR(uy, 0.0, 1e-12);  // ahead of the tip the crack line stays closed
+}
+
+// A tall strip under uniform end traction realises Tada's F(a/W) (Irwin-Kies on the lattice).
+TEST(VerifyLefm, PinLoadedStripGivesTadaF) {
+  verify::SentTractionSpec s;
+  s.notch = 20;
+  s.nx = 67;
+  s.ny = 202;
+  auto energyAt = [&](int n) {
+    verify::SentTractionSpec t = s;
+    t.notch = n;
+    return verify::sentUniformTraction(t).energy;
+  };
+  const double g = (energyAt(22) - energyAt(18)) / 4.0;
+  const verify::AnisotropicKField f(verify::squareLatticeModuli(3.0, 1.0));
+  const double F = std::sqrt(f.effectiveModulus() * g) / std::sqrt(std::numbers::pi * 20);
+  EXPECT_NEAR(F / verify::tadaSentF(20.0 / 67), 1.0, 0.015);  // measured +0.9%
 }
 
 }  // namespace

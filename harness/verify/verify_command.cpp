@@ -24,6 +24,7 @@
 #include "harness/sample/packing.hpp"
 #include "harness/verify/crack_path.hpp"
 #include "harness/verify/driver_run.hpp"
+#include "harness/verify/lefm_lattice.hpp"
 #include "harness/verify/pareto.hpp"
 #include "harness/verify/quasi_static.hpp"
 #include "harness/verify/reference.hpp"
@@ -444,8 +445,7 @@ void checkFractureEnergy(Ctx& ctx, double& g_row_out) {
 }
 
 // ---------------------------------------------------------------- 3. LEFM
-// Tada's F for SENT with free end rotation (reference-notes).
-double tadaF(double x) { return 1.12 - 0.231 * x + 10.55 * x * x - 21.72 * x * x * x + 30.39 * x * x * x * x; }
+double tadaF(double x) { return tadaSentF(x); }
 
 struct LefmPrediction {
   double sigma_c_over_sigma_m;  // from the compliance of this very lattice and grips
@@ -633,6 +633,8 @@ void checkLefmConvergence(Ctx& ctx, double g_row) {
            "the tip): it must not move with dx by more than the 5% of the discrete crack advance"});
 }
 
+void checkLefmPinned(Ctx& ctx);
+
 void checkLefm(Ctx& ctx, double g_row) {
   note("3. LEFM (single-edge-notched tension)\n");
   const int npd = ctx.full ? 16 : 12;
@@ -645,6 +647,132 @@ void checkLefm(Ctx& ctx, double g_row) {
                   {s.a_over_w, s.tada, palette(2), "LEFM, Tada F (pin-loaded)", true}},
                  fmt::format("SENT, W = H = {}, {} nodes/D, m = 3", kSentSize, npd), "a / W", "sigma_c / sigma_m");
   checkLefmConvergence(ctx, g_row);
+  checkLefmPinned(ctx);
+}
+
+// ---------------------------------------------------------------- 3b. LEFM, pin-loaded SENT
+// The driver's grips clamp the ends against rotation, so its SENT runs cannot
+// be held against Tada's F (free rotation). These cases are static lattice
+// solves instead (lefm_lattice.hpp): a strip H = 3W under uniform end traction,
+// the driver's line-cut notch at mid-height, sequentially linear breaking.
+// Units dx = 1, E = G = 1 (m = 3); K_c = sqrt(E' G_line), E' the anisotropic
+// plane modulus of the cubic lattice (G = K^2/E' for a crack along a grid axis).
+struct PinSentPoint {
+  double a_over_w = 0;
+  int a = 0, nx = 0, ny = 0;
+  double f_lattice = 0;          // Irwin-Kies on the strip: sqrt(E' G(a))/(sigma sqrt(pi a))
+  double first_over_tada = 0;    // first break / (K_c / (F sqrt(pi a)))
+  double peak_over_tada = 0;     // peak of the break sequence / the same
+  double first_over_kfield = 0;  // first break x F sqrt(pi a) / K of the first break in the K-field cell
+  int peak_event = 0, events = 0;
+  double peak_x = 0;             // where the peak's bond lies, ahead of the notch tip (dx)
+  bool peak_capped = false;      // the sequence hit kPinMaxEvents with the load still rising
+};
+
+constexpr double kPinHeightOverWidth = 3.0;
+// The break sequence stops once the load factor falls below 0.8 of the peak
+// (growth at falling load: past the peak under load control) or after 60
+// events (~3 dx of growth: a line of the m = 3 family is crossed by 18 bonds
+// per dx); a peak at the last event is marked capped (the load still rising).
+constexpr int kPinMaxEvents = 60;
+
+PinSentPoint pinSent(int a, double a_over_w, double k_c, double k_first_field) {
+  SentTractionSpec s;
+  s.notch = a;
+  s.nx = static_cast<int>(std::lround(a / a_over_w));
+  s.ny = 2 * static_cast<int>(std::lround(kPinHeightOverWidth * s.nx / 2));
+  s.m = kSentHorizon;
+  s.max_events = kPinMaxEvents;
+  const LatticeFracture r = sentUniformTraction(s);
+  // Irwin-Kies at fixed load: G = dU/da, U = (1/2) f·u at unit traction, +-2 dx.
+  auto energyAt = [&](int n) {
+    SentTractionSpec t = s;
+    t.notch = n;
+    t.max_events = 0;
+    return sentUniformTraction(t).energy;
+  };
+  const double g = (energyAt(a + 2) - energyAt(a - 2)) / 4.0;
+  const AnisotropicKField field(squareLatticeModuli(kSentHorizon, 1.0));
+  const double x = static_cast<double>(a) / s.nx, root = std::sqrt(std::numbers::pi * a);
+  const double sigma_tada = k_c / (tadaSentF(x) * root);
+  PinSentPoint p;
+  p.a_over_w = a_over_w;
+  p.a = a;
+  p.nx = s.nx;
+  p.ny = s.ny;
+  p.f_lattice = std::sqrt(field.effectiveModulus() * g) / root;
+  p.first_over_tada = r.first / sigma_tada;
+  p.peak_over_tada = r.peak / sigma_tada;
+  p.first_over_kfield = r.first * tadaSentF(x) * root / k_first_field;
+  p.peak_event = r.peak_event;
+  p.events = static_cast<int>(r.events.size());
+  p.peak_x = r.events.empty() ? 0.0 : r.events[r.peak_event].x;
+  p.peak_capped = p.events >= kPinMaxEvents && r.events.back().lambda >= s.stop_fraction * r.peak;
+  return p;
+}
+
+void checkPinSent(Ctx& ctx, const PinSentPoint& p) {
+  const std::string tag = fmt::format("aW{:.1f}_adx{}", p.a_over_w, p.a);
+  const double x = static_cast<double>(p.a) / p.nx;
+  ctx.add({"lefm.pin_sent_F_" + tag, p.f_lattice, tadaSentF(x), 0.03, "relative", NAN,
+           fmt::format("Tada's F(a/W) at a/W = {:.4f} (free end rotation); measured: Irwin-Kies G = dU/da at fixed "
+                       "uniform traction on the {} x {} strip, F = sqrt(E' G)/(sigma sqrt(pi a))",
+                       x, p.nx, p.ny),
+           "elastic LEFM on the lattice: the crack tip is known to +-dx/2 (the line cut ends between two node "
+           "columns) and the ligament is 30-160 dx: measured within 2.4%; 3%"});
+  ctx.add({"lefm.pin_sent_first_break_vs_kfield_" + tag, p.first_over_kfield, 1.0, 0.03, "relative", NAN,
+           "K = F sigma sqrt(pi a) at the SENT's first break over the K at which the first bond of the same tip "
+           "breaks in the K-field cell (lefm.kfield_*): LEFM carries the tip's K from one geometry to the other",
+           "the SENT tip also sees the T-stress and higher terms of its field, O(sqrt(dx/a)); 3% leaves a 5% "
+           "error in sigma, F or a outside the window for every case measured (offsets up to 2%)"});
+}
+
+void checkLefmPinned(Ctx& ctx) {
+  note("3b. LEFM, pin-loaded SENT (static lattice, uniform end traction)\n");
+  const CubicModuli lat = squareLatticeModuli(kSentHorizon, 1.0);
+  const AnisotropicKField field(lat);
+  const double k_c = std::sqrt(field.effectiveModulus() * lineFractureEnergyFactor(kSentHorizon, 0, 1));
+  // The K-field cell: first break, and (--full) the break sequence of the first columns.
+  const int half = 60;
+  const LatticeFracture kf = kFieldInitiation(half, kSentHorizon, ctx.full ? 60 : 0);
+  ordered_json kj = {{"half_width_dx", half}, {"K_first_over_Kc", kf.first / k_c}, {"E_eff_over_Ex",
+                     field.effectiveModulus() / lat.youngAxial()}, {"K_c", k_c}};
+  if (ctx.full) {
+    std::vector<double> lam, xs;
+    for (const LatticeEvent& e : kf.events) lam.push_back(e.lambda / k_c), xs.push_back(e.x);
+    kj["events_K_over_Kc"] = lam;
+    kj["events_x_dx"] = xs;
+    const LatticeFracture big = kFieldInitiation(2 * half, kSentHorizon, 0);
+    kj["K_first_over_Kc_half120"] = big.first / k_c;
+    ctx.add({"lefm.kfield_first_break_cell_size", big.first / kf.first, 1.0, 0.005, "relative", NAN,
+             fmt::format("K of the first break in a cell of half-width {} dx over the same in {} dx", 2 * half, half),
+             "the prescribed field is the exact anisotropic K-field: the first break must not depend on where it "
+             "is prescribed; the cell's free crack faces and lattice effects at its edges reach the tip as "
+             "O(h/R): 0.5%"});
+  }
+  ctx.add({"lefm.kfield_first_break_over_Kc", kf.first / k_c, 1.0, 0.05, "relative", NAN,
+           "Griffith: K_c = sqrt(E' G_line), E' the cubic lattice's plane modulus for a crack along a grid axis",
+           "the first bond at a sharp line-cut tip breaks at K = C_first K_c, C_first a constant of m (h is the "
+           "only length at the tip); the check states that C_first is within 5% of 1, as measured (1.03)"});
+  const std::vector<int> as = ctx.full ? std::vector<int>{20, 30, 40} : std::vector<int>{20};
+  const std::vector<double> aws = ctx.full ? std::vector<double>{0.2, 0.3, 0.4} : std::vector<double>{0.3};
+  ordered_json pts = ordered_json::array();
+  for (int a : as)
+    for (double aw : aws) {
+      const PinSentPoint p = pinSent(a, aw, k_c, kf.first);
+      note("    pin-loaded SENT a = %d dx, a/W = %.1f (%d x %d): F %.4f (Tada %.4f), first/Tada %.4f, peak/Tada %.4f "
+           "(event %d of %d%s, %.1f dx ahead), first/K-field %.4f, %s\n",
+           p.a, p.a_over_w, p.nx, p.ny, p.f_lattice, tadaSentF(static_cast<double>(p.a) / p.nx), p.first_over_tada,
+           p.peak_over_tada, p.peak_event, p.events, p.peak_capped ? ", capped" : "", p.peak_x, p.first_over_kfield, ctx.elapsedText().c_str());
+      checkPinSent(ctx, p);
+      pts.push_back({{"a_dx", p.a}, {"a_over_W", p.a_over_w}, {"nx", p.nx}, {"ny", p.ny}, {"F_lattice", p.f_lattice},
+                     {"F_tada", tadaSentF(static_cast<double>(p.a) / p.nx)}, {"first_over_tada", p.first_over_tada},
+                     {"peak_over_tada", p.peak_over_tada}, {"first_over_kfield", p.first_over_kfield},
+                     {"peak_event", p.peak_event}, {"events", p.events}, {"peak_x_dx", p.peak_x},
+                     {"peak_capped", p.peak_capped}});
+    }
+  kj["sent"] = pts;
+  ctx.series["lefm_pin_loaded"] = kj;
 }
 
 // ---------------------------------------------------------------- 4. composites
