@@ -915,6 +915,46 @@ void plotComposites(Ctx& ctx, const std::vector<CompositePoint>& pts, const std:
                  "fraction of bonds with the grain's E (phi_b)", "E_x (lattice units, Em = 1)");
 }
 
+// Low contrast: to first order in (Eg/Em - 1) the lattice's E* and kappa* are
+// Em + phi_bond (Eg - Em) (the affine field is exact at first order and the
+// |xi|-weighted bond fraction is the first-order weight of kappa), and both HS
+// bounds share that first-order term: the window is narrow, so a 5% error in a
+// phase modulus must leave it. The two cells with a phase modulus off by 5%
+// are measured against the window of the true moduli to show that it does.
+void checkLowContrast(Ctx& ctx, const Packing& pk, double L, int npd, const CubicModuli& lat, ordered_json& s) {
+  const double ratio = 1.1, phi = 0.5, tol = 0.002;
+  const CompositePoint p = measureComposite(pk, L, npd, ratio, phi, lat);
+  const HsBounds& b = p.by_bond;
+  const std::string why =
+      "at Eg/Em = 1.1 the bounds differ at second order in the contrast (the HS band is " +
+      fmt::format("{:.3f}", 100 * (b.k_hi / b.k_lo - 1)) +
+      "% wide for the bulk modulus); the cubic lattice and the finite cell move the measured value at second order "
+      "too (measured: within 0.01% of the band): 0.2% beyond it, a ninth of what a 5% error in one phase's "
+      "modulus moves it";
+  ctx.add({"composite.low_contrast_Eg1.1_phi0.5_bulk", p.kappa, b.k_lo, tol, "within", b.k_hi,
+           fmt::format("2D HS bounds on kappa at the measured bond fraction phi_bond = {:.4f} (phi_node = {:.4f})",
+                       p.phi_bond, p.phi_meshed),
+           why});
+  ctx.add({"composite.low_contrast_Eg1.1_phi0.5_Ex", p.ex, b.e_lo, tol, "within", b.e_hi,
+           "2D HS bounds on E at the same phi_bond", why});
+  // Grain modulus 5% high (Eg = 1.155 Em), judged by the window of Eg = 1.1 Em.
+  const CompositePoint g = measureComposite(pk, L, npd, ratio * 1.05, phi, lat);
+  ctx.add({"composite.low_contrast_window_excludes_Eg_x1.05", g.kappa / (b.k_hi * (1 + tol)), 1.0, 0.0, "at_least",
+           NAN, "kappa* of the cell with Eg 5% high over the upper edge of the Eg/Em = 1.1 window: >= 1 (outside)",
+           "the window must be narrower than the shift a 5% modulus error makes"});
+  // Matrix modulus 5% low: kappa*(0.95 Em, Eg) = 0.95 kappa*(Em, Eg/0.95) (the model is linear in E).
+  const CompositePoint mx = measureComposite(pk, L, npd, ratio / 0.95, phi, lat);
+  ctx.add({"composite.low_contrast_window_excludes_Em_x0.95", 0.95 * mx.kappa / (b.k_lo * (1 - tol)), 1.0, 0.0,
+           "at_most", NAN,
+           "kappa* of the cell with Em 5% low over the lower edge of the Eg/Em = 1.1 window: <= 1 (outside)",
+           "as above, for the matrix"});
+  ordered_json j = compositeJson(p);
+  j["bulk_Eg_x1.05"] = g.kappa;
+  j["bulk_Em_x0.95"] = 0.95 * mx.kappa;
+  j["window_tolerance"] = tol;
+  s.push_back(j);
+}
+
 void checkComposites(Ctx& ctx) {
   note("4. composite stiffness\n");
   const double L = ctx.full ? 6.0 : 4.0;
@@ -935,6 +975,9 @@ void checkComposites(Ctx& ctx) {
     }
   ctx.series["composites"] = s;
   plotComposites(ctx, pts, ratios, L, npd);
+  ordered_json low = ordered_json::array();
+  checkLowContrast(ctx, pk, L, npd, lat, low);
+  ctx.series["composites_low_contrast"] = low;
 }
 
 // ---------------------------------------------------------------- 5. stability
