@@ -218,6 +218,10 @@ void gridSizes(benchmark::internal::Benchmark* b) {
 void bigGrid(benchmark::internal::Benchmark* b) {
   b->ArgsProduct({{700}, {1, 2}})->ArgNames({"n", "threads"})->UseRealTime()->Unit(benchmark::kMillisecond);
 }
+// The step on grids that stay in cache (128 x 128: the default scene) and in between.
+void smallGrids(benchmark::internal::Benchmark* b) {
+  b->ArgsProduct({{128, 350}, {1, 2}})->ArgNames({"n", "threads"})->UseRealTime()->Unit(benchmark::kMillisecond);
+}
 void lammpsGrid(benchmark::internal::Benchmark* b) {
   b->ArgsProduct({{500}, {1, 2}})->ArgNames({"n", "threads"})->UseRealTime()->Unit(benchmark::kMillisecond);
 }
@@ -244,6 +248,10 @@ void addPass(void (*sizes)(benchmark::internal::Benchmark*)) {
       ->Apply(sizes);
 }
 template <class L, class Kind>
+void addPassOn(void (*sizes)(benchmark::internal::Benchmark*)) {
+  addPass<L, Kind>(sizes);
+}
+template <class L, class Kind>
 void addStep(void (*sizes)(benchmark::internal::Benchmark*)) {
   benchmark::RegisterBenchmark(benchName<L, Kind>("BM_TimeStep").c_str(), BM_TimeStep<L, Kind>)->Apply(sizes);
 }
@@ -260,7 +268,10 @@ void registerBenchmarks() {
   RegisteredLayouts::forEach([](auto l) { addPass<typename decltype(l)::type, Grains>(bigGrid); });
   // A full time step.
   RegisteredLayouts::forEach([](auto l) { addStep<typename decltype(l)::type, Homogeneous>(bigGrid); });
+  addStep<GridStencilLayout, Homogeneous>(smallGrids);
+  addThreePassStep<GridStencilLayout, Homogeneous>(smallGrids);
   addThreePassStep<GridStencilLayout, Homogeneous>(bigGrid);
+  addPassOn<GridStencilLayout, Homogeneous>(smallGrids);
   // The LAMMPS deck (tools/lammps/run_side_by_side.sh): 500 x 500, 0.1% tension.
   addStep<GridStencilLayout, Tensile>(lammpsGrid);
   // The halo exchange (one thread: each rank packs its own halo).
