@@ -179,16 +179,21 @@ BreakCounts overlappedForcePass(const L& layout, const BondPhysics& physics, Nod
   return total;
 }
 
+// Whether a step may take the fused form (fusedTimeStep) where the layout and
+// the subdomain allow it.
+enum class StepFusion { kWhereOffered, kNever };
+
 // One step: drift, overlapped force pass, kick. A subdomain with no neighbour
-// (nothing to overlap) takes the fused step, whose time is all `interior`.
+// (nothing to overlap) takes the fused step, whose time is all `interior`,
+// unless `fusion` is kNever.
 template <BondLayout L, class Halo>
 BreakCounts advanceOneStepOverlapped(const L& layout, const BondPhysics& physics, NodeFields& nodes, BondState& state,
                                      const VerletParameters& p, const OverlapBoxes& boxes, Halo& halo,
-                                     StepTimers* timers = nullptr) {
+                                     StepTimers* timers = nullptr, StepFusion fusion = StepFusion::kWhereOffered) {
   using Clock = std::chrono::steady_clock;
   const NodeBox owned = NodeBox::owned(layout.subdomain());
   if constexpr (FusedStepLayout<L>) {
-    if (boxes.boundary.empty()) {
+    if (boxes.boundary.empty() && fusion == StepFusion::kWhereOffered) {
       const auto t0 = Clock::now();
       halo.start();
       const BreakCounts broken = fusedTimeStep(layout, physics, nodes, state, p);

@@ -88,7 +88,9 @@ StepTimings timeSteps(const KernelOptions& o, DomainComm& comm, const Layout& la
   const VerletParameters p{dt, 0.0};
   StepTimings r;
   auto step = [&](StepTimers* t) {
-    BreakCounts c = advanceOneStepOverlapped(layout, physics, nodes, state, p, boxes, halo, t);
+    // The step as three passes at every rank count (one rank would fuse it): the
+    // split and the model then compare like with like.
+    BreakCounts c = advanceOneStepOverlapped(layout, physics, nodes, state, p, boxes, halo, t, StepFusion::kNever);
     // The solver's per-step reduction: break counts and the reaction's ExactSum digits.
     const auto t0 = std::chrono::steady_clock::now();
     std::vector<std::int64_t> buf(static_cast<std::size_t>(kBondClassCount) * kMaxShells + ExactSum::kDigits, 0);
