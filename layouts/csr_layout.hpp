@@ -1,32 +1,48 @@
 // CsrLayout: compressed sparse rows of explicit neighbours, as an irregular
-// point set would need. Row i lists the bonds of owned node i that exist in
-// B0, sorted by canonical offset k: partner index, k (which stands for the
-// reference vector and its length: an irregular cloud would store xi here) and
-// the bond's slot. Slots number the bonds (not the directed entries) compactly,
-// in order of (owner, forward index); both entries of a bond carry the same slot.
+// point set would need. Every bond that exists in B0 and touches an owned node
+// has one slot: its directed entry seen from its owner (the backward end); the
+// slots are numbered in order of (owner, forward index f). Two CSR arrays of
+// 32-bit entries, each entry naming its partner and its canonical offset k
+// (which stands for the reference vector, its length and the bond's place in
+// its owner's list):
+//  - the forward half, one entry per slot (packEntry: the partner's padded
+//    index minus the owner's, and k): the bonds each owner owns (owned and
+//    ghost owners, rows -ghost .. ny - 1), k increasing; owner_begin_ per
+//    padded node of those rows (+ 1) points at its first slot;
+//  - the backward half of every owned node's row (backEntry: partner delta and
+//    k as delta·F + f, which is also where the bond's key owner·F + f lies from
+//    the node's i·F), the bonds it does not own, k increasing; row_begin_ per
+//    owned node (+ 1).
+// An owned node's bonds in canonical order are its backward entries, then its
+// own slots (every backward k is below every forward one): 4 bytes per bond end
+// and 8 per node (bytesPerNode).
 //
 // Its evaluate-once pass (CsrSweep, below) is node-major: rows ly0 - ceil(m) ..
 // ly1 - 1 are walked in padded-index order over the columns whose bonds reach
-// the box. At each owner j (a node that owns slots, owned or ghost) its forward
-// bonds (slots in key order) are evaluated ONCE — y, the class, bondResponse,
-// the break test — and fm goes into a ring indexed by slot; then, if j is an
-// owned node of the box, its CSR row is accumulated in canonical k order with
-// the visitor's own y (xi_k + (u_q - u_j)) and the ring's fm. A backward entry's
-// fm was written by its owner (an earlier node: lower row, or same row further
-// left) and is the visitor's fm from this end too: the y seen from the two ends
-// are exact negations (deformedComponent, kernel/bond_physics.hpp), so r, s, the
-// class, the break decision and fm are the same bits. A broken or breaking bond
-// is stored as fm = +0 and skipped by a select (sweptBond); breaks go to the
-// BreakLog. The ring (8 bytes per slot, L2-resident) holds every slot between
-// the oldest still-needed owner (ceil(m) padded rows back) and the newest, so
-// slot % ring size never collides. tests/test_stencil_fast.cpp checks it bit for
-// bit against ForceAndDamageVisitor over traverse().
+// the box, kBatch owners at a time. Each owner's bonds (its slots) are
+// evaluated ONCE — y, the class, bondResponse, the break test — and what each
+// end of a bond adds to its sums is kept: the owner's (fm, y as seen from it)
+// for its own row, the partner's (fm, y as seen from the partner, the
+// visitor's arithmetic: keepBatch says why even the sign of an exact zero
+// agrees) in a ring of three planes (fm, yx, yy) keyed by owner·F + f. Then
+// each owned node of the group that lies in the box sums its row in canonical
+// k order: its backward entries from the ring (an entry's partner is the
+// bond's owner, an earlier node: a lower row, or the same row further left, so
+// it was evaluated already), then its own bonds. A broken or breaking bond is
+// kept as fm = +0, y = (-0, -0): fma(+0, -0, acc) == acc for every acc, so
+// every sum is a plain chain of fma in canonical order, bitwise the visitor's,
+// which skips that bond. Breaks go to the BreakLog. The ring holds every key
+// between the oldest still-needed owner (ceil(m) padded rows and ceil(m)
+// columns back) and the newest, so key % ring size never collides.
+// tests/test_stencil_fast.cpp checks it bit for bit against
+// ForceAndDamageVisitor over traverse().
 #pragma once
 #include <algorithm>
 #include <array>
 #include <bit>
 #include <cstddef>
 #include <cstdint>
+#include <cstring>
 #include <span>
 #include <string_view>
 #include <vector>
@@ -36,11 +52,12 @@
 #include "kernel/kernel_view.hpp"
 #include "kernel/materials.hpp"
 #include "kernel/per_thread.hpp"
+#include "layouts/offset_major_sweep.hpp"
 #include "layouts/sweep_plan.hpp"
 
 namespace perigrain {
 
-// Per-thread scratch of the CSR sweep: the fm of the recent slots.
+// Per-thread scratch of the CSR sweep: the ring's three planes (fm, yx, yy).
 struct CsrSweepScratch {
   std::vector<double> ring;
 };
@@ -48,23 +65,69 @@ struct CsrSweepScratch {
 class CsrLayout {
  public:
   static constexpr std::string_view kName = "csr";
+  // Owners the sweep evaluates together, as the lanes of one vector loop, and
+  // whose nodes' sums it then advances together (independent fma chains).
+  static constexpr int kBatch = 4;
 
   // Stores the bonds that exist in the reference configuration (bondExists).
   explicit CsrLayout(const LayoutInputs& in);
 
   const Subdomain& subdomain() const { return sd_; }
   const HorizonStencil& horizon() const { return h_; }
-  std::size_t slotCount() const { return slot_keys_.size(); }
+  std::size_t slotCount() const { return fwd_.size(); }
   std::size_t slotOf(std::size_t owner, int f) const;
   double bytesPerNode() const;
+  // The sweep's ring, in doubles per thread: three planes of a power of two at
+  // least the keys owner·F + f from ceil(m) padded rows and ceil(m) columns back
+  // (the oldest owner a backward entry names) to the newest owner, a batch beyond
+  // the node being summed, plus the run a batch may write past the end. What the
+  // memory estimate (harness/run/run_memory.cpp) counts too.
+  static std::size_t ringKeys(int stride, int ghost, int forward) {
+    return std::bit_ceil((static_cast<std::size_t>(ghost) * (stride + 1) + kBatch) * forward);
+  }
+  static std::size_t ringDoubles(int stride, int ghost, int forward) {
+    return 3 * (ringKeys(stride, ghost, forward) + kBatch * SweepPlan::kMaxForward);
+  }
+  std::size_t ringDoubles() const { return ringDoubles(sd_.stride(), h_.ghostWidth(), h_.forwardCount()); }
+
+  // A forward entry: the partner's padded index minus the owner's (24 bits,
+  // signed) and the canonical offset k (8 bits).
+  static std::uint32_t packEntry(std::ptrdiff_t delta, int k) {
+    return (static_cast<std::uint32_t>(delta) << 8) | static_cast<std::uint32_t>(k);
+  }
+  static std::size_t partnerOf(std::size_t i, std::uint32_t e) {
+    return static_cast<std::size_t>(static_cast<std::ptrdiff_t>(i) + (static_cast<std::int32_t>(e) >> 8));
+  }
+  static int offsetOf(std::uint32_t e) { return static_cast<int>(e & 0xFFu); }
+  // A backward entry of node i along canonical k: its partner (the bond's owner)
+  // i + delta and k, as one integer delta·F + f, f = F-1-k the bond's forward
+  // index at its owner: the bond's key owner·F + f is i·F plus the entry.
+  std::int32_t backEntry(std::ptrdiff_t delta, int k) const {
+    return static_cast<std::int32_t>(delta * h_.forwardCount() + h_.forwardIndex(k));
+  }
+  std::size_t backPartnerOf(std::size_t i, std::int32_t b) const {
+    const int nf = h_.forwardCount();
+    const std::ptrdiff_t key = static_cast<std::ptrdiff_t>(i) * nf + b;
+    return static_cast<std::size_t>(key / nf);
+  }
+  int backOffsetOf(std::int32_t b) const {
+    const int nf = h_.forwardCount(), f = ((b % nf) + nf) % nf;
+    return nf - 1 - f;
+  }
 
   template <class Visitor>
   void traverse(NodeBox box, Visitor& v) const {
+    const int nf = h_.forwardCount();
     for (int ly = box.ly0; ly < box.ly1; ++ly)
       for (int lx = box.lx0; lx < box.lx1; ++lx) {
         const std::size_t i = sd_.index(lx, ly);
         const std::size_t row = static_cast<std::size_t>(ly) * sd_.nx + lx;
-        for (std::uint32_t b = row_begin_[row]; b < row_begin_[row + 1]; ++b) v.bond(i, partner_[b], offset_[b], slot_[b]);
+        for (std::uint32_t b = row_begin_[row]; b < row_begin_[row + 1]; ++b) {
+          const std::size_t q = backPartnerOf(i, bwd_[b]);
+          const int k = backOffsetOf(bwd_[b]);
+          v.bond(i, q, k, slotOf(q, nf - 1 - k));
+        }
+        for (std::uint32_t p = owner_begin_[i]; p < owner_begin_[i + 1]; ++p) v.bond(i, partnerOf(i, fwd_[p]), offsetOf(fwd_[p]), p);
       }
   }
 
@@ -76,15 +139,22 @@ class CsrLayout {
  private:
   friend class CsrSweep;
 
+  // The batch loop's per-lane tables: entry t·F + f is offset f's constant.
+  static constexpr int kMaxBatchForward = 64;  // the batch loop reads an owner's state bits as one word
+  struct LaneTables {
+    alignas(64) std::array<double, kMaxBatchForward * kBatch> xi_x, xi_y, len, inv_len;
+  };
+
   Subdomain sd_;
   HorizonStencil h_;
-  std::vector<std::uint32_t> row_begin_;  // per owned node (row-major over the owned box) + 1
-  std::vector<std::uint32_t> partner_;    // padded index of the partner
-  std::vector<std::uint8_t> offset_;      // canonical offset index k
-  std::vector<std::uint32_t> slot_;       // bond slot
-  std::vector<std::uint64_t> slot_keys_;  // owner·F + f for each slot, sorted (slotOf lookups)
+  std::vector<std::uint32_t> owner_begin_;  // per padded node of rows -ghost .. ny - 1, + 1: its first slot
+  std::vector<std::uint32_t> fwd_;          // per slot: the bond from its owner (packEntry)
+  std::vector<std::uint32_t> row_begin_;    // per owned node (row-major over the owned box) + 1
+  std::vector<std::int32_t> bwd_;           // the backward entries of the owned nodes' rows (backEntry)
   SweepPlan plan_;
-  std::size_t ring_size_ = 0;  // a power of two above the slots of ceil(m) + 1 padded rows
+  std::array<double, SweepPlan::kMaxForward> back_xi_x_{}, back_xi_y_{};  // xi of backward k = F-1-f, by f
+  std::size_t ring_size_ = 0;  // ringKeys
+  LaneTables lanes_;
   mutable PerThread<SweepScratch> scratch_;
 };
 
@@ -93,110 +163,249 @@ static_assert(EvaluateOnceLayout<CsrLayout>);
 // One thread's CSR sweep over one box (the pass described above).
 class CsrSweep {
  public:
+  static constexpr int kBatch = CsrLayout::kBatch;
+
   CsrSweep(const CsrLayout& layout, const KernelView& v, NodeBox box, CsrSweepScratch& scratch, BreakLog& log)
       : c_(layout), plan_(layout.plan_), v_(v), box_(box), log_(log), F_(plan_.F) {
-    if (scratch.ring.size() < layout.ring_size_) scratch.ring.resize(layout.ring_size_);
-    ring_ = scratch.ring.data();
+    // Three planes of ring_size_ + kBatch·F: a batch's keys are written as one
+    // run, which may run past the end; the part past it is copied to the start.
+    const std::size_t plane = layout.ringDoubles() / 3;
+    if (scratch.ring.size() < 3 * plane) scratch.ring.resize(3 * plane);
+    ring_fm_ = scratch.ring.data();
+    ring_yx_ = ring_fm_ + plane;
+    ring_yy_ = ring_yx_ + plane;
     ring_mask_ = layout.ring_size_ - 1;
+    batch_ = F_ <= CsrLayout::kMaxBatchForward;
   }
 
   // Inlined (with the helpers below) into sweepForces, where the sweep object is
   // a local that nothing else sees: its members then stay in registers across
-  // the loops (a member of an object whose address escapes is reloaded after
-  // every call the break bookkeeping might make; 4% of the pass here).
+  // the loops.
   [[gnu::always_inline]] void run() {
     const Subdomain& sd = c_.sd_;
     const int g = sd.ghost, reach = plan_.reach;
     const int c0 = std::max(box_.lx0 - reach, -g), c1 = std::min(box_.lx1 + reach, sd.nx + g);
+    const std::uint32_t* owner_begin = c_.owner_begin_.data();
+    const std::uint32_t all = static_cast<std::uint32_t>(kBatch * F_);
     for (int ly = std::max(box_.ly0 - reach, -g); ly < box_.ly1; ++ly) {
-      const std::size_t first = sd.index(c0, ly);
-      const auto& keys = c_.slot_keys_;
-      std::size_t p = static_cast<std::size_t>(
-          std::lower_bound(keys.begin(), keys.end(), static_cast<std::uint64_t>(first) * F_) - keys.begin());
-      for (int lx = c0; lx < c1; ++lx) {
-        const std::size_t j = first + static_cast<std::size_t>(lx - c0);
-        p = evaluateOwner(j, lx, ly, p);
-        if (ly >= box_.ly0 && lx >= box_.lx0 && lx < box_.lx1) accumulateRow(j, lx, ly);
+      const bool row_in_box = ly >= box_.ly0;
+      for (int lx = c0; lx < c1; lx += kBatch) {
+        const int nb = std::min(kBatch, c1 - lx);
+        const std::size_t j = sd.index(lx, ly);
+        if (batch_ && nb == kBatch && owner_begin[j + kBatch] - owner_begin[j] == all)
+          evaluateBatch(j, lx, ly);
+        else
+          for (int t = 0; t < nb; ++t) evaluateOne(j + t, lx + t, ly, t);
+        if (row_in_box) accumulateGroup(j, lx, ly, nb);
       }
     }
   }
 
  private:
-  std::size_t partnerOf(std::size_t j, int f) const {
-    return static_cast<std::size_t>(static_cast<std::ptrdiff_t>(j) + plan_.delta[f]);
-  }
+  double kOf(int cls) const { return v_.k_of_class[cls]; }
+  double s0Of(int cls) const { return v_.s0_of_class[cls]; }
 
-  // The bonds j owns, slots p.. in key order: each evaluated, its fm kept in the
-  // ring. Returns the first slot of the next owner.
-  [[gnu::always_inline]] std::size_t evaluateOwner(std::size_t j, int lx, int ly, std::size_t p) {
-    const auto& keys = c_.slot_keys_;
-    const std::uint64_t key0 = static_cast<std::uint64_t>(j) * F_, key1 = key0 + F_;
-    if (p + F_ <= keys.size() && keys[p] == key0 && keys[p + F_ - 1] == key1 - 1)
-      return evaluateAllForward(j, lx, ly, p);
-    for (; p < keys.size() && keys[p] < key1; ++p) {
-      const int f = static_cast<int>(keys[p] - key0);
-      const std::size_t q = partnerOf(j, f);
-      const int cls = v_.classOf(j, q);
-      keep(j, lx, ly, f, p, cls, response(q, f, v_.ux[j], v_.uy[j], v_.k_of_class[cls]));
+  // The kept value of one end of a bond: fm, y if it adds to the sums, else
+  // (+0, -0, -0), which fma leaves every sum unchanged with.
+  static double keptFm(bool keep, double fm) { return keep ? fm : 0.0; }
+  static double keptY(bool keep, double y) { return keep ? y : -0.0; }
+
+  // kBatch consecutive owners j + t with all F bonds each (the interior; F <=
+  // 64), lane u = t·F + f: their keys j·F + u are consecutive. Their partners'
+  // fields gathered from their entries (entry f of an owner with F slots has
+  // k = F + f), then the kBatch·F responses in one vectorised loop (keepBatch)
+  // that writes both ends' values, the partners' straight into the ring; then
+  // the break bookkeeping, if any broke.
+  [[gnu::always_inline]] void evaluateBatch(std::size_t j, int lx, int ly) {
+    const std::uint32_t p0 = c_.owner_begin_[j];
+    const std::uint32_t* e = c_.fwd_.data() + p0;
+    for (int t = 0; t < kBatch; ++t) {
+      const std::size_t jt = j + t;
+      const std::uint8_t phj = v_.phase[jt];
+      const std::int32_t grj = v_.grain[jt];
+      const double uxj = v_.ux[jt], uyj = v_.uy[jt];
+      const std::uint64_t bits = stateBits(v_.state->words(), p0 + t * F_, F_);
+      for (int f = 0; f < F_; ++f) {
+        const int u = t * F_ + f;
+        const std::size_t q = CsrLayout::partnerOf(jt, e[u]);
+        gather_.dux[u] = v_.ux[q] - uxj;
+        gather_.duy[u] = v_.uy[q] - uyj;
+        const int cls = static_cast<int>(BondPhysics::classify(phj, grj, v_.phase[q], v_.grain[q]));
+        gather_.kq[u] = kOf(cls);
+        gather_.s0q[u] = s0Of(cls);
+        gather_.intact[u] = static_cast<std::int64_t>((bits >> f) & 1u);
+      }
     }
-    return p;
+    const std::size_t base = (j * static_cast<std::size_t>(F_)) & ring_mask_;
+    const CsrLayout::LaneTables& L = c_.lanes_;
+    const std::int64_t broke =
+        keepBatch(kBatch * F_, L.xi_x.data(), L.xi_y.data(), L.len.data(), L.inv_len.data(), gather_.dux.data(),
+                  gather_.duy.data(), gather_.kq.data(), gather_.s0q.data(), gather_.intact.data(), own_fm_.data(),
+                  own_yx_.data(), own_yy_.data(), ring_fm_ + base, ring_yx_ + base, ring_yy_ + base);
+    if (base + kBatch * F_ > ring_mask_ + 1) unwrap(base, kBatch * F_);
+    for (int t = 0; t < kBatch; ++t) own_n_[t] = F_;
+    if (broke != 0) [[unlikely]]
+      for (int u = 0; u < kBatch * F_; ++u) {
+        const int t = u / F_, f = u % F_;
+        const double yx = plan_.xi_x[f] + gather_.dux[u];
+        const double yy = plan_.xi_y[f] + gather_.duy[u];
+        const BondResponse b = bondResponse(yx, yy, plan_.len[f], plan_.inv_len[f], gather_.kq[u]);
+        if (gather_.intact[u] != 0 && bondBreaks(b.s, gather_.s0q[u])) record(j + t, lx + t, ly, p0 + u, e[u]);
+      }
   }
 
-  BondResponse response(std::size_t q, int f, double uxj, double uyj, double k) const {
-    const double yx = deformedComponent(plan_.xi_x[f], uxj, v_.ux[q]);
-    const double yy = deformedComponent(plan_.xi_y[f], uyj, v_.uy[q]);
-    return bondResponse(yx, yy, plan_.len[f], plan_.inv_len[f], k);
+  // The n = kBatch·F bonds of a batch, lane u: what each end keeps (the owner's
+  // into own, the partner's into the ring). The owner's y is deformedComponent's
+  // xi + (u_q - u_j) with du = u_q - u_j; the partner's, xi' + (u_j - u_q) with
+  // xi' its reference vector, is computed as (0 - xi) + -du: 0 - xi is xi' bit
+  // for bit (the constructor checks it), and -du differs from u_j - u_q only
+  // where u_j == u_q, as -0 against +0, which xi' + d does not see (xi' + ±0 ==
+  // xi' for xi' != 0, and +0 for xi' == +0). Returns how many broke. One flat
+  // loop with every operand indexed by u, restrict-qualified and not inlined
+  // (which would lose that), so that gcc vectorises it as it is: no alias
+  // checks, no lane permutations (gcc 12 vectorised a loop over f with the
+  // owners inside it through permutations, wrongly: a lane took another's k).
+  [[gnu::noinline]] static std::int64_t keepBatch(
+      int n, const double* __restrict xi_x, const double* __restrict xi_y, const double* __restrict len,
+      const double* __restrict inv_len, const double* __restrict dux, const double* __restrict duy,
+      const double* __restrict kq, const double* __restrict s0q, const std::int64_t* __restrict intact,
+      double* __restrict own_fm, double* __restrict own_yx, double* __restrict own_yy, double* __restrict rfm,
+      double* __restrict ryx, double* __restrict ryy) {
+    std::int64_t broke = 0;
+    for (int u = 0; u < n; ++u) {
+      const double yx = xi_x[u] + dux[u];
+      const double yy = xi_y[u] + duy[u];
+      const BondResponse b = bondResponse(yx, yy, len[u], inv_len[u], kq[u]);
+      const bool is_intact = intact[u] != 0;
+      const bool breaks = is_intact & bondBreaks(b.s, s0q[u]);
+      const bool keep = is_intact & !breaks;
+      const double fm = keptFm(keep, b.fm);
+      own_fm[u] = fm;
+      own_yx[u] = keptY(keep, yx);
+      own_yy[u] = keptY(keep, yy);
+      rfm[u] = fm;
+      ryx[u] = keptY(keep, (0.0 - xi_x[u]) + -dux[u]);
+      ryy[u] = keptY(keep, (0.0 - xi_y[u]) + -duy[u]);
+      broke += breaks;
+    }
+    return broke;
   }
 
-  // An owner with all F bonds (the interior): the F responses in one fixed-trip
-  // loop over f, then the state bits and the ring in a second one; the same
-  // arithmetic per bond as the scalar path, so the same bits. (gcc 12 leaves the
-  // first loop scalar: its partner loads go through the table of deltas.)
-  [[gnu::always_inline]] std::size_t evaluateAllForward(std::size_t j, int lx, int ly, std::size_t p) {
-    const std::uint8_t phj = v_.phase[j];
-    const std::int32_t grj = v_.grain[j];
+  // Any other owner (lane t of its group): slot by slot, with each entry's own k.
+  void evaluateOne(std::size_t j, int lx, int ly, int t) {
+    const std::uint32_t p0 = c_.owner_begin_[j];
+    const int n = static_cast<int>(c_.owner_begin_[j + 1] - p0);
+    own_n_[t] = n;
     const double uxj = v_.ux[j], uyj = v_.uy[j];
-    alignas(64) std::array<double, SweepPlan::kMaxForward> s_of, fm_of;
-    alignas(64) std::array<std::int32_t, SweepPlan::kMaxForward> cls_of;
-#pragma GCC ivdep
-    for (int f = 0; f < F_; ++f) {
-      const std::size_t q = partnerOf(j, f);
-      const std::int32_t cls = static_cast<std::int32_t>(BondPhysics::classify(phj, grj, v_.phase[q], v_.grain[q]));
-      const BondResponse b = response(q, f, uxj, uyj, v_.k_of_class[cls]);
-      s_of[f] = b.s;
-      fm_of[f] = b.fm;
-      cls_of[f] = cls;
+    const std::uint32_t* e = c_.fwd_.data() + p0;
+    for (int s = 0; s < n; ++s) {
+      const std::size_t q = CsrLayout::partnerOf(j, e[s]);
+      const int k = CsrLayout::offsetOf(e[s]), f = k - F_;
+      const int cls = v_.classOf(j, q);
+      const double yx = deformedComponent(v_.xi_x[k], uxj, v_.ux[q]);
+      const double yy = deformedComponent(v_.xi_y[k], uyj, v_.uy[q]);
+      const BondResponse b = bondResponse(yx, yy, v_.len[k], v_.inv_len[k], kOf(cls));
+      const bool intact = v_.state->intact(p0 + s);
+      const bool breaks = intact && bondBreaks(b.s, s0Of(cls));
+      const bool keep = intact && !breaks;
+      const int u = t * F_ + s;
+      own_fm_[u] = keptFm(keep, b.fm);
+      own_yx_[u] = keptY(keep, yx);
+      own_yy_[u] = keptY(keep, yy);
+      const std::size_t pos = (j * static_cast<std::size_t>(F_) + f) & ring_mask_;
+      ring_fm_[pos] = own_fm_[u];
+      ring_yx_[pos] = keptY(keep, deformedComponent(c_.back_xi_x_[f], v_.ux[q], uxj));
+      ring_yy_[pos] = keptY(keep, deformedComponent(c_.back_xi_y_[f], v_.uy[q], uyj));
+      if (breaks) [[unlikely]]
+        record(j, lx, ly, p0 + s, e[s]);
     }
-    for (int f = 0; f < F_; ++f, ++p) keep(j, lx, ly, f, p, cls_of[f], {s_of[f], fm_of[f]});
-    return p;
   }
 
-  // What the ring keeps of bond slot p (owner j at (lx, ly), forward index f),
-  // and its bookkeeping if it breaks now.
-  void keep(std::size_t j, int lx, int ly, int f, std::size_t p, int cls, const BondResponse& b) {
-    const SweptBond kept = sweptBond(b, v_.s0_of_class[cls], v_.state->intact(p));
-    ring_[p & ring_mask_] = kept.fm;
-    if (kept.breaks) [[unlikely]]
-      log_.record(j, partnerOf(j, f), p, cls, plan_.shell[f], box_.contains(lx, ly),
-                  box_.contains(lx + plan_.ox[f], ly + plan_.oy[f]));
+  // The n keys a batch wrote past the ring's end belong at its start.
+  void unwrap(std::size_t base, int n) {
+    const std::size_t size = ring_mask_ + 1, past = base + n - size;
+    std::memcpy(ring_fm_, ring_fm_ + size, past * sizeof(double));
+    std::memcpy(ring_yx_, ring_yx_ + size, past * sizeof(double));
+    std::memcpy(ring_yy_, ring_yy_ + size, past * sizeof(double));
   }
 
-  // j's CSR row, in canonical order: y from this end, as the visitor computes it
-  // (KernelView::bondOf); fm from the ring (the same bits at both ends).
-  void accumulateRow(std::size_t j, int lx, int ly) {
-    const std::size_t row = static_cast<std::size_t>(ly) * c_.sd_.nx + lx;
+  // The bookkeeping of bond slot p (owner j at (lx, ly), entry e), found breaking.
+  void record(std::size_t j, int lx, int ly, std::size_t p, std::uint32_t e) {
+    const std::size_t q = CsrLayout::partnerOf(j, e);
+    const int k = CsrLayout::offsetOf(e);
+    const Subdomain& sd = c_.sd_;
+    log_.record(j, q, p, v_.classOf(j, q), v_.shell[k], box_.contains(lx, ly),
+                box_.contains(sd.localX(q), sd.localY(q)));
+  }
+
+  // The nodes of one group (nb owners from column lx of row ly, just evaluated)
+  // that lie in the box, each summing its row in canonical order, each sum one
+  // fma chain from +0.0: its backward entries (fm and y their owners kept for
+  // this end, at key i·F + entry in the ring), then its own bonds. A group of
+  // kBatch nodes of the box whose rows have the same number of backward entries
+  // and of own bonds advances the kBatch chains together (they are independent:
+  // the order within each is unchanged).
+  [[gnu::always_inline]] void accumulateGroup(std::size_t j, int lx, int ly, int nb) {
+    const auto rowOf = [&](int x) { return c_.row_begin_.data() + static_cast<std::size_t>(ly) * c_.sd_.nx + x; };
+    if (nb == kBatch && lx >= box_.lx0 && lx + kBatch <= box_.lx1) {
+      const std::uint32_t* rb = rowOf(lx);
+      const std::uint32_t nback = rb[1] - rb[0];
+      bool same = true;
+      for (int t = 1; t < kBatch; ++t) same &= rb[t + 1] - rb[t] == nback && own_n_[t] == own_n_[0];
+      if (same) {
+        accumulateTogether(j, rb, nback);
+        return;
+      }
+    }
+    for (int t = 0; t < nb; ++t)
+      if (lx + t >= box_.lx0 && lx + t < box_.lx1) accumulateOne(j + t, rowOf(lx + t), t);
+  }
+
+  std::size_t ringPos(std::size_t i, std::int32_t b) const {
+    return (i * static_cast<std::size_t>(F_) + static_cast<std::size_t>(static_cast<std::ptrdiff_t>(b))) & ring_mask_;
+  }
+
+  void accumulateOne(std::size_t i, const std::uint32_t* rb, int t) {
+    const std::int32_t* bwd = c_.bwd_.data();
     double sx = 0.0, sy = 0.0;
-    const double uxi = v_.ux[j], uyi = v_.uy[j];
-    for (std::uint32_t b = c_.row_begin_[row]; b < c_.row_begin_[row + 1]; ++b) {
-      const double fm = ring_[c_.slot_[b] & ring_mask_];
-      const int k = c_.offset_[b];
-      const std::size_t q = c_.partner_[b];
-      const double yx = deformedComponent(v_.xi_x[k], uxi, v_.ux[q]), yy = deformedComponent(v_.xi_y[k], uyi, v_.uy[q]);
-      sx = fm != 0.0 ? std::fma(fm, yx, sx) : sx;
-      sy = fm != 0.0 ? std::fma(fm, yy, sy) : sy;
+    for (std::uint32_t b = rb[0]; b < rb[1]; ++b) {
+      const std::size_t pos = ringPos(i, bwd[b]);
+      const double fm = ring_fm_[pos];
+      sx = std::fma(fm, ring_yx_[pos], sx);
+      sy = std::fma(fm, ring_yy_[pos], sy);
     }
-    v_.fx[j] = sx;
-    v_.fy[j] = sy;
+    for (int s = 0; s < own_n_[t]; ++s) {
+      const int u = t * F_ + s;
+      sx = std::fma(own_fm_[u], own_yx_[u], sx);
+      sy = std::fma(own_fm_[u], own_yy_[u], sy);
+    }
+    v_.fx[i] = sx;
+    v_.fy[i] = sy;
+  }
+
+  [[gnu::always_inline]] void accumulateTogether(std::size_t j, const std::uint32_t* rb, std::uint32_t nback) {
+    const std::int32_t* bwd = c_.bwd_.data();
+    std::array<double, kBatch> sx{}, sy{};
+    for (std::uint32_t b = 0; b < nback; ++b)
+#pragma GCC unroll 4
+      for (int t = 0; t < kBatch; ++t) {
+        const std::size_t pos = ringPos(j + t, bwd[rb[t] + b]);
+        const double fm = ring_fm_[pos];
+        sx[t] = std::fma(fm, ring_yx_[pos], sx[t]);
+        sy[t] = std::fma(fm, ring_yy_[pos], sy[t]);
+      }
+    for (int s = 0; s < own_n_[0]; ++s)
+#pragma GCC unroll 4
+      for (int t = 0; t < kBatch; ++t) {
+        const int u = t * F_ + s;
+        sx[t] = std::fma(own_fm_[u], own_yx_[u], sx[t]);
+        sy[t] = std::fma(own_fm_[u], own_yy_[u], sy[t]);
+      }
+#pragma GCC unroll 4
+    for (int t = 0; t < kBatch; ++t) {
+      v_.fx[j + t] = sx[t];
+      v_.fy[j + t] = sy[t];
+    }
   }
 
   const CsrLayout& c_;
@@ -205,8 +414,21 @@ class CsrSweep {
   NodeBox box_;
   BreakLog& log_;
   int F_;
-  double* ring_ = nullptr;
+  bool batch_ = false;
+  double* ring_fm_ = nullptr;
+  double* ring_yx_ = nullptr;
+  double* ring_yy_ = nullptr;
   std::size_t ring_mask_ = 0;
+  // The owners of the current group, entry t·F + s for slot s of lane t: their
+  // own ends (fm, y as seen from the owner), for their rows.
+  static constexpr std::size_t kLanes = SweepPlan::kMaxForward * kBatch;
+  alignas(64) std::array<double, kLanes> own_fm_, own_yx_, own_yy_;
+  std::array<int, kBatch> own_n_{};
+  // What evaluateBatch gathers per bond, lane t·F + f.
+  struct Gather {
+    alignas(64) std::array<double, kLanes> dux, duy, kq, s0q;
+    alignas(64) std::array<std::int64_t, kLanes> intact;
+  } gather_;
 };
 
 inline void CsrLayout::sweepForces(const KernelView& v, NodeBox box, SweepScratch& scratch, BreakLog& log) const {

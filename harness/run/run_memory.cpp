@@ -12,6 +12,7 @@
 
 #include "harness/solvers/event/event_memory.hpp"
 #include "kernel/horizon.hpp"
+#include "layouts/csr_layout.hpp"
 
 namespace perigrain {
 
@@ -158,13 +159,20 @@ RunMemoryEstimate estimateRunMemory(const Scene& scene, int ranks, int ranks_on_
   if (scene.solver.relaxation == "adr") e.block_bytes += saturated(3 * 8 * z.block_padded);
 
   const double state_bits = bondStateBits(scene.solver.layout, z);
-  // CSR: per owned node its row (4 bytes), per bond end a partner, offset and slot
-  // (9 bytes, both ends of every bond), and per slot its sorted key (8 bytes).
-  const double tables = scene.solver.layout == "csr" ? z.n * (4 + 2 * z.F * 9 + z.F * 8) : 0.0;
+  // CSR (layouts/csr_layout.hpp): per owned node the start of its backward
+  // entries, per padded node of its rows and the ghost rows below the start of
+  // its slots (4 bytes each), and one 4-byte entry per bond end.
+  const bool csr = scene.solver.layout == "csr";
+  const double tables = csr ? z.n * (4 + 2 * z.F * 4) + 4 * (z.by + z.g) * (z.bx + 2 * z.g) : 0.0;
   e.bond_bytes = saturated(state_bits / 8 + tables);
-  // The force sweep's ring per thread: fm, yx, yy of F forward bonds over the
-  // horizon's rows plus two, across its strip.
-  e.kernel_bytes = saturated(3 * 8 * z.F * (z.g + 2) * (z.bx + 2 * z.g * threads));
+  // The force sweep's ring per thread: CSR's (CsrLayout::ringDoubles), or the
+  // offset-major sweep's fm, yx, yy of F forward bonds over the horizon's rows
+  // plus two, across its strip.
+  e.kernel_bytes =
+      csr ? saturated(8.0 * threads *
+                      static_cast<double>(CsrLayout::ringDoubles(static_cast<int>(z.bx + 2 * z.g),
+                                                                 static_cast<int>(z.g), static_cast<int>(z.F))))
+          : saturated(3 * 8 * z.F * (z.g + 2) * (z.bx + 2 * z.g * threads));
   // ux, uy of the ghost frame, sent and received: 2 fields x 2 directions.
   if (ranks > 1) e.halo_bytes = saturated(2 * 2 * 8 * (2 * z.g * (z.bx + z.by) + 4 * z.g * z.g));
   const double history = historyBytes(scene, dt);
