@@ -230,9 +230,7 @@ class CsrSweep {
         const std::size_t q = CsrLayout::partnerOf(jt, e[u]);
         gather_.dux[u] = v_.ux[q] - uxj;
         gather_.duy[u] = v_.uy[q] - uyj;
-        const int cls = static_cast<int>(BondPhysics::classify(phj, grj, v_.phase[q], v_.grain[q]));
-        gather_.kq[u] = kOf(cls);
-        gather_.s0q[u] = s0Of(cls);
+        gather_.cls[u] = static_cast<std::int64_t>(BondPhysics::classify(phj, grj, v_.phase[q], v_.grain[q]));
         gather_.intact[u] = static_cast<std::int64_t>((bits >> f) & 1u);
       }
     }
@@ -240,8 +238,8 @@ class CsrSweep {
     const CsrLayout::LaneTables& L = c_.lanes_;
     const std::int64_t broke =
         keepBatch(kBatch * F_, L.xi_x.data(), L.xi_y.data(), L.len.data(), L.inv_len.data(), gather_.dux.data(),
-                  gather_.duy.data(), gather_.kq.data(), gather_.s0q.data(), gather_.intact.data(), own_fm_.data(),
-                  own_yx_.data(), own_yy_.data(), ring_fm_ + base, ring_yx_ + base, ring_yy_ + base);
+                  gather_.duy.data(), gather_.cls.data(), gather_.intact.data(), v_.k_of_class, v_.s0_of_class,
+                  own_fm_.data(), own_yx_.data(), own_yy_.data(), ring_fm_ + base, ring_yx_ + base, ring_yy_ + base);
     if (base + kBatch * F_ > ring_mask_ + 1) unwrap(base, kBatch * F_);
     for (int t = 0; t < kBatch; ++t) own_n_[t] = F_;
     if (broke != 0) [[unlikely]]
@@ -249,13 +247,15 @@ class CsrSweep {
         const int t = u / F_, f = u % F_;
         const double yx = plan_.xi_x[f] + gather_.dux[u];
         const double yy = plan_.xi_y[f] + gather_.duy[u];
-        const BondResponse b = bondResponse(yx, yy, plan_.len[f], plan_.inv_len[f], gather_.kq[u]);
-        if (gather_.intact[u] != 0 && bondBreaks(b.s, gather_.s0q[u])) record(j + t, lx + t, ly, p0 + u, e[u]);
+        const int cls = static_cast<int>(gather_.cls[u]);
+        const BondResponse b = bondResponse(yx, yy, plan_.len[f], plan_.inv_len[f], kOf(cls));
+        if (gather_.intact[u] != 0 && bondBreaks(b.s, s0Of(cls))) record(j + t, lx + t, ly, p0 + u, e[u]);
       }
   }
 
   // The n = kBatch·F bonds of a batch, lane u: what each end keeps (the owner's
-  // into own, the partner's into the ring). The owner's y is deformedComponent's
+  // into own, the partner's into the ring), k and s0 selected by the class
+  // (kBondClassCount of them). The owner's y is deformedComponent's
   // xi + (u_q - u_j) with du = u_q - u_j; the partner's, xi' + (u_j - u_q) with
   // xi' its reference vector, is computed as (0 - xi) + -du: 0 - xi is xi' bit
   // for bit (the constructor checks it), and -du differs from u_j - u_q only
@@ -268,16 +268,21 @@ class CsrSweep {
   [[gnu::noinline]] static std::int64_t keepBatch(
       int n, const double* __restrict xi_x, const double* __restrict xi_y, const double* __restrict len,
       const double* __restrict inv_len, const double* __restrict dux, const double* __restrict duy,
-      const double* __restrict kq, const double* __restrict s0q, const std::int64_t* __restrict intact,
-      double* __restrict own_fm, double* __restrict own_yx, double* __restrict own_yy, double* __restrict rfm,
+      const std::int64_t* __restrict cls, const std::int64_t* __restrict intact, const double* k_of_class,
+      const double* s0_of_class, double* __restrict own_fm, double* __restrict own_yx, double* __restrict own_yy, double* __restrict rfm,
       double* __restrict ryx, double* __restrict ryy) {
     std::int64_t broke = 0;
+    const double k0 = k_of_class[0], k1 = k_of_class[1], k2 = k_of_class[2], k3 = k_of_class[3];
+    const double s00 = s0_of_class[0], s01 = s0_of_class[1], s02 = s0_of_class[2], s03 = s0_of_class[3];
     for (int u = 0; u < n; ++u) {
       const double yx = xi_x[u] + dux[u];
       const double yy = xi_y[u] + duy[u];
-      const BondResponse b = bondResponse(yx, yy, len[u], inv_len[u], kq[u]);
+      const std::int64_t c = cls[u];
+      const double k = c == 0 ? k0 : c == 1 ? k1 : c == 2 ? k2 : k3;
+      const double s0 = c == 0 ? s00 : c == 1 ? s01 : c == 2 ? s02 : s03;
+      const BondResponse b = bondResponse(yx, yy, len[u], inv_len[u], k);
       const bool is_intact = intact[u] != 0;
-      const bool breaks = is_intact & bondBreaks(b.s, s0q[u]);
+      const bool breaks = is_intact & bondBreaks(b.s, s0);
       const bool keep = is_intact & !breaks;
       const double fm = keptFm(keep, b.fm);
       own_fm[u] = fm;
@@ -426,8 +431,8 @@ class CsrSweep {
   std::array<int, kBatch> own_n_{};
   // What evaluateBatch gathers per bond, lane t·F + f.
   struct Gather {
-    alignas(64) std::array<double, kLanes> dux, duy, kq, s0q;
-    alignas(64) std::array<std::int64_t, kLanes> intact;
+    alignas(64) std::array<double, kLanes> dux, duy;
+    alignas(64) std::array<std::int64_t, kLanes> cls, intact;
   } gather_;
 };
 
