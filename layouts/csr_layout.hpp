@@ -135,6 +135,10 @@ class CsrLayout {
   using SweepScratch = CsrSweepScratch;
   std::span<SweepScratch> sweepScratch(int threads) const { return scratch_.forThreads(threads); }
   void sweepForces(const KernelView& v, NodeBox box, SweepScratch& scratch, BreakLog& log) const;
+  // With the time step's row hooks (FusedStepLayout, kernel/bond_layout.hpp): a
+  // row's forces are final once its owners have been walked.
+  template <class Hooks>
+  void sweepForces(const KernelView& v, NodeBox box, SweepScratch& scratch, BreakLog& log, Hooks& hooks) const;
 
  private:
   friend class CsrSweep;
@@ -181,7 +185,8 @@ class CsrSweep {
   // Inlined (with the helpers below) into sweepForces, where the sweep object is
   // a local that nothing else sees: its members then stay in registers across
   // the loops.
-  [[gnu::always_inline]] void run() {
+  template <class Hooks>
+  [[gnu::always_inline]] void run(Hooks& hooks) {
     const Subdomain& sd = c_.sd_;
     const int g = sd.ghost, reach = plan_.reach;
     const int c0 = std::max(box_.lx0 - reach, -g), c1 = std::min(box_.lx1 + reach, sd.nx + g);
@@ -189,6 +194,7 @@ class CsrSweep {
     const std::uint32_t all = static_cast<std::uint32_t>(kBatch * F_);
     for (int ly = std::max(box_.ly0 - reach, -g); ly < box_.ly1; ++ly) {
       const bool row_in_box = ly >= box_.ly0;
+      hooks.rowsRead(ly + reach);  // the owners of row ly reach rows ly .. ly + reach
       for (int lx = c0; lx < c1; lx += kBatch) {
         const int nb = std::min(kBatch, c1 - lx);
         const std::size_t j = sd.index(lx, ly);
@@ -198,6 +204,7 @@ class CsrSweep {
           for (int t = 0; t < nb; ++t) evaluateOne(j + t, lx + t, ly, t);
         if (row_in_box) accumulateGroup(j, lx, ly, nb);
       }
+      if (row_in_box) hooks.rowDone(ly, box_.lx0, box_.lx1);
     }
   }
 
@@ -437,7 +444,14 @@ class CsrSweep {
 };
 
 inline void CsrLayout::sweepForces(const KernelView& v, NodeBox box, SweepScratch& scratch, BreakLog& log) const {
-  if (!box.empty()) CsrSweep(*this, v, box, scratch, log).run();
+  NoRowHooks none;
+  sweepForces(v, box, scratch, log, none);
+}
+
+template <class Hooks>
+void CsrLayout::sweepForces(const KernelView& v, NodeBox box, SweepScratch& scratch, BreakLog& log,
+                            Hooks& hooks) const {
+  if (!box.empty()) CsrSweep(*this, v, box, scratch, log).run(hooks);
 }
 
 }  // namespace perigrain

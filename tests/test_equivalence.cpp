@@ -110,12 +110,13 @@ class Equivalence : public ::testing::Test {
   }
 };
 
-static_assert(FusedStepLayout<GridStencilLayout> && FusedStepLayout<HorizonMaskLayout>);
+static_assert(FusedStepLayout<GridStencilLayout> && FusedStepLayout<HorizonMaskLayout> && FusedStepLayout<CsrLayout>);
 
 TEST_F(Equivalence, FusedStepIsTheThreePassStepBitwise) {
   expectIdentical(reference(), runPull<Stencil>(1, kSteps), "stencil fused x1");
   expectIdentical(reference(), runPull<Stencil>(3, kSteps), "stencil fused x3");
   expectIdentical(reference(), runPull<Mask>(3, kSteps), "mask fused x3");
+  expectIdentical(reference(), runPull<CsrLayout>(2, kSteps), "csr fused x2");
   // Blocks of fewer rows than the horizon reaches (48 rows on 20 threads): every
   // row is drifted before the sweeps start.
   expectIdentical(reference(), runPull<Stencil>(20, kSteps), "stencil fused x20");
