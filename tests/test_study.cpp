@@ -179,6 +179,78 @@ TEST(StudyPresets, ConvergenceFineIsTheSameRunsAtFortyNodesPerDiameter) {
   EXPECT_EQ(ids, expected);
 }
 
+namespace {
+std::vector<perigrain::StudyRun> studyFileRuns(const std::string& name) {
+  const fs::path p = fs::path(PERIGRAIN_SOURCE_DIR) / "examples" / "studies" / (name + ".toml");
+  return perigrain::expandStudy(perigrain::parseStudy(readFile(p), p.string()));
+}
+
+// The convergence preset's run ids at the resolutions given (its ids end _npd<n>).
+std::set<std::string> convergenceIdsAt(const std::set<int>& npds) {
+  std::set<std::string> ids;
+  const auto coarse = perigrain::expandStudy(
+      perigrain::parseStudy(perigrain::studyPresetText("convergence"), "<preset convergence>"));
+  for (const auto& r : coarse)
+    if (r.nodes_per_diameter == 28) {
+      const std::string stem = r.id.substr(0, r.id.size() - 2);
+      for (int n : npds) ids.insert(stem + std::to_string(n));
+    }
+  return ids;
+}
+}  // namespace
+
+// convergence_50.toml: the same points, packings and sample at the paper's 50 per diameter.
+TEST(StudyPresets, ConvergenceFiftyIsTheSameRunsAtFiftyNodesPerDiameter) {
+  std::set<std::string> ids;
+  for (const auto& r : studyFileRuns("convergence_50")) {
+    ids.insert(r.id);
+    const auto scene = perigrain::defaultScene(r.sets);
+    EXPECT_EQ(scene.sample.nodes_per_diameter, 50) << r.id;
+    EXPECT_EQ(scene.sample.width, 4.0) << r.id;
+    EXPECT_EQ(scene.sample.horizon, 3.0) << r.id;
+  }
+  EXPECT_EQ(ids, convergenceIdsAt({50}));
+}
+
+// convergence_m2.toml and convergence_m4.toml: the same points, packings and sample at 14, 20
+// and 28 per diameter; only the horizon differs from the m = 3 runs of the same ids.
+TEST(StudyPresets, ConvergenceHorizonFilesChangeOnlyTheHorizon) {
+  for (int m : {2, 4}) {
+    std::set<std::string> ids;
+    for (const auto& r : studyFileRuns("convergence_m" + std::to_string(m))) {
+      ids.insert(r.id);
+      const auto scene = perigrain::defaultScene(r.sets);
+      EXPECT_EQ(scene.sample.horizon, m) << r.id;
+      EXPECT_EQ(scene.sample.width, 4.0) << r.id;
+      EXPECT_EQ(scene.sample.height, 4.0) << r.id;
+      EXPECT_EQ(scene.sample.nodes_per_diameter, r.nodes_per_diameter) << r.id;
+    }
+    EXPECT_EQ(ids, convergenceIdsAt({14, 20, 28})) << "m = " << m;
+  }
+}
+
+// convergence_size.toml and convergence_size14.toml: (0.5, 1) and (0.7, 4), 3 packings, at 28
+// per diameter and m = 3 on 8 x 8 and 14 x 14 D.
+TEST(StudyPresets, ConvergenceSizeFilesAreTwoPointsOnLargerSamples) {
+  for (const auto& [name, width] : std::vector<std::pair<std::string, double>>{{"convergence_size", 8.0},
+                                                                               {"convergence_size14", 14.0}}) {
+    std::set<std::string> ids;
+    for (const auto& r : studyFileRuns(name)) {
+      ids.insert(r.id);
+      const auto scene = perigrain::defaultScene(r.sets);
+      EXPECT_EQ(scene.sample.width, width) << r.id;
+      EXPECT_EQ(scene.sample.height, width) << r.id;
+      EXPECT_EQ(scene.sample.horizon, 3.0) << r.id;
+      EXPECT_EQ(scene.sample.nodes_per_diameter, 28) << r.id;
+      EXPECT_EQ(scene.sample.notch_length, 1.0) << r.id;
+    }
+    std::set<std::string> expected;
+    for (const char* cell : {"phi0.5_psi1", "phi0.7_psi4"})
+      for (int seed : {1, 2, 3}) expected.insert(fmt::format("{}_s{}_npd28", cell, seed));
+    EXPECT_EQ(ids, expected) << name;
+  }
+}
+
 TEST(StudyParse, NodesPerDiameterAxis) {
   const auto s = perigrain::parseStudy("[study]\nset = [\"sample.nodes_per_diameter=20\"]\n[[grid]]\nphi = [0.5]\n"
                                        "psi = [4.0]\nseeds = [1, 2]\nnodes_per_diameter = [8, 12]\n"
