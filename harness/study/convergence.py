@@ -8,11 +8,22 @@ nodes_per_diameter, e.g. examples/studies/convergence.toml; several directories,
 convergence_fine.toml's, are read as one) and writes into --out (default
 FIRST_STUDY_DIR/figures):
 
-  convergence.png/.svg   d and d_bulk against h/D per (phi, psi), mean +- std over packings,
-                         with the least-squares line and its value at h -> 0; peak stress
-  convergence.csv        one row per (phi, psi, nodes_per_diameter) ("measured") and one per
-                         (phi, psi) at h/D = 0 ("extrapolated": intercept +- standard error)
+  convergence.png/.svg   d and d_bulk against h/D per (phi, psi) for the reference series,
+                         mean +- standard error over packings, with the least-squares line
+                         and its value at h -> 0; peak stress
+  convergence_horizon_size.png/.svg
+                         (only with more than one series) d and d_bulk against h/D per
+                         (phi, psi) for every series: each horizon m and sample size
+  convergence.csv        one row per (series, phi, psi, nodes_per_diameter) ("measured") and
+                         one per (series, phi, psi) at h/D = 0 ("extrapolated": intercept +-
+                         standard error)
   convergence_table.md   the same as Markdown tables
+
+A series is the runs of one horizon m and one sample width (sample.horizon and
+sample.width of each run's scene.resolved.toml); run ids name neither, so each series is a
+study directory of its own (e.g. convergence_m2.toml, convergence_size.toml). The reference
+series is m = 3 on 4 x 4 D samples (convergence.toml) where present, else the one with the
+most runs (the first directory's on a tie).
 
 Per run (finished, full failure): d = N_g / N_tot (Eq. 8, n(x) counted at both ends of a
 broken bond), d_bulk = broken bonds wholly inside grains (grain and inter-grain classes) /
@@ -23,7 +34,9 @@ d - d_bulk = b_interface / (2 b_all) exactly: the grain-side half of the broken 
 bonds ("interface_half").
 
 h = m dx with m the horizon in spacings (sample.horizon of the runs' resolved scene) and
-dx = D / nodes_per_diameter, so h/D = m / nodes_per_diameter. The extrapolation is an
+dx = D / nodes_per_diameter, so h/D = m / nodes_per_diameter. Means are over the packings of
+a cell, with the sample standard deviation (std) and the standard error of the mean
+(se = std / sqrt(samples)). The extrapolation is an
 ordinary least-squares line y = a + b h/D through every run (each packing at each
 resolution one point), with the textbook standard errors of a and b from the residuals
 (n - 2 degrees of freedom). The same packings are meshed at every resolution, so the
@@ -91,14 +104,19 @@ def line_fit(x, y):
     return a, math.sqrt(s2 * (1.0 / n + xm * xm / sxx)), b, math.sqrt(s2 / sxx)
 
 
-def horizon_of(study_dir, run_id):
+REFERENCE_SERIES = (3.0, 4.0)  # m = 3 on 4 x 4 D: convergence.toml and convergence_fine.toml
+
+
+def series_of(study_dir, run_id):
+    """(horizon m, sample width in D) of one run, from its resolved scene."""
     with open(os.path.join(study_dir, "runs", run_id, "scene.resolved.toml"), "rb") as f:
-        return float(tomllib.load(f)["sample"]["horizon"])
+        sample = tomllib.load(f)["sample"]
+    return float(sample["horizon"]), float(sample["width"])
 
 
 def collect(study_dirs):
-    """{(phi, psi): {npd: [(d, d_bulk, half, peak, d_grain), ...]}} and the horizon m of the runs."""
-    cells, horizons = {}, set()
+    """{(m, width): {(phi, psi): {npd: [(d, d_bulk, half, peak, d_grain), ...]}}}."""
+    series = {}
     for study_dir in study_dirs:
         rows = read_csv(os.path.join(study_dir, "runs.csv"))
         if not rows or "nodes_per_diameter" not in rows[0]:
@@ -106,16 +124,26 @@ def collect(study_dirs):
         for r in rows:
             if r["status"] != "ok":
                 continue
+            cells = series.setdefault(series_of(study_dir, r["id"]), {})
             k = (float(r["phi"]), float(r["psi"]))
             cells.setdefault(k, {}).setdefault(int(r["nodes_per_diameter"]), []).append(run_values(r))
-            horizons.add(horizon_of(study_dir, r["id"]))
-    if len(horizons) > 1:
-        raise SystemExit(f"the runs use horizons {sorted(horizons)}; h/D needs one m")
-    return cells, horizons.pop() if horizons else math.nan
+    return series
+
+
+def reference_series(series):
+    if REFERENCE_SERIES in series:
+        return REFERENCE_SERIES
+    return max(series, key=lambda k: sum(len(v) for c in series[k].values() for v in c.values()))
+
+
+def mean_se(ms_n):
+    (m, s), n = ms_n
+    return m, s / math.sqrt(n) if n > 0 else math.nan
 
 
 def summarise(cells, m):
-    """The measured rows and, per (phi, psi), the two fits of d and d_bulk."""
+    """The measured rows and, per (phi, psi), the two fits of d and d_bulk (a fit needs two
+    resolutions; with one the values are NaN)."""
     measured, fits = [], {}
     for (phi, psi), by_npd in sorted(cells.items()):
         pts = {"d": ([], []), "d_bulk": ([], []), "d_grain": ([], [])}
@@ -135,6 +163,7 @@ def summarise(cells, m):
             f[name + "_fine"] = line_fit([x[i] for i in keep], [y[i] for i in keep])
         f["n"] = len(pts["d"][0])
         f["n_fine"] = f["n"] - len(by_npd[coarsest])
+        f["resolutions"] = len(by_npd)
         fits[(phi, psi)] = f
     return measured, fits
 
@@ -142,48 +171,104 @@ def summarise(cells, m):
 CSV_HEADER = ["kind", "phi", "psi", "nodes_per_diameter", "h_over_D", "samples", "d_mean", "d_std", "d_bulk_mean",
               "d_bulk_std", "interface_half_mean", "interface_half_std", "peak_stress_over_sigma_m_mean",
               "peak_stress_over_sigma_m_std", "d_slope", "d_slope_se", "d_bulk_slope", "d_bulk_slope_se",
-              "d_fine", "d_fine_se", "d_bulk_fine", "d_bulk_fine_se", "d_grain_mean", "d_grain_std"]
+              "d_fine", "d_fine_se", "d_bulk_fine", "d_bulk_fine_se", "d_grain_mean", "d_grain_std",
+              "horizon_m", "sample_width", "d_se", "d_bulk_se"]
 
 
 def g(x):
     return "" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.6g}"
 
 
-def write_outputs(out, measured, fits):
+def series_name(key):
+    m, width = key
+    return f"m = {g(m)}, {g(width)} x {g(width)} D"
+
+
+def csv_rows(key, measured, fits):
+    tail = [g(key[0]), g(key[1])]
     rows = []
     for r in measured:
+        se = [g(mean_se((r[k], r["n"]))[1]) for k in ("d", "d_bulk")]
         rows.append(["measured", g(r["phi"]), g(r["psi"]), r["npd"], g(r["h"]), r["n"], g(r["d"][0]), g(r["d"][1]),
                      g(r["d_bulk"][0]), g(r["d_bulk"][1]), g(r["half"][0]), g(r["half"][1]), g(r["peak"][0]),
-                     g(r["peak"][1])] + [""] * 8 + [g(r["d_grain"][0]), g(r["d_grain"][1])])
+                     g(r["peak"][1])] + [""] * 8 + [g(r["d_grain"][0]), g(r["d_grain"][1])] + tail + se)
     for (phi, psi), f in fits.items():
+        if f["resolutions"] < 2:
+            continue
         a, sa, b, sb = f["d"]
         ab, sab, bb, sbb = f["d_bulk"]
         af, saf = f["d_fine"][:2]
         abf, sabf = f["d_bulk_fine"][:2]
         rows.append(["extrapolated", g(phi), g(psi), "", 0, f["n"], g(a), g(sa), g(ab), g(sab), "", "", "", "", g(b),
-                     g(sb), g(bb), g(sbb), g(af), g(saf), g(abf), g(sabf), g(f["d_grain"][0]), g(f["d_grain"][1])])
+                     g(sb), g(bb), g(sbb), g(af), g(saf), g(abf), g(sabf), g(f["d_grain"][0]), g(f["d_grain"][1])]
+                    + tail + [g(sa), g(sab)])
+    return rows
+
+
+def pm(ms, digits=3):
+    return f"{ms[0]:.{digits}f} ± {ms[1]:.{digits}f}"
+
+
+def measured_table(measured, series=None):
+    """Mean ± standard error over the packings of each cell."""
+    lead = "| series " if series else ""
+    lines = [lead + "| phi | psi | npd | h/D | samples | d | d_bulk | d_grain | d − d_bulk (interface half) | peak σ/σ_m |",
+             ("|---" if series else "") + "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in measured:
+        se = {k: mean_se((r[k], r["n"])) for k in ("d", "d_bulk", "d_grain", "half", "peak")}
+        lines.append((f"| {series} " if series else "") +
+                     f"| {g(r['phi'])} | {g(r['psi'])} | {r['npd']} | {r['h']:.3f} | {r['n']} | {pm(se['d'])} | "
+                     f"{pm(se['d_bulk'])} | {pm(se['d_grain'], 4)} | {pm(se['half'])} | {pm(se['peak'])} |")
+    return lines
+
+
+def fit_table(fits, series=None):
+    lead = "| series " if series else ""
+    lines = [lead + "| phi | psi | d at h → 0 | d_bulk at h → 0 | d_grain at h → 0 | slope of d | slope of d_bulk | "
+             "runs | d at h → 0 without the coarsest | d_bulk at h → 0 without the coarsest | runs |",
+             ("|---" if series else "") + "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for (phi, psi), f in fits.items():
+        if f["resolutions"] < 2:
+            continue
+        fine = (f"{pm(f['d_fine'][:2])} | {pm(f['d_bulk_fine'][:2])} | {f['n_fine']}" if f["resolutions"] > 2
+                else "– | – | –")
+        lines.append((f"| {series} " if series else "") +
+                     f"| {g(phi)} | {g(psi)} | {pm(f['d'][:2])} | {pm(f['d_bulk'][:2])} | {pm(f['d_grain'][:2], 4)} | "
+                     f"{pm(f['d'][2:])} | {pm(f['d_bulk'][2:])} | {f['n']} | {fine} |")
+    return lines
+
+
+def write_outputs(out, summaries, ref):
+    """summaries: {series: (measured, fits, m)}; the reference series' tables first, then
+    (with more than one series) every series in two long tables."""
+    rows = []
+    for key in [ref] + [k for k in sorted(summaries) if k != ref]:
+        rows += csv_rows(key, *summaries[key][:2])
     with open(os.path.join(out, "convergence.csv"), "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(CSV_HEADER)
         w.writerows(rows)
-
-    def pm(ms, digits=3):
-        return f"{ms[0]:.{digits}f} ± {ms[1]:.{digits}f}"
-
-    lines = ["| phi | psi | npd | h/D | samples | d | d_bulk | d_grain | d − d_bulk (interface half) | peak σ/σ_m |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
-    for r in measured:
-        lines.append(f"| {g(r['phi'])} | {g(r['psi'])} | {r['npd']} | {r['h']:.3f} | {r['n']} | {pm(r['d'])} | "
-                     f"{pm(r['d_bulk'])} | {pm(r['d_grain'], 4)} | {pm(r['half'])} | {pm(r['peak'])} |")
-    lines += ["", "| phi | psi | d at h → 0 | d_bulk at h → 0 | d_grain at h → 0 | slope of d | slope of d_bulk | runs | "
-              "d at h → 0 without the coarsest | d_bulk at h → 0 without the coarsest | runs |",
-              "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for (phi, psi), f in fits.items():
-        lines.append(f"| {g(phi)} | {g(psi)} | {pm(f['d'][:2])} | {pm(f['d_bulk'][:2])} | {pm(f['d_grain'][:2], 4)} | "
-                     f"{pm(f['d'][2:])} | {pm(f['d_bulk'][2:])} | {f['n']} | {pm(f['d_fine'][:2])} | "
-                     f"{pm(f['d_bulk_fine'][:2])} | {f['n_fine']} |")
+    measured, fits, _ = summaries[ref]
+    lines = [f"Reference series ({series_name(ref)}), mean ± standard error over packings:", ""]
+    lines += measured_table(measured) + [""] + fit_table(fits)
+    if len(summaries) > 1:
+        lines += ["", "Every series (horizon m, sample size), mean ± standard error over packings:", ""]
+        for i, key in enumerate(sorted(summaries, key=lambda k: (k[1], k[0]))):
+            lines += measured_table(summaries[key][0], series_name(key))[0 if i == 0 else 2:]
+        fit_lines = []
+        for key in sorted(summaries, key=lambda k: (k[1], k[0])):
+            t = fit_table(summaries[key][1], series_name(key))
+            fit_lines += t[2:]
+        if fit_lines:
+            lines += ["", "Extrapolation to h → 0 per series (series with two or more resolutions):", ""]
+            lines += fit_table({}, "x")[:2] + fit_lines
     with open(os.path.join(out, "convergence_table.md"), "w") as fh:
         fh.write("\n".join(lines) + "\n")
+
+
+def errorbar_se(ax, rs, name, dx=0.0, **kw):
+    ses = [mean_se((r[name], r["n"]))[1] for r in rs]
+    ax.errorbar([r["h"] + dx for r in rs], [r[name][0] for r in rs], yerr=ses, **kw)
 
 
 def draw(out, measured, fits, m):
@@ -198,8 +283,7 @@ def draw(out, measured, fits, m):
         f = fits[(phi, psi)]
         for name, colour, marker, label in (("d", "tab:red", "o", "d (Eq. 8)"),
                                             ("d_bulk", "tab:blue", "s", "d_bulk (bonds inside grains)")):
-            ax.errorbar([r["h"] for r in rs], [r[name][0] for r in rs], yerr=[r[name][1] for r in rs], fmt=marker,
-                        color=colour, capsize=3, label=label)
+            errorbar_se(ax, rs, name, fmt=marker, color=colour, capsize=3, label=label)
             a, sa, b, _ = f[name]
             if not math.isnan(a):
                 ax.plot(xs, a + b * xs, "--", color=colour, lw=1)
@@ -208,8 +292,8 @@ def draw(out, measured, fits, m):
         # Grain fracture proper (no fit drawn: it is d_bulk less the inter-grain bonds), set off
         # to the right so that it does not hide d_bulk where they coincide.
         off = 0.012 * hmax
-        ax.errorbar([r["h"] + off for r in rs], [r["d_grain"][0] for r in rs], yerr=[r["d_grain"][1] for r in rs],
-                    fmt="^", color="tab:green", ms=4, capsize=2, label="d_grain (bonds within one grain), offset in x")
+        errorbar_se(ax, rs, "d_grain", off, fmt="^", color="tab:green", ms=4, capsize=2,
+                    label="d_grain (bonds within one grain), offset in x")
         ax.axhline(0, color="0.6", lw=0.6)
         ax.set_xlim(-0.01, hmax * 1.08)
         ax.set_title(f"phi = {g(phi)}, psi = {g(psi)}", fontsize=10)
@@ -220,8 +304,7 @@ def draw(out, measured, fits, m):
     ax = axes.flat[len(keys)]
     for (phi, psi) in keys:
         rs = [r for r in measured if (r["phi"], r["psi"]) == (phi, psi)]
-        ax.errorbar([r["h"] for r in rs], [r["peak"][0] for r in rs], yerr=[r["peak"][1] for r in rs], fmt="o-",
-                    capsize=3, label=f"phi {g(phi)}, psi {g(psi)}")
+        errorbar_se(ax, rs, "peak", fmt="o-", capsize=3, label=f"phi {g(phi)}, psi {g(psi)}")
     ax.set_xlim(-0.01, hmax * 1.08)
     ax.set_xlabel("h/D")
     ax.set_ylabel("peak stress / sigma_m")
@@ -230,10 +313,66 @@ def draw(out, measured, fits, m):
     ax.legend(fontsize=7)
     for ax in list(axes.flat)[len(keys) + 1:]:
         ax.axis("off")
-    fig.suptitle("Convergence in dx at m = 3: mean ± std over packings; open symbols: least-squares value at h → 0",
-                 fontsize=10)
+    fig.suptitle(f"Convergence in dx at m = {g(m)}: mean ± standard error over packings; open symbols: "
+                 "least-squares value at h → 0", fontsize=10)
     fig.tight_layout()
     pgfig.save_figure(fig, os.path.join(out, "convergence"))
+    plt.close(fig)
+
+
+SERIES_STYLE = {2.0: ("tab:orange", "v"), 3.0: ("tab:blue", "o"), 4.0: ("tab:purple", "D")}
+
+
+def draw_series(out, summaries, ref):
+    """d (top row) and d_bulk (bottom row) against h/D per (phi, psi), one colour per horizon
+    m (4 x 4 D); a larger sample at one resolution as black stars, set off slightly in x."""
+    keys = sorted({k for s in summaries.values() for k in s[1]})
+    fig, axes = plt.subplots(2, len(keys), figsize=(3.3 * len(keys), 6.4), squeeze=False)
+    hmax = max(r["h"] for s in summaries.values() for r in s[0])
+    xs = np.linspace(0, hmax * 1.05, 50)
+    ref_width = ref[1]
+    for col, (phi, psi) in enumerate(keys):
+        for row, (name, label) in enumerate((("d", "d (Eq. 8)"), ("d_bulk", "d_bulk"))):
+            ax = axes[row][col]
+            for key in sorted(summaries, key=lambda k: (k[1], k[0])):
+                measured, fits, m = summaries[key]
+                rs = [r for r in measured if (r["phi"], r["psi"]) == (phi, psi)]
+                if not rs:
+                    continue
+                if key[1] == ref_width:
+                    colour, marker = SERIES_STYLE.get(key[0], ("0.4", "x"))
+                    errorbar_se(ax, rs, name, fmt=marker, color=colour, ms=5, capsize=3, label=f"m = {g(key[0])}")
+                    a, sa, b, _ = fits[(phi, psi)][name]
+                    if fits[(phi, psi)]["resolutions"] >= 2 and not math.isnan(a):
+                        ax.plot(xs, a + b * xs, "--", color=colour, lw=1)
+                        # The intercepts of the horizons side by side rather than on top of each other.
+                        ax.errorbar([0.012 * hmax * (key[0] - 3)], [a], yerr=[0 if math.isnan(sa) else sa],
+                                    fmt=marker, mfc="white", color=colour, capsize=3)
+                else:
+                    errorbar_se(ax, rs, name, 0.01 * hmax, fmt="*", color="black", ms=9, capsize=3,
+                                label=f"{g(key[1])} x {g(key[1])} D, m = {g(key[0])}")
+            ax.axhline(0, color="0.6", lw=0.6)
+            ax.set_xlim(-0.02 * hmax, hmax * 1.08)
+            ax.grid(alpha=0.3)
+            if row == 0:
+                ax.set_title(f"phi = {g(phi)}, psi = {g(psi)}", fontsize=10)
+            else:
+                ax.set_xlabel("h/D = m/(nodes per diameter)")
+            if col == 0:
+                ax.set_ylabel(label)
+    axes[0][0].legend(fontsize=7, loc="best")
+    # The legend of the first column may lack the larger sample: add it where it is drawn.
+    for col in range(1, len(keys)):
+        handles, labels = axes[0][col].get_legend_handles_labels()
+        if any(" D, m" in lab for lab in labels) and not any(" D, m" in lab for lab in
+                                                             axes[0][0].get_legend_handles_labels()[1]):
+            axes[0][col].legend(fontsize=7, loc="best")
+            break
+    fig.suptitle(f"Horizon and sample size ({g(ref_width)} x {g(ref_width)} D unless marked): mean ± standard error "
+                 "over packings\ndashed: least-squares line per m; open symbols: its value at h → 0 (set off in x "
+                 "by m)", fontsize=10)
+    fig.tight_layout()
+    pgfig.save_figure(fig, os.path.join(out, "convergence_horizon_size"))
     plt.close(fig)
 
 
@@ -244,13 +383,18 @@ def main(argv=None):
     a = ap.parse_args(argv)
     out = a.out or os.path.join(a.study_dir[0], "figures")
     os.makedirs(out, exist_ok=True)
-    cells, m = collect(a.study_dir)
-    if not cells:
+    series = collect(a.study_dir)
+    if not series:
         raise SystemExit(f"{' '.join(a.study_dir)}: no finished run that failed fully")
-    measured, fits = summarise(cells, m)
-    write_outputs(out, measured, fits)
-    draw(out, measured, fits, m)
-    print(f"convergence: wrote {out}/convergence.png/.svg, convergence.csv and convergence_table.md", file=sys.stderr)
+    summaries = {key: summarise(cells, key[0]) + (key[0],) for key, cells in series.items()}
+    ref = reference_series(series)
+    write_outputs(out, summaries, ref)
+    draw(out, *summaries[ref])
+    written = "convergence.png/.svg"
+    if len(summaries) > 1:
+        draw_series(out, summaries, ref)
+        written += ", convergence_horizon_size.png/.svg"
+    print(f"convergence: wrote {out}/{written}, convergence.csv and convergence_table.md", file=sys.stderr)
 
 
 if __name__ == "__main__":

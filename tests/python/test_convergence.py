@@ -2,7 +2,8 @@
 """harness/study/convergence.py: its least-squares line and standard errors on data whose
 answer is known by hand, and its table on a small study over nodes_per_diameter (run
 here, drawn through figures.py, which hands such a study to convergence.py), against the
-runs' own summary.json.
+runs' own summary.json; and a second study at another horizon read with the first as two
+series, each with its own h/D = m / nodes_per_diameter and its own extrapolation.
 
     test_convergence.py PERIGRAIN_BIN WORK_DIR
 """
@@ -29,6 +30,10 @@ psi = [0.25]
 seeds = [1, 2]
 nodes_per_diameter = [6, 8]
 """
+# The same at a horizon of m = 2: a second series (run ids do not name the horizon, so a
+# study directory of its own).
+STUDY_M2 = STUDY.replace('name = "conv"', 'name = "conv_m2"').replace('"output.snapshots=0"',
+                                                                    '"output.snapshots=0", "sample.horizon=2"')
 
 
 def check_fit():
@@ -86,7 +91,54 @@ def main():
     a, sa, b, sb = convergence.line_fit(xs, ds)
     check(abs(float(ext["d_mean"]) - a) < 1e-5 and abs(float(ext["d_std"]) - sa) < 1e-5, "intercept and its s.e.")
     check(abs(float(ext["d_slope"]) - b) < 1e-5, "slope")
+    check_series(perigrain, work, env, out)
     print("convergence: ok")
+
+
+def run_d(study_dir, run_id):
+    with open(os.path.join(study_dir, "runs", run_id, "summary.json")) as f:
+        s = json.load(f)
+    return s["damage_grain_N_g"] / s["damage_total_N_tot"]
+
+
+def check_series(perigrain, work, env, out):
+    """Two study directories at m = 3 and m = 2: one series each, told apart by the runs' resolved
+    scene, not mixed in one fit."""
+    with open(os.path.join(work, "conv_m2.toml"), "w") as f:
+        f.write(STUDY_M2)
+    out2 = os.path.join(work, "study_m2")
+    p = subprocess.run([perigrain, "study", os.path.join(work, "conv_m2.toml"), "--jobs", "2", "--out", out2,
+                        "--quiet", "--no-figures"], env=env, capture_output=True, text=True)
+    check(p.returncode == 0, f"m = 2 study exited {p.returncode}: {p.stderr}")
+    figs = os.path.join(work, "figures_both")
+    convergence.main([out, out2, "--out", figs])
+    for f in ("convergence.png", "convergence_horizon_size.png", "convergence_horizon_size.svg"):
+        check(os.path.getsize(os.path.join(figs, f)) > 0, f"{f} written")
+    with open(os.path.join(figs, "convergence.csv"), newline="") as f:
+        rows = list(csv.DictReader(f))
+    check(len(rows) == 6, f"two series of two resolutions and one extrapolation each: {rows}")
+    for m in (2, 3):
+        mine = [r for r in rows if float(r["horizon_m"]) == m]
+        check(len(mine) == 3 and all(float(r["sample_width"]) == 3 for r in mine), f"series m = {m}: {mine}")
+        xs, ds = [], []
+        for r in mine:
+            if r["kind"] != "measured":
+                continue
+            npd = int(r["nodes_per_diameter"])
+            check(abs(float(r["h_over_D"]) - m / npd) < 1e-6, f"h/D at m = {m}, {npd}")
+            d = [run_d(out if m == 3 else out2, f"phi0.5_psi0.25_s{seed}_npd{npd}") for seed in (1, 2)]
+            check(abs(float(r["d_mean"]) - sum(d) / 2) < 1e-5, f"d mean at m = {m}, {npd}")
+            check(abs(float(r["d_se"]) - abs(d[0] - d[1]) / 2) < 1e-5, f"d standard error at m = {m}, {npd}")
+            xs += [m / npd] * 2
+            ds += d
+        ext = [r for r in mine if r["kind"] == "extrapolated"][0]
+        a, sa, _, _ = convergence.line_fit(xs, ds)
+        check(abs(float(ext["d_mean"]) - a) < 1e-5 and abs(float(ext["d_se"]) - sa) < 1e-5, f"intercept at m = {m}")
+    # The two horizons give different runs (else the series test would pass on one study read twice).
+    check(run_d(out, "phi0.5_psi0.25_s1_npd8") != run_d(out2, "phi0.5_psi0.25_s1_npd8"), "m = 2 differs from m = 3")
+    with open(os.path.join(figs, "convergence_table.md")) as f:
+        table = f.read()
+    check("| m = 2, 3 x 3 D |" in table and "| m = 3, 3 x 3 D |" in table, "every series in the tables")
 
 
 if __name__ == "__main__":
