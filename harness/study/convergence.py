@@ -16,7 +16,9 @@ FIRST_STUDY_DIR/figures):
                          (phi, psi) for every series: each horizon m and sample size
   convergence.csv        one row per (series, phi, psi, nodes_per_diameter) ("measured") and
                          one per (series, phi, psi) at h/D = 0 ("extrapolated": intercept +-
-                         standard error)
+                         standard error); where the horizons were run at different sets of
+                         resolutions, also their fits over the common ones
+                         ("extrapolated_common")
   convergence_table.md   the same as Markdown tables
 
 A series is the runs of one horizon m and one sample width (sample.horizon and
@@ -141,11 +143,15 @@ def mean_se(ms_n):
     return m, s / math.sqrt(n) if n > 0 else math.nan
 
 
-def summarise(cells, m):
+def summarise(cells, m, only=None):
     """The measured rows and, per (phi, psi), the two fits of d and d_bulk (a fit needs two
-    resolutions; with one the values are NaN)."""
+    resolutions; with one the values are NaN); `only`: the resolutions to use (default all)."""
     measured, fits = [], {}
     for (phi, psi), by_npd in sorted(cells.items()):
+        if only is not None:
+            by_npd = {n: v for n, v in by_npd.items() if n in only}
+            if not by_npd:
+                continue
         pts = {"d": ([], []), "d_bulk": ([], []), "d_grain": ([], [])}
         for npd, vals in sorted(by_npd.items()):
             h = m / npd
@@ -238,12 +244,29 @@ def fit_table(fits, series=None):
     return lines
 
 
-def write_outputs(out, summaries, ref):
+def common_resolutions(series, ref):
+    """The resolutions that every horizon on the reference width has, where that leaves out
+    some resolution of one of them (else None): the horizons' fits over the same h/D range."""
+    keys = [k for k in series if k[1] == ref[1]]
+    if len(keys) < 2:
+        return None
+    sets = [{n for c in series[k].values() for n in c} for k in keys]
+    common = set.intersection(*sets)
+    if len(common) < 2 or all(s_ == common for s_ in sets):
+        return None
+    return common
+
+
+def write_outputs(out, summaries, ref, common=None):
     """summaries: {series: (measured, fits, m)}; the reference series' tables first, then
-    (with more than one series) every series in two long tables."""
+    (with more than one series) every series in two long tables; common: (resolutions,
+    {series: fits over them only}) for the horizons of the reference width, or None."""
     rows = []
     for key in [ref] + [k for k in sorted(summaries) if k != ref]:
         rows += csv_rows(key, *summaries[key][:2])
+    if common:
+        for key, fits in sorted(common[1].items()):
+            rows += [["extrapolated_common"] + r[1:] for r in csv_rows(key, [], fits)]
     with open(os.path.join(out, "convergence.csv"), "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(CSV_HEADER)
@@ -262,6 +285,13 @@ def write_outputs(out, summaries, ref):
         if fit_lines:
             lines += ["", "Extrapolation to h → 0 per series (series with two or more resolutions):", ""]
             lines += fit_table({}, "x")[:2] + fit_lines
+    if common:
+        npds = ", ".join(str(n) for n in sorted(common[0]))
+        lines += ["", f"Extrapolation to h → 0 per horizon over the resolutions every horizon has ({npds} nodes per "
+                  "diameter; CSV kind extrapolated_common):", ""]
+        lines += fit_table({}, "x")[:2]
+        for key, fits in sorted(common[1].items()):
+            lines += fit_table(fits, series_name(key))[2:]
     with open(os.path.join(out, "convergence_table.md"), "w") as fh:
         fh.write("\n".join(lines) + "\n")
 
@@ -329,7 +359,6 @@ def draw_series(out, summaries, ref):
     keys = sorted({k for s in summaries.values() for k in s[1]})
     fig, axes = plt.subplots(2, len(keys), figsize=(3.3 * len(keys), 6.4), squeeze=False)
     hmax = max(r["h"] for s in summaries.values() for r in s[0])
-    xs = np.linspace(0, hmax * 1.05, 50)
     ref_width = ref[1]
     for col, (phi, psi) in enumerate(keys):
         for row, (name, label) in enumerate((("d", "d (Eq. 8)"), ("d_bulk", "d_bulk"))):
@@ -344,13 +373,16 @@ def draw_series(out, summaries, ref):
                     errorbar_se(ax, rs, name, fmt=marker, color=colour, ms=5, capsize=3, label=f"m = {g(key[0])}")
                     a, sa, b, _ = fits[(phi, psi)][name]
                     if fits[(phi, psi)]["resolutions"] >= 2 and not math.isnan(a):
+                        # Each line only over its own h/D range and down to 0.
+                        xs = np.linspace(0, max(r["h"] for r in rs), 20)
                         ax.plot(xs, a + b * xs, "--", color=colour, lw=1)
                         # The intercepts of the horizons side by side rather than on top of each other.
                         ax.errorbar([0.012 * hmax * (key[0] - 3)], [a], yerr=[0 if math.isnan(sa) else sa],
                                     fmt=marker, mfc="white", color=colour, capsize=3)
                 else:
-                    errorbar_se(ax, rs, name, 0.01 * hmax, fmt="*", color="black", ms=9, capsize=3,
-                                label=f"{g(key[1])} x {g(key[1])} D, m = {g(key[0])}")
+                    big = sorted({k[1] for k in summaries if k[1] != ref_width}).index(key[1])
+                    errorbar_se(ax, rs, name, 0.012 * hmax * (1 + big), fmt="*P^"[big % 3], color="black",
+                                ms=8, capsize=3, label=f"{g(key[1])} x {g(key[1])} D, m = {g(key[0])}")
             ax.axhline(0, color="0.6", lw=0.6)
             ax.set_xlim(-0.02 * hmax, hmax * 1.08)
             ax.grid(alpha=0.3)
@@ -360,18 +392,16 @@ def draw_series(out, summaries, ref):
                 ax.set_xlabel("h/D = m/(nodes per diameter)")
             if col == 0:
                 ax.set_ylabel(label)
-    axes[0][0].legend(fontsize=7, loc="best")
-    # The legend of the first column may lack the larger sample: add it where it is drawn.
-    for col in range(1, len(keys)):
-        handles, labels = axes[0][col].get_legend_handles_labels()
-        if any(" D, m" in lab for lab in labels) and not any(" D, m" in lab for lab in
-                                                             axes[0][0].get_legend_handles_labels()[1]):
-            axes[0][col].legend(fontsize=7, loc="best")
-            break
+    # One legend for the figure: every series, whichever panels it appears in.
+    seen = {}
+    for ax in axes.flat:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            seen.setdefault(lab, h)
+    fig.legend(list(seen.values()), list(seen), loc="lower center", ncol=len(seen), fontsize=8, frameon=False)
     fig.suptitle(f"Horizon and sample size ({g(ref_width)} x {g(ref_width)} D unless marked): mean ± standard error "
                  "over packings\ndashed: least-squares line per m; open symbols: its value at h → 0 (set off in x "
                  "by m)", fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
     pgfig.save_figure(fig, os.path.join(out, "convergence_horizon_size"))
     plt.close(fig)
 
@@ -388,7 +418,11 @@ def main(argv=None):
         raise SystemExit(f"{' '.join(a.study_dir)}: no finished run that failed fully")
     summaries = {key: summarise(cells, key[0]) + (key[0],) for key, cells in series.items()}
     ref = reference_series(series)
-    write_outputs(out, summaries, ref)
+    npds = common_resolutions(series, ref)
+    common = None
+    if npds:
+        common = (npds, {k: summarise(c, k[0], npds)[1] for k, c in series.items() if k[1] == ref[1]})
+    write_outputs(out, summaries, ref, common)
     draw(out, *summaries[ref])
     written = "convergence.png/.svg"
     if len(summaries) > 1:
