@@ -251,6 +251,23 @@ TEST(StudyPresets, ConvergenceSizeFilesAreTwoPointsOnLargerSamples) {
   }
 }
 
+// convergence_packings.toml: seeds 4-6 of the two phi = 0.7 points at 28, 40 and 50 per
+// diameter, on the convergence study's sample and horizon (new packings, not reruns).
+TEST(StudyPresets, ConvergencePackingsAreNewSeedsAtThePhiSevenPoints) {
+  std::set<std::string> ids, expected;
+  for (const auto& r : studyFileRuns("convergence_packings")) {
+    ids.insert(r.id);
+    const auto scene = perigrain::defaultScene(r.sets);
+    EXPECT_EQ(scene.sample.width, 4.0) << r.id;
+    EXPECT_EQ(scene.sample.horizon, 3.0) << r.id;
+    EXPECT_EQ(scene.sample.nodes_per_diameter, r.nodes_per_diameter) << r.id;
+  }
+  for (const char* cell : {"phi0.7_psi3", "phi0.7_psi4"})
+    for (int seed : {4, 5, 6})
+      for (int npd : {28, 40, 50}) expected.insert(fmt::format("{}_s{}_npd{}", cell, seed, npd));
+  EXPECT_EQ(ids, expected);
+}
+
 TEST(StudyParse, NodesPerDiameterAxis) {
   const auto s = perigrain::parseStudy("[study]\nset = [\"sample.nodes_per_diameter=20\"]\n[[grid]]\nphi = [0.5]\n"
                                        "psi = [4.0]\nseeds = [1, 2]\nnodes_per_diameter = [8, 12]\n"
