@@ -248,10 +248,6 @@ void addPass(void (*sizes)(benchmark::internal::Benchmark*)) {
       ->Apply(sizes);
 }
 template <class L, class Kind>
-void addPassOn(void (*sizes)(benchmark::internal::Benchmark*)) {
-  addPass<L, Kind>(sizes);
-}
-template <class L, class Kind>
 void addStep(void (*sizes)(benchmark::internal::Benchmark*)) {
   benchmark::RegisterBenchmark(benchName<L, Kind>("BM_TimeStep").c_str(), BM_TimeStep<L, Kind>)->Apply(sizes);
 }
@@ -271,7 +267,7 @@ void registerBenchmarks() {
   addStep<GridStencilLayout, Homogeneous>(smallGrids);
   addThreePassStep<GridStencilLayout, Homogeneous>(smallGrids);
   addThreePassStep<GridStencilLayout, Homogeneous>(bigGrid);
-  addPassOn<GridStencilLayout, Homogeneous>(smallGrids);
+  addPass<GridStencilLayout, Homogeneous>(smallGrids);
   // The LAMMPS deck (tools/lammps/run_side_by_side.sh): 500 x 500, 0.1% tension.
   addStep<GridStencilLayout, Tensile>(lammpsGrid);
   // The halo exchange (one thread: each rank packs its own halo).

@@ -72,7 +72,8 @@ inline NodeBox threadBlock(const NodeBox& box, int thread, int threads) {
   return b;
 }
 
-// Runs block(t, box_t) on every OpenMP thread t, box_t its block of `box`.
+// Runs block(t, box_t) on every OpenMP thread t, box_t its block of `box`
+// (inside one parallel region: block may hold a barrier).
 template <class Block>
 void forEachThreadBlock(const NodeBox& box, int threads, Block&& block) {
 #pragma omp parallel num_threads(threads)
@@ -94,6 +95,17 @@ void forEachThreadBlock(const NodeBox& box, int threads, Block&& block) {
 // bonds while the halo is in flight, then the boundary strips): a box computed later
 // must still see the bonds the earlier box found breaking as intact, or the node
 // across the box edge would miss its n(x) count.
+// The threads' break logs of one pass, in thread order: the counts, and the
+// slots appended to broken_out.
+inline BreakCounts collectBreaks(const std::vector<BreakLog>& logs, std::vector<std::size_t>& broken_out) {
+  BreakCounts total;
+  for (const BreakLog& log : logs) {
+    total += log.counts();
+    broken_out.insert(broken_out.end(), log.brokenSlots().begin(), log.brokenSlots().end());
+  }
+  return total;
+}
+
 template <BondLayout L>
 BreakCounts computeForcesAndDamageDeferred(const L& layout, const BondPhysics& physics, NodeFields& nodes,
                                            const BondState& state, NodeBox box, std::vector<std::size_t>& broken_out) {
@@ -108,12 +120,7 @@ BreakCounts computeForcesAndDamageDeferred(const L& layout, const BondPhysics& p
   } else {
     forEachThreadBlock(box, threads, [&](int t, NodeBox b) { genericForcesAndDamage(layout, view, b, logs[t]); });
   }
-  BreakCounts total;
-  for (const BreakLog& log : logs) {
-    total += log.counts();
-    broken_out.insert(broken_out.end(), log.brokenSlots().begin(), log.brokenSlots().end());
-  }
-  return total;
+  return collectBreaks(logs, broken_out);
 }
 
 template <BondLayout L>

@@ -66,36 +66,16 @@ BreakCounts fusedTimeStep(const L& layout, const BondPhysics& physics, NodeField
   const int threads = omp_get_max_threads(), reach = layout.horizon().ghostWidth();
   std::vector<BreakLog> logs(threads, BreakLog(view));
   const auto scratch = layout.sweepScratch(threads);
-#pragma omp parallel num_threads(threads)
-  {
-    const int t = omp_get_thread_num();
-    detail::VerletRowHooks hooks(nodes, sd, vn, threadBlock(owned, t, omp_get_num_threads()), reach);
+  forEachThreadBlock(owned, threads, [&](int t, NodeBox block) {
+    detail::VerletRowHooks hooks(nodes, sd, vn, block, reach);
     hooks.driftEdges();
 #pragma omp barrier
-    if (!owned.empty()) layout.sweepForces(view, threadBlock(owned, t, omp_get_num_threads()), scratch[t], logs[t], hooks);
-  }
-  BreakCounts total;
-  for (const BreakLog& log : logs) {
-    total += log.counts();
-    for (std::size_t slot : log.brokenSlots()) state.breakBond(slot);
-  }
+    layout.sweepForces(view, block, scratch[t], logs[t], hooks);
+  });
+  std::vector<std::size_t> broken;
+  const BreakCounts total = collectBreaks(logs, broken);
+  for (std::size_t slot : broken) state.breakBond(slot);
   return total;
-}
-
-// Advances free nodes by one step. Prescribed (grip) displacements must be set
-// by the caller before the call; they enter the forces of this step.
-template <BondLayout L>
-BreakCounts advanceOneStep(const L& layout, const BondPhysics& physics, NodeFields& nodes, BondState& state,
-                           const VerletParameters& p) {
-  if constexpr (FusedStepLayout<L>) {
-    return fusedTimeStep(layout, physics, nodes, state, p);
-  } else {
-    const NodeBox owned = NodeBox::owned(layout.subdomain());
-    verletFirstHalf(nodes, physics, layout.subdomain(), owned, p);
-    const BreakCounts broken = computeForcesAndDamage(layout, physics, nodes, state, owned);
-    verletSecondHalf(nodes, physics, layout.subdomain(), owned, p);
-    return broken;
-  }
 }
 
 // The step as three passes (drift, forces, kick) for every layout: the reference
@@ -108,6 +88,17 @@ BreakCounts advanceOneStepUnfused(const L& layout, const BondPhysics& physics, N
   const BreakCounts broken = computeForcesAndDamage(layout, physics, nodes, state, owned);
   verletSecondHalf(nodes, physics, layout.subdomain(), owned, p);
   return broken;
+}
+
+// Advances free nodes by one step. Prescribed (grip) displacements must be set
+// by the caller before the call; they enter the forces of this step.
+template <BondLayout L>
+BreakCounts advanceOneStep(const L& layout, const BondPhysics& physics, NodeFields& nodes, BondState& state,
+                           const VerletParameters& p) {
+  if constexpr (FusedStepLayout<L>)
+    return fusedTimeStep(layout, physics, nodes, state, p);
+  else
+    return advanceOneStepUnfused(layout, physics, nodes, state, p);
 }
 
 // The owned box cut for overlap: `interior` (owned nodes whose whole horizon is

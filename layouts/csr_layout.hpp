@@ -162,7 +162,7 @@ class CsrLayout {
   mutable PerThread<SweepScratch> scratch_;
 };
 
-static_assert(EvaluateOnceLayout<CsrLayout>);
+static_assert(FusedStepLayout<CsrLayout>);
 
 // One thread's CSR sweep over one box (the pass described above).
 class CsrSweep {

@@ -89,6 +89,6 @@ class GridStencilLayout : public OffsetMajorSweepPass<GridStencilLayout> {
   std::vector<std::ptrdiff_t> delta_, slot_shift_;
 };
 
-static_assert(OffsetMajorLayout<GridStencilLayout>);
+static_assert(OffsetMajorLayout<GridStencilLayout> && FusedStepLayout<GridStencilLayout>);
 
 }  // namespace perigrain

@@ -111,6 +111,6 @@ class HorizonMaskLayout : public OffsetMajorSweepPass<HorizonMaskLayout> {
   std::vector<std::ptrdiff_t> delta_;
 };
 
-static_assert(OffsetMajorLayout<HorizonMaskLayout>);
+static_assert(OffsetMajorLayout<HorizonMaskLayout> && FusedStepLayout<HorizonMaskLayout>);
 
 }  // namespace perigrain

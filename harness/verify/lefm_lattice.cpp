@@ -66,21 +66,10 @@ LatticeFracture solveEvents(const Problem& p, int max_events, double stop_fracti
         if (jx < 0 || jx >= p.nx || jy < 0 || jy >= p.ny) continue;
         if (p.notch.cuts(ix + 0.5, iy + 0.5, jx + 0.5, jy + 0.5)) continue;
         const std::size_t i = p.index(ix, iy), j = p.index(jx, jy);
-        LinearBond b;
-        b.dof[0] = dofs[i].x;
-        b.dof[1] = dofs[i].y;
-        b.dof[2] = dofs[j].x;
-        b.dof[3] = dofs[j].y;
+        const LinearBond b = linearisedBond(k_bond, h, k, static_cast<std::int32_t>(i), dofs[i],
+                                            static_cast<std::int32_t>(j), dofs[j]);
         if (b.dof[0] < 0 && b.dof[1] < 0 && b.dof[2] < 0 && b.dof[3] < 0) continue;  // carries nothing free
-        b.node_i = static_cast<std::int32_t>(i);
-        b.node_j = static_cast<std::int32_t>(j);
-        const double inv = h.invLength(k), c = k_bond * inv * inv * inv;
-        b.nx = o.ox * inv;
-        b.ny = o.oy * inv;
-        b.d = k_bond * inv;
-        b.bxx = c * o.ox * o.ox;
-        b.bxy = c * o.ox * o.oy;
-        b.byy = c * o.oy * o.oy;
+        const double inv = h.invLength(k);
         const auto id = static_cast<std::int32_t>(bonds.size());
         node_bonds[i * nk + k] = id;
         node_bonds[j * nk + h.opposite(k)] = id;

@@ -445,8 +445,6 @@ void checkFractureEnergy(Ctx& ctx, double& g_row_out) {
 }
 
 // ---------------------------------------------------------------- 3. LEFM
-double tadaF(double x) { return tadaSentF(x); }
-
 struct LefmPrediction {
   double sigma_c_over_sigma_m;  // from the compliance of this very lattice and grips
   double f_clamped;             // equivalent geometry factor of the clamped grips
@@ -514,7 +512,7 @@ double tadaPeak(double x, double a, int npd, double g_row) {
   const CubicModuli L = squareLatticeModuli(kSentHorizon, 1.0);
   const double sigma_m = L.youngAxial() * criticalStretch(1.0, kSentMatrixG, kSentHorizon / npd);
   const double k_c = std::sqrt(L.youngAxial() * g_row * kSentMatrixG);
-  return k_c / (tadaF(x) * std::sqrt(std::numbers::pi * a)) / sigma_m;
+  return k_c / (tadaSentF(x) * std::sqrt(std::numbers::pi * a)) / sigma_m;
 }
 
 void checkNotchRun(Ctx& ctx, double x, const RunResult& r, const LefmPrediction& p) {
@@ -585,7 +583,7 @@ double checkNotchShape(Ctx& ctx, const NotchSweep& s) {
 
 ordered_json lefmSeries(const NotchSweep& s, int npd) {
   std::vector<double> f_tada;
-  for (double x : s.a_over_w) f_tada.push_back(tadaF(x));
+  for (double x : s.a_over_w) f_tada.push_back(tadaSentF(x));
   return {{"a_over_W", s.a_over_w},     {"measured_peak", s.measured}, {"compliance_prediction", s.predicted},
           {"tada_pin_loaded", s.tada},  {"F_clamped_equivalent", s.f_clamped},
           {"F_tada", f_tada},           {"npd", npd}, {"W", kSentSize}, {"H", kSentSize}, {"m", kSentHorizon}};

@@ -86,6 +86,27 @@ struct NodeDofs {
   std::int32_t x = -1, y = -1;
 };
 
+// The linearised bond of stiffness k_bond along canonical offset k of h between
+// nodes i and j (compact ids) with their dofs: B = (k_bond/|xi|^3)·xi⊗xi.
+inline LinearBond linearisedBond(double k_bond, const HorizonStencil& h, int k, std::int32_t node_i,
+                                 const NodeDofs& di, std::int32_t node_j, const NodeDofs& dj) {
+  LinearBond lb;
+  lb.dof[0] = di.x;
+  lb.dof[1] = di.y;
+  lb.dof[2] = dj.x;
+  lb.dof[3] = dj.y;
+  lb.node_i = node_i;
+  lb.node_j = node_j;
+  const double inv = h.invLength(k), c = k_bond * inv * inv * inv;
+  lb.nx = h.xiX(k) * inv;
+  lb.ny = h.xiY(k) * inv;
+  lb.d = k_bond * inv;
+  lb.bxx = c * h.xiX(k) * h.xiX(k);
+  lb.bxy = c * h.xiX(k) * h.xiY(k);
+  lb.byy = c * h.xiY(k) * h.xiY(k);
+  return lb;
+}
+
 struct EventLinearOptions {
   std::string preconditioner = "cholesky";  // "cholesky" (exact factor, downdated per break) | "ic" | "jacobi"
   bool matrix_free = false;                 // operator: layout traversal instead of the assembled matrix
@@ -486,26 +507,9 @@ class EventSolver {
 
   // The linearised bond of b for the assembled system: its dofs and B = c·xi⊗xi.
   LinearBond linearBond(const Bond& b, const std::vector<NodeDofs>& dofs) const {
-    const HorizonStencil& h = layout_.horizon();
-    LinearBond lb;
-    const NodeDofs& di = dofs[node_of_[b.i]];
-    const NodeDofs& dj = dofs[node_of_[b.j]];
-    lb.dof[0] = di.x;
-    lb.dof[1] = di.y;
-    lb.dof[2] = dj.x;
-    lb.dof[3] = dj.y;
-    lb.node_i = node_of_[b.i];
-    lb.node_j = node_of_[b.j];
-    const double kb = physics_.constants(static_cast<BondClass>(b.cls)).k;
-    const int k = b.k;
-    const double inv = h.invLength(k), c = kb * inv * inv * inv;
-    lb.nx = h.xiX(k) * inv;
-    lb.ny = h.xiY(k) * inv;
-    lb.d = kb * inv;
-    lb.bxx = c * h.xiX(k) * h.xiX(k);
-    lb.bxy = c * h.xiX(k) * h.xiY(k);
-    lb.byy = c * h.xiY(k) * h.xiY(k);
-    return lb;
+    const std::int32_t ni = node_of_[b.i], nj = node_of_[b.j];
+    return linearisedBond(physics_.constants(static_cast<BondClass>(b.cls)).k, layout_.horizon(), b.k, ni, dofs[ni], nj,
+                          dofs[nj]);
   }
 
   // The intact bonds in canonical order (owner in global order, then forward
